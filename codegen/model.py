@@ -1,0 +1,220 @@
+"""Symbolic RABBIT: kinematics, stance dynamics and the rigid impact map, in CasADi SX.
+
+Everything here is derived from the link geometry in `rabbit_cbf/parameters.py` and the angle
+convention of `rabbit_cbf/state.py` (forward pitch positive, all angles zero standing straight).
+The functions returned by `model_functions()` are what `codegen/emit.py` writes to C.
+
+Derivation
+----------
+Stance phase (5 DOF, stance foot pinned at the origin): with link COM positions p_i(q) and
+absolute link angles phi_i(q), both linear in the angles' sines and cosines,
+
+    T(q, dq) = 1/2 dq^T M(q) dq,   M = sum_i m_i Jp_i^T Jp_i + I_i Jphi_i^T Jphi_i + diag(J_rotor)
+    V(q)     = sum_i m_i g z_i(q)
+
+and Lagrange's equations give  M ddq + C(q, dq) dq + G(q) = B u - F(dq), with
+C dq = dM/dt dq - 1/2 d(dq^T M dq)/dq and G = dV/dq.
+
+Impact (Westervelt et al. 2007, Sec. 3.4): the extended model adds the stance-foot position
+(x_s, z_s) as two more coordinates (7 DOF, rotor inertia included). For a plastic, no-slip
+impact at the swing foot with impulse F (on the foot),
+
+    [M_e   -J_e^T] [dqe_plus]   [M_e dqe_minus]
+    [J_e    0    ] [F       ] = [0            ],   dqe_minus = (dq_minus, 0, 0),
+
+where J_e is the Jacobian of the swing-foot position in the extended coordinates: the second
+row says the landing foot is at rest afterwards. The legs are then relabelled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from rabbit_cbf import parameters as par
+from rabbit_cbf import state as st
+
+
+def _down(angle: ca.SX) -> ca.SX:
+    """Unit vector (x, z) from a leg link's upper joint to its lower joint, (2,).
+
+    angle: absolute link angle from the downward vertical, forward pitch positive, rad.
+    Forward pitch of a hanging link swings its lower end backwards, hence -sin.
+    """
+    return ca.vertcat(-ca.sin(angle), -ca.cos(angle))
+
+
+def _up(angle: ca.SX) -> ca.SX:
+    """Unit vector (x, z) from the hip to the torso top for absolute torso angle `angle`, (2,)."""
+    return ca.vertcat(ca.sin(angle), ca.cos(angle))
+
+
+@dataclass
+class Kinematics:
+    """Symbolic positions of the named points and link COMs, stance foot at the origin.
+
+    points: (2, 6) columns in `state.POINT_NAMES` order, m.
+    com: (2, 5) link COM positions in `state.LINK_NAMES` order, m.
+    link_angles: (5,) absolute link angles in `state.LINK_NAMES` order, rad.
+    links: the `parameters.Link` of each column of `com`.
+    """
+
+    points: ca.SX
+    com: ca.SX
+    link_angles: ca.SX
+    links: tuple
+
+
+def kinematics(q: ca.SX) -> Kinematics:
+    """Forward kinematics of the stance-phase coordinates q (5,) (see `rabbit_cbf.state`)."""
+    q1, q2, q3, q4, q5 = (q[i] for i in range(st.N_Q))
+    torso, femur, tibia = par.TORSO, par.FEMUR, par.TIBIA
+    a_torso = q5
+    a_stance_femur = q5 + q1
+    a_stance_tibia = q5 + q1 + q3
+    a_swing_femur = q5 + q2
+    a_swing_tibia = q5 + q2 + q4
+
+    stance_foot = ca.SX.zeros(2)
+    # Walk up the stance leg (against each link's downward direction), then down the swing leg.
+    stance_knee = stance_foot - tibia.length * _down(a_stance_tibia)
+    hip = stance_knee - femur.length * _down(a_stance_femur)
+    torso_top = hip + torso.length * _up(a_torso)
+    swing_knee = hip + femur.length * _down(a_swing_femur)
+    swing_foot = swing_knee + tibia.length * _down(a_swing_tibia)
+    points = ca.horzcat(stance_foot, stance_knee, hip, torso_top, swing_knee, swing_foot)
+
+    com = ca.horzcat(
+        hip + torso.com_offset * _up(a_torso),
+        hip + femur.com_offset * _down(a_stance_femur),
+        stance_knee + tibia.com_offset * _down(a_stance_tibia),
+        hip + femur.com_offset * _down(a_swing_femur),
+        swing_knee + tibia.com_offset * _down(a_swing_tibia),
+    )
+    link_angles = ca.vertcat(a_torso, a_stance_femur, a_stance_tibia, a_swing_femur, a_swing_tibia)
+    return Kinematics(points, com, link_angles, (torso, femur, tibia, femur, tibia))
+
+
+def _inertia_matrix(coords: ca.SX, com: ca.SX, link_angles: ca.SX, links, rotor_inertia) -> ca.SX:
+    """Generalised inertia matrix for positions/angles expressed in `coords`, (n, n).
+
+    rotor_inertia: reflected rotor inertia added to the diagonal of the four actuated relative
+    joints (the first four coordinates), kg m^2. The torso and base coordinates get none.
+    """
+    n = coords.numel()
+    M = ca.SX.zeros(n, n)
+    for i, link in enumerate(links):
+        Jp = ca.jacobian(com[:, i], coords)
+        Jphi = ca.jacobian(link_angles[i], coords)
+        M += link.mass * (Jp.T @ Jp) + link.inertia * (Jphi.T @ Jphi)
+    rotor = ca.SX.zeros(n)
+    for j in st.ACTUATED:
+        rotor[j] = rotor_inertia
+    return M + ca.diag(rotor)
+
+
+def _simplify_symmetric(M: ca.SX) -> ca.SX:
+    """Copy the upper triangle into the lower one so M is symmetric to the last bit."""
+    n = M.shape[0]
+    S = ca.SX(M)
+    for i in range(n):
+        for j in range(i):
+            S[i, j] = M[j, i]
+    return S
+
+
+def friction(dq: ca.SX, model_params: ca.SX) -> ca.SX:
+    """Joint friction torques F(dq) = Fv dq + Fs (2/pi) atan(k dq), (5,), N m.
+
+    Hips act on q1, q2, knees on q3, q4; the torso angle q5 is not a joint (zero).
+    model_params: (6,) in `state.MODEL_PARAM_NAMES` order.
+    """
+    _, hip_fv, hip_fs, knee_fv, knee_fs, k = (model_params[i] for i in range(6))
+    fv = ca.vertcat(hip_fv, hip_fv, knee_fv, knee_fv, 0)
+    fs = ca.vertcat(hip_fs, hip_fs, knee_fs, knee_fs, 0)
+    return fv * dq + fs * (2 / ca.pi) * ca.atan(k * dq)
+
+
+def relabel(q: ca.SX, dq: ca.SX):
+    """Swap the legs: returns (q, dq) with old swing leg as the new stance leg, each (5,)."""
+    perm = list(st.RELABEL_PERMUTATION)
+    return q[perm], dq[perm]
+
+
+def model_functions() -> list[ca.Function]:
+    """All model functions to emit, as SX `casadi.Function`s with dense outputs.
+
+    Shapes and units are in each function's input/output names and in generated/manifest.json.
+    """
+    q = ca.SX.sym("q", st.N_Q)
+    dq = ca.SX.sym("dq", st.N_Q)
+    u = ca.SX.sym("u", st.N_U)
+    model_params = ca.SX.sym("model_params", len(st.MODEL_PARAM_NAMES))
+    rotor_inertia = model_params[0]
+
+    kin = kinematics(q)
+    M = _simplify_symmetric(_inertia_matrix(q, kin.com, kin.link_angles, kin.links, rotor_inertia))
+    # Rotor inertia is constant, so it cannot enter C(q, dq) dq: derive the bias without it.
+    M_links = _inertia_matrix(q, kin.com, kin.link_angles, kin.links, 0)
+    kinetic_links = 0.5 * ca.dot(dq, M_links @ dq)
+    potential = par.GRAVITY * sum(link.mass * kin.com[1, i] for i, link in enumerate(kin.links))
+    gravity = ca.gradient(potential, q)
+    coriolis = ca.jtimes(M_links @ dq, q, dq) - ca.gradient(kinetic_links, q)
+    bias = coriolis + gravity
+    B = ca.DM.zeros(st.N_Q, st.N_U)
+    for col, row in enumerate(st.ACTUATED):
+        B[row, col] = 1.0
+    joint_friction = friction(dq, model_params)
+    ddq = ca.solve(M, B @ u - bias - joint_friction)
+    kinetic = 0.5 * ca.dot(dq, M @ dq)
+
+    p_swing_foot = kin.points[:, 5]
+    J_swing_foot = ca.jacobian(p_swing_foot, q)
+    v_swing_foot = J_swing_foot @ dq
+
+    v_com = ca.jtimes(kin.com, q, dq)
+    omega = ca.jacobian(kin.link_angles, q) @ dq
+
+    # Extended 7-DOF model: stance-foot position (x_s, z_s) appended to q.
+    base = ca.SX.sym("base", 2)
+    qe = ca.vertcat(q, base)
+    com_e = kin.com + ca.repmat(base, 1, len(kin.links))
+    M_e = _inertia_matrix(qe, com_e, kin.link_angles, kin.links, rotor_inertia)
+    J_e = ca.jacobian(p_swing_foot + base, qe)
+    kkt = ca.blockcat([[M_e, -J_e.T], [J_e, ca.SX.zeros(2, 2)]])
+    dqe_minus = ca.vertcat(dq, ca.SX.zeros(2))
+    sol = ca.solve(kkt, ca.vertcat(M_e @ dqe_minus, ca.SX.zeros(2)))
+    dqe_plus, impulse = sol[: st.N_Q + 2], sol[st.N_Q + 2 :]
+    # The extended model's dependence on base drops out (translation invariance).
+    M_e, J_e, dqe_plus, impulse = (ca.substitute(x, base, ca.SX.zeros(2)) for x in
+                                   (M_e, J_e, dqe_plus, impulse))
+    q_plus, dq_plus = relabel(q, dqe_plus[: st.N_Q])
+
+    q_r, dq_r = relabel(q, dq)
+    dense = ca.densify
+    return [
+        ca.Function("mass_matrix", [q, model_params], [dense(M)], ["q", "model_params"], ["M"]),
+        ca.Function("bias", [q, dq], [dense(bias)], ["q", "dq"], ["bias"]),
+        ca.Function("gravity", [q], [dense(gravity)], ["q"], ["G"]),
+        ca.Function("friction", [dq, model_params], [dense(joint_friction)],
+                    ["dq", "model_params"], ["F"]),
+        ca.Function("input_matrix", [], [dense(ca.SX(B))], [], ["B"]),
+        ca.Function("stance_dynamics", [q, dq, u, model_params], [dense(ddq)],
+                    ["q", "dq", "u", "model_params"], ["ddq"]),
+        ca.Function("energy", [q, dq, model_params], [dense(kinetic), dense(potential)],
+                    ["q", "dq", "model_params"], ["kinetic", "potential"]),
+        ca.Function("points", [q], [dense(kin.points)], ["q"], ["points"]),
+        ca.Function("com_kinematics", [q, dq], [dense(kin.com), dense(v_com), dense(omega)],
+                    ["q", "dq"], ["p_com", "v_com", "omega"]),
+        ca.Function("swing_foot", [q, dq],
+                    [dense(p_swing_foot), dense(v_swing_foot), dense(J_swing_foot)],
+                    ["q", "dq"], ["p_swing_foot", "v_swing_foot", "J_swing_foot"]),
+        ca.Function("extended_model", [q, model_params], [dense(M_e), dense(J_e)],
+                    ["q", "model_params"], ["M_e", "J_e"]),
+        ca.Function("impact", [q, dq, model_params],
+                    [dense(q_plus), dense(dq_plus), dense(impulse), dense(dqe_plus)],
+                    ["q_minus", "dq_minus", "model_params"],
+                    ["q_plus", "dq_plus", "impulse", "dqe_plus"]),
+        ca.Function("relabel", [q, dq], [dense(q_r), dense(dq_r)], ["q", "dq"], ["q_r", "dq_r"]),
+    ]

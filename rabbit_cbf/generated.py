@@ -1,0 +1,231 @@
+"""Loader for the compiled model in generated/: staleness checks, then ctypes bindings.
+
+`load()` reads generated/manifest.json, refuses code that is missing, was built by another
+CasADi version, from other codegen inputs, or whose shared library was altered, and binds every
+function in the manifest once. A bound `CompiledFunction` owns preallocated input, output and
+work buffers; calling it copies the inputs into its buffers, calls the C entry point and returns
+*views* of its output buffers (overwritten by the next call: copy what you keep).
+
+No casadi import here: this module is on the hot path.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from rabbit_cbf.errors import GeneratedCallFailed, MissingGeneratedCode, StaleGeneratedCode
+
+CASADI_VERSION = "3.7.2"
+"""The CasADi version codegen must use (also pinned in pyproject.toml; a test checks both)."""
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_GENERATED_DIR = REPO_ROOT / "generated"
+DEFAULT_CODEGEN_DIR = REPO_ROOT / "codegen"
+MANIFEST_NAME = "manifest.json"
+GENERATED_DIR_ENV = "RABBIT_CBF_GENERATED_DIR"
+FIX = "run: make codegen"
+
+
+def codegen_input_files(repo_root: Path = REPO_ROOT) -> list[Path]:
+    """The files whose content determines the generated code, sorted.
+
+    Every Python file under codegen/, plus the hand-written data it reads from the runtime
+    package (the parameters and the state layout). Shared by codegen (which records the hash)
+    and the loader (which recomputes it), so the two can never disagree about the list.
+    """
+    root = Path(repo_root)
+    files = sorted((root / "codegen").rglob("*.py"))
+    files += [root / "rabbit_cbf" / "parameters.py", root / "rabbit_cbf" / "state.py"]
+    return files
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def hash_codegen_inputs(repo_root: Path = REPO_ROOT) -> tuple[str, dict[str, str]]:
+    """(combined sha256, {relative path: sha256}) of `codegen_input_files(repo_root)`."""
+    root = Path(repo_root)
+    per_file = {
+        p.relative_to(root).as_posix(): file_sha256(p)
+        for p in codegen_input_files(root)
+        if "__pycache__" not in p.parts
+    }
+    combined = hashlib.sha256(
+        "".join(f"{name}\0{digest}\n" for name, digest in sorted(per_file.items())).encode()
+    ).hexdigest()
+    return combined, per_file
+
+
+class CompiledFunction:
+    """One generated C function bound through ctypes with preallocated buffers.
+
+    spec: the function's manifest entry: name, inputs/outputs as [{"name", "shape"}]. Work
+    buffers are sized by the library's own <name>_work(). Matrices cross the boundary column-major (CasADi's
+    layout); outputs are returned as (rows, cols) views in Fortran order, vectors as (n,) views.
+    """
+
+    def __init__(self, lib: ctypes.CDLL, spec: dict):
+        self.name = spec["name"]
+        self.input_names = tuple(i["name"] for i in spec["inputs"])
+        self.output_names = tuple(o["name"] for o in spec["outputs"])
+        self.input_shapes = tuple(tuple(i["shape"]) for i in spec["inputs"])
+        self.output_shapes = tuple(tuple(o["shape"]) for o in spec["outputs"])
+        try:
+            fn = getattr(lib, self.name)
+            work = getattr(lib, self.name + "_work")
+        except AttributeError as exc:
+            raise StaleGeneratedCode(
+                f"function {self.name!r} is in {MANIFEST_NAME} but not in the shared library; "
+                f"{FIX}"
+            ) from exc
+        fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        fn.restype = ctypes.c_int
+        n_in, n_out = getattr(lib, self.name + "_n_in"), getattr(lib, self.name + "_n_out")
+        n_in.restype = n_out.restype = ctypes.c_longlong
+        if (n_in(), n_out()) != (len(self.input_shapes), len(self.output_shapes)):
+            raise StaleGeneratedCode(
+                f"{self.name!r} in the shared library has {n_in()} inputs and {n_out()} outputs,"
+                f" {MANIFEST_NAME} says {len(self.input_shapes)} and {len(self.output_shapes)}; "
+                f"{FIX}"
+            )
+        # Work sizes of the *generated C* (they differ from casadi.Function's own).
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        work.argtypes = [ctypes.POINTER(ctypes.c_longlong)] * 4
+        work.restype = ctypes.c_int
+        work(*sizes)
+        sz_arg, sz_res, sz_iw, sz_w = (s.value for s in sizes)
+        self.inputs = [np.zeros(int(np.prod(s))) for s in self.input_shapes]
+        flat_outputs = [np.zeros(int(np.prod(s))) for s in self.output_shapes]
+        self.outputs = [
+            buf if s[1] == 1 else buf.reshape(s, order="F")
+            for buf, s in zip(flat_outputs, self.output_shapes)
+        ]
+        self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
+        self._w = np.zeros(max(sz_w, 1))
+        args = (ctypes.c_void_p * max(sz_arg, 1))(*[b.ctypes.data for b in self.inputs])
+        res = (ctypes.c_void_p * max(sz_res, 1))(*[b.ctypes.data for b in flat_outputs])
+        # Keep the pointer arrays alive for as long as this object; bind the call once.
+        self._keepalive = (args, res, flat_outputs)
+        self._call_args = (
+            ctypes.cast(args, ctypes.c_void_p),
+            ctypes.cast(res, ctypes.c_void_p),
+            ctypes.c_void_p(self._iw.ctypes.data),
+            ctypes.c_void_p(self._w.ctypes.data),
+            0,
+        )
+        self._fn = fn
+
+    def call(self) -> None:
+        """Evaluate on whatever is in `self.inputs` (the hot path: no copies, no checks)."""
+        if self._fn(*self._call_args):
+            raise GeneratedCallFailed(f"generated function {self.name!r} returned an error")
+
+    def __call__(self, *args):
+        """Copy `args` into the input buffers (flattened column-major), evaluate, return outputs.
+
+        Returns one array, or a tuple of arrays for several outputs; they are views of this
+        function's buffers and are overwritten by the next call.
+        """
+        for buf, x in zip(self.inputs, args):
+            buf[:] = np.ravel(x, order="F")
+        self.call()
+        return self.outputs[0] if len(self.outputs) == 1 else tuple(self.outputs)
+
+
+class GeneratedLibrary:
+    """All functions of generated/manifest.json, bound; attribute access by function name."""
+
+    def __init__(self, generated_dir: Path, manifest: dict, lib: ctypes.CDLL):
+        self.generated_dir = generated_dir
+        self.manifest = manifest
+        self._lib = lib
+        self.functions = {
+            spec["name"]: CompiledFunction(lib, spec) for spec in manifest["functions"]
+        }
+
+    def __getattr__(self, name: str) -> CompiledFunction:
+        try:
+            return self.__dict__["functions"][name]
+        except KeyError:
+            raise AttributeError(
+                f"no generated function {name!r}; have {sorted(self.__dict__['functions'])}"
+            ) from None
+
+
+def _read_manifest(generated_dir: Path) -> dict:
+    manifest_path = generated_dir / MANIFEST_NAME
+    if not generated_dir.is_dir():
+        raise MissingGeneratedCode(
+            f"generated code directory {generated_dir} does not exist; {FIX}"
+        )
+    if not manifest_path.is_file():
+        raise MissingGeneratedCode(f"{manifest_path} does not exist; {FIX}")
+    try:
+        return json.loads(manifest_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise StaleGeneratedCode(f"{manifest_path} is not valid JSON ({exc}); {FIX}") from exc
+
+
+def check_manifest(generated_dir: Path, manifest: dict, codegen_root: Path | None) -> Path:
+    """Raise if the generated code is stale; return the path of its shared library.
+
+    codegen_root: the source tree holding codegen/ (None, or a tree without codegen/, skips the
+    input-hash comparison, e.g. for an installed copy without sources).
+    """
+    manifest_path = generated_dir / MANIFEST_NAME
+    built_with = manifest.get("casadi_version")
+    if built_with != CASADI_VERSION:
+        raise StaleGeneratedCode(
+            f"{manifest_path} was built by CasADi {built_with}, this rabbit_cbf expects "
+            f"CasADi {CASADI_VERSION}; {FIX}"
+        )
+    if codegen_root is not None and (Path(codegen_root) / "codegen").is_dir():
+        now, per_file = hash_codegen_inputs(codegen_root)
+        recorded = manifest.get("codegen_inputs_hash")
+        if now != recorded:
+            then = manifest.get("codegen_inputs", {})
+            changed = sorted(
+                name for name in set(per_file) | set(then) if per_file.get(name) != then.get(name)
+            )
+            raise StaleGeneratedCode(
+                f"{manifest_path} was built from codegen inputs {str(recorded)[:12]}..., "
+                f"the inputs now hash to {now[:12]}... (changed: {', '.join(changed)}); {FIX}"
+            )
+    library = generated_dir / manifest["library"]["file"]
+    if not library.is_file():
+        raise MissingGeneratedCode(f"{library} does not exist; {FIX}")
+    if file_sha256(library) != manifest["library"]["sha256"]:
+        raise StaleGeneratedCode(
+            f"{library} does not match the sha256 recorded in {manifest_path} "
+            f"(rebuilt or edited by hand?); {FIX}"
+        )
+    return library
+
+
+_CACHE: dict[tuple, GeneratedLibrary] = {}
+
+
+def load(generated_dir: Path | str | None = None, codegen_root: Path | str | None = REPO_ROOT):
+    """Check and bind the generated code; cached per (directory, manifest content).
+
+    generated_dir: defaults to $RABBIT_CBF_GENERATED_DIR, else generated/ of the source tree.
+    codegen_root: tree whose codegen/ the manifest's input hash is checked against.
+    Raises MissingGeneratedCode or StaleGeneratedCode with the file and `make codegen`.
+    """
+    if generated_dir is None:
+        generated_dir = os.environ.get(GENERATED_DIR_ENV, DEFAULT_GENERATED_DIR)
+    generated_dir = Path(generated_dir).resolve()
+    manifest = _read_manifest(generated_dir)
+    library = check_manifest(generated_dir, manifest, None if codegen_root is None
+                             else Path(codegen_root))
+    key = (str(generated_dir), manifest["library"]["sha256"])
+    if key not in _CACHE:
+        _CACHE[key] = GeneratedLibrary(generated_dir, manifest, ctypes.CDLL(str(library)))
+    return _CACHE[key]

@@ -1,0 +1,58 @@
+"""State layout: the one place that names RABBIT's coordinates and their indices.
+
+Coordinates are the paper's (Fig. 4b), q = (q1, q2, q3, q4, q5):
+
+    q1  stance femur angle relative to the torso (stance hip)
+    q2  swing femur angle relative to the torso (swing hip)
+    q3  stance knee angle (tibia relative to femur)
+    q4  swing knee angle
+    q5  absolute torso angle
+
+Sign and zero convention (see docs/angle_convention.png, made by `rabbit-cbf convention`):
+x points forward (the walking direction), z up. Every angle is a rotation in the same sense,
+*forward pitch*: positive rotates the upward vertical towards +x (clockwise in a figure with x
+to the right). All angles are zero when the robot stands straight up: torso vertical, each femur
+continuing the torso's line downwards, knees straight. Hence
+
+    q5 > 0     torso leans forward
+    q3, q4 > 0 knee flexion (the foot swings behind the knee's line), the natural bend
+    q1, q2 < 0 hip flexion (the knee moves in front of the hip)
+
+and the absolute angles (from the vertical, same sense) of the links are
+torso q5, stance femur q5 + q1, stance tibia q5 + q1 + q3, swing femur q5 + q2,
+swing tibia q5 + q2 + q4. `Rabbit.points(q)` is the ground truth of this convention.
+"""
+
+from __future__ import annotations
+
+N_Q = 5
+"""Number of configuration coordinates (stance phase, stance foot pinned)."""
+N_U = 4
+"""Number of actuated joints (the four relative joints q1..q4)."""
+
+Q_NAMES = ("q1_stance_hip", "q2_swing_hip", "q3_stance_knee", "q4_swing_knee", "q5_torso")
+U_NAMES = ("u1_stance_hip", "u2_swing_hip", "u3_stance_knee", "u4_swing_knee")
+
+STANCE_HIP, SWING_HIP, STANCE_KNEE, SWING_KNEE, TORSO = range(N_Q)
+ACTUATED = (STANCE_HIP, SWING_HIP, STANCE_KNEE, SWING_KNEE)
+"""Indices of q driven by the motors, in the order of u."""
+
+RELABEL_PERMUTATION = (SWING_HIP, STANCE_HIP, SWING_KNEE, STANCE_KNEE, TORSO)
+"""Leg swap at impact: new q[i] = old q[RELABEL_PERMUTATION[i]] (the old swing leg becomes
+the stance leg). It is an involution: applying it twice is the identity."""
+
+POINT_NAMES = ("stance_foot", "stance_knee", "hip", "torso_top", "swing_knee", "swing_foot")
+"""Keys of `Rabbit.points(q)`, in the column order of the generated `points` function."""
+
+LINK_NAMES = ("torso", "stance_femur", "stance_tibia", "swing_femur", "swing_tibia")
+"""Link order of the generated `com_kinematics` function."""
+
+MODEL_PARAM_NAMES = (
+    "reflected_rotor_inertia",
+    "hip_viscous",
+    "hip_coulomb",
+    "knee_viscous",
+    "knee_coulomb",
+    "friction_smoothing",
+)
+"""Runtime parameter vector of the generated model functions (switchable without codegen)."""

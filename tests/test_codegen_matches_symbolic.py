@@ -1,0 +1,41 @@
+"""Compiled C equals CasADi's own symbolic evaluation (relative 1e-12, 100 seeded states)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from codegen.model import model_functions
+from conftest import random_states
+from rabbit_cbf import parameters as par
+from tolerances import max_rel_error
+
+RTOL = 1e-12
+N_STATES = 100
+
+FULL_PARAMS = np.array([par.REFLECTED_ROTOR_INERTIA, par.HIP_VISCOUS, par.HIP_COULOMB,
+                        par.KNEE_VISCOUS, par.KNEE_COULOMB, par.FRICTION_SMOOTHING])
+
+
+def _inputs_for(f: ca.Function, q, dq, u, params):
+    by_name = {"q": q, "q_minus": q, "dq": dq, "dq_minus": dq, "u": u, "model_params": params}
+    return [by_name[f.name_in(i)] for i in range(f.n_in())]
+
+
+@pytest.mark.parametrize("function", model_functions(), ids=lambda f: f.name())
+def test_compiled_equals_symbolic(function, lib):
+    compiled = lib.functions[function.name()]
+    qs, dqs, us = random_states(seed=7, n=N_STATES)
+    rng = np.random.default_rng(8)
+    worst = 0.0
+    for q, dq, u in zip(qs, dqs, us):
+        params = FULL_PARAMS * rng.choice([0.0, 1.0], size=6)  # rotor / friction on and off
+        params[5] = par.FRICTION_SMOOTHING
+        args = _inputs_for(function, q, dq, u, params)
+        expected = [np.asarray(e) for e in function.call([ca.DM(a) for a in args])]
+        actual = compiled(*args)
+        actual = [actual] if function.n_out() == 1 else list(actual)
+        for a, e in zip(actual, expected):
+            worst = max(worst, max_rel_error(np.asarray(a).reshape(e.shape), e))
+    assert worst <= RTOL, f"{function.name()}: worst relative error {worst:.2e} > {RTOL}"
