@@ -39,3 +39,18 @@ def test_compiled_equals_symbolic(function, lib):
         for a, e in zip(actual, expected):
             worst = max(worst, max_rel_error(np.asarray(a).reshape(e.shape), e))
     assert worst <= RTOL, f"{function.name()}: worst relative error {worst:.2e} > {RTOL}"
+
+
+def test_manifest_describes_every_function(lib):
+    manifest = lib.manifest
+    assert manifest["casadi_version"] == ca.__version__
+    assert manifest["compiler_flags"] and len(manifest["codegen_inputs_hash"]) == 64
+    specs = {f["name"]: f for f in manifest["functions"]}
+    assert set(specs) == {f.name() for f in model_functions()}
+    for f in model_functions():
+        spec = specs[f.name()]
+        assert [tuple(i["shape"]) for i in spec["inputs"]] == [f.size_in(i) for i in
+                                                                 range(f.n_in())]
+        assert [tuple(o["shape"]) for o in spec["outputs"]] == [f.size_out(i) for i in
+                                                                  range(f.n_out())]
+        assert spec["n_instructions"] == f.n_instructions() > 0
