@@ -1,0 +1,5 @@
+import sys
+
+from rabbit_cbf.cli import main
+
+sys.exit(main())

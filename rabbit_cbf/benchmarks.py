@@ -1,0 +1,77 @@
+"""Timing of the generated functions as called from Python (`rabbit-cbf bench-model`).
+
+Two numbers per function, each the median (and p99) over `n_calls` calls after a warm-up:
+
+- `hot_us`: `CompiledFunction.call()` on preloaded input buffers: the ctypes call into the
+  generated C and nothing else, i.e. what a control tick pays.
+- `api_us`: the `Rabbit` method (or the bound function with input copies where `Rabbit` has no
+  method): boundary validation + copy-in + C call + copy-out, what an interactive user pays.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from rabbit_cbf.robot import Rabbit
+
+API_CALLS = {
+    "mass_matrix": lambda r, q, dq, u: r.mass_matrix(q),
+    "bias": lambda r, q, dq, u: r.bias(q, dq),
+    "gravity": lambda r, q, dq, u: r.gravity(q),
+    "friction": lambda r, q, dq, u: r.friction(dq),
+    "input_matrix": lambda r, q, dq, u: r.input_matrix(),
+    "stance_dynamics": lambda r, q, dq, u: r.stance_dynamics(q, dq, u),
+    "energy": lambda r, q, dq, u: r.energy(q, dq),
+    "points": lambda r, q, dq, u: r.points(q),
+    "swing_foot": lambda r, q, dq, u: r.swing_foot(q, dq),
+    "impact": lambda r, q, dq, u: r.impact(q, dq),
+    "relabel": lambda r, q, dq, u: r.relabel(q, dq),
+}
+
+
+def _percentiles_us(samples_s: np.ndarray) -> dict:
+    us = samples_s * 1e6
+    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)),
+            "max": float(us.max())}
+
+
+def _time(fn, n_calls: int) -> np.ndarray:
+    for _ in range(min(1000, n_calls)):
+        fn()
+    samples = np.empty(n_calls)
+    clock = time.perf_counter
+    for i in range(n_calls):
+        t0 = clock()
+        fn()
+        samples[i] = clock() - t0
+    return samples
+
+
+def time_model_functions(robot: Rabbit | None = None, n_calls: int = 10_000,
+                         seed: int = 0) -> dict:
+    """{function name: {"n_instructions", "hot_us": {...}, "api_us": {...} or None}}."""
+    robot = robot or Rabbit()
+    rng = np.random.default_rng(seed)
+    q, dq, u = rng.uniform(-1, 1, 5), rng.uniform(-3, 3, 5), rng.uniform(-100, 100, 4)
+    by_name = {"q": q, "q_minus": q, "dq": dq, "dq_minus": dq, "u": u,
+               "model_params": robot.model_params}
+    results = {}
+    for spec in robot.lib.manifest["functions"]:
+        name = spec["name"]
+        fn = robot.lib.functions[name]
+        for buf, input_name in zip(fn.inputs, fn.input_names):
+            buf[:] = by_name[input_name]
+        api = API_CALLS.get(name)
+        if api is None:
+            args = [by_name[n] for n in fn.input_names]
+            api_fn = lambda fn=fn, args=args: fn(*args)  # noqa: E731
+        else:
+            api_fn = lambda api=api: api(robot, q, dq, u)  # noqa: E731
+        results[name] = {
+            "n_instructions": spec["n_instructions"],
+            "hot_us": _percentiles_us(_time(fn.call, n_calls)),
+            "api_us": _percentiles_us(_time(api_fn, n_calls)),
+        }
+    return results

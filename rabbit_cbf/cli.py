@@ -1,0 +1,122 @@
+"""Command line: `rabbit-cbf <command>` (also `python -m rabbit_cbf`).
+
+Commands available now:
+  model        print the compiled model's key numbers and draw the angle convention (the demo)
+  convention   draw the angle-convention figure
+  bench-model  per-call time of each generated function called from Python
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_ARGS = 0, 1, 2
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _cmd_convention(args) -> int:
+    from rabbit_cbf.plotting import plot_angle_convention
+    from rabbit_cbf.robot import Rabbit
+
+    path = plot_angle_convention(Rabbit(), args.out)
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _cmd_model(args) -> int:
+    from rabbit_cbf import state as st
+    from rabbit_cbf.plotting import SAMPLE_Q, plot_angle_convention
+    from rabbit_cbf.robot import Rabbit
+
+    robot = Rabbit()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = robot.lib.manifest
+    print(f"compiled model: {len(manifest['functions'])} functions from CasADi "
+          f"{manifest['casadi_version']}, built {manifest['generated_at']}")
+    q = SAMPLE_Q
+    print(f"sample q = {np.array2string(q, precision=3)} rad ({', '.join(st.Q_NAMES)})")
+    np.set_printoptions(precision=3, suppress=True)
+    print("M(q) [kg m^2] =\n", robot.mass_matrix(q))
+    print("G(q) [N m] =", robot.gravity(q))
+    for name, p in robot.points(q).items():
+        print(f"  {name:12s} x = {p[0]:+.3f} m, z = {p[1]:+.3f} m")
+    # A typical end-of-step state: swing foot 0.45 m ahead on the ground, whole robot
+    # pitching forward about the stance foot at 1.2 rad/s.
+    knee, half = 0.25, 0.225
+    line = np.arcsin(half / (0.8 * np.cos(knee / 2)))
+    q_minus = np.array([line - knee / 2 - 0.05, -line - knee / 2 - 0.05, knee, knee, 0.05])
+    dq_minus = np.array([0.0, 0.0, 0.0, 0.0, 1.2])
+    post = robot.impact(q_minus, dq_minus)
+    ke_minus, ke_plus = robot.energy(q_minus, dq_minus)[0], robot.energy(post.q, post.dq)[0]
+    print(f"impact of a 0.45 m step: impulse (t, n) = ({post.impulse[0]:+.2f}, "
+          f"{post.impulse[1]:+.2f}) N s, kinetic energy {ke_minus:.2f} J -> {ke_plus:.2f} J")
+    path = plot_angle_convention(robot, out / "angle_convention.png")
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _cmd_bench_model(args) -> int:
+    from rabbit_cbf.benchmarks import time_model_functions
+
+    print(f"timing each generated function, {args.calls} calls each ...", flush=True)
+    results = time_model_functions(n_calls=args.calls)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "model_calls.json").write_text(json.dumps(
+        {"n_calls": args.calls, "unit": "microseconds per call", "functions": results},
+        indent=2) + "\n")
+    print(f"{'function':16s} {'instr':>6s} {'C call med':>11s} {'p99':>7s} {'API med':>8s}")
+    for name, r in results.items():
+        print(f"{name:16s} {r['n_instructions']:6d} {r['hot_us']['median']:9.2f}us "
+              f"{r['hot_us']['p99']:6.2f} {r['api_us']['median']:7.2f}us")
+    print(f"wrote {out / 'model_calls.json'}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rabbit-cbf", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("model", help="print the model's key numbers, draw the convention")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.set_defaults(run=_cmd_model)
+    p = sub.add_parser("convention", help="draw the angle-convention figure")
+    p.add_argument("--out", required=True, type=Path, help="PNG file to write")
+    p.set_defaults(run=_cmd_convention)
+    p = sub.add_parser("bench-model", help="time each generated function called from Python")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--calls", type=_positive_int, default=10_000,
+                   help="calls per function (default 10000)")
+    p.set_defaults(run=_cmd_bench_model)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)  # exits with status 2 on bad arguments
+    from rabbit_cbf.errors import GeneratedCodeError
+
+    try:
+        return args.run(args)
+    except GeneratedCodeError as exc:
+        print(f"rabbit-cbf: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""Figures. Uses matplotlib's Agg backend (no screen needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rabbit_cbf import state as st  # noqa: E402
+
+SAMPLE_Q = np.array([0.2, -0.8, 0.25, 1.0, 0.12])
+"""A mid-stride pose where every angle is clearly non-zero, used for the convention figure."""
+
+STANCE_COLOR, SWING_COLOR, TORSO_COLOR = "tab:blue", "tab:red", "black"
+
+
+def _direction(angle: float) -> np.ndarray:
+    """Unit vector at `angle` from the upward vertical, forward pitch positive, (2,)."""
+    return np.array([np.sin(angle), np.cos(angle)])
+
+
+def _angle_arc(ax, center, start, end, radius, label, color, label_offset=(0.0, 0.0)):
+    """Arc from direction `start` to `end` (angles from the upward vertical, forward pitch
+    positive) with an arrowhead at `end`: the arrow points the way the angle is measured."""
+    t = np.linspace(start, end, 40)
+    arc = center[:, None] + radius * np.vstack([np.sin(t), np.cos(t)])
+    ax.plot(arc[0], arc[1], color=color, lw=1.2)
+    ax.annotate("", xy=arc[:, -1], xytext=arc[:, -4],
+                arrowprops=dict(arrowstyle="->", color=color, lw=1.2))
+    mid = center + (radius + 0.06) * _direction(0.5 * (start + end)) + np.asarray(label_offset)
+    ax.text(mid[0], mid[1], label, color=color, fontsize=9, ha="center", va="center")
+
+
+def _reference(ax, origin, angle, length=0.22):
+    """Dashed reference line from `origin` along `angle` (from the upward vertical)."""
+    end = origin + length * _direction(angle)
+    ax.plot([origin[0], end[0]], [origin[1], end[1]], ls="--", color="0.5", lw=0.9)
+
+
+def draw_robot(ax, points: dict, *, alpha: float = 1.0, lw: float = 2.5) -> None:
+    """Stick figure from `Rabbit.points` output: stance leg blue, swing leg red, torso black."""
+    chains = [(("stance_foot", "stance_knee", "hip"), STANCE_COLOR),
+              (("hip", "swing_knee", "swing_foot"), SWING_COLOR),
+              (("hip", "torso_top"), TORSO_COLOR)]
+    for names, color in chains:
+        xy = np.array([points[n] for n in names])
+        ax.plot(xy[:, 0], xy[:, 1], color=color, lw=lw, alpha=alpha, solid_capstyle="round")
+    xy = np.array(list(points.values()))
+    ax.plot(xy[:, 0], xy[:, 1], "o", color="0.2", ms=3, alpha=alpha)
+
+
+def plot_angle_convention(robot, path: Path | str, q=SAMPLE_Q) -> Path:
+    """Draw the robot at q with each angle q1..q5 and each named point labelled; save a PNG.
+
+    This figure documents the convention of `rabbit_cbf.state` (forward pitch positive, zero
+    when standing straight); the positions come from `robot.points(q)`, its ground truth.
+    """
+    q = np.asarray(q, dtype=float)
+    pts = robot.points(q)
+    a_torso = q[st.TORSO]
+    a_femur = {leg: a_torso + q[hip] for leg, hip in (("stance", 0), ("swing", 1))}
+    fig, ax = plt.subplots(figsize=(6.4, 7.2))
+    ax.axhline(0.0, color="saddlebrown", lw=1.5)
+    draw_robot(ax, pts)
+    hip = pts["hip"]
+    # q5: upward vertical -> torso.  q1, q2: torso's downward extension -> femur.
+    _reference(ax, hip, 0.0, 0.35)
+    _angle_arc(ax, hip, 0.0, a_torso, 0.30, f"q5 = {q[4]:+.2f}", TORSO_COLOR, (0.22, 0.0))
+    _reference(ax, hip, a_torso + np.pi, 0.30)
+    _angle_arc(ax, hip, a_torso + np.pi, a_femur["stance"] + np.pi, 0.16,
+               f"q1 = {q[0]:+.2f}", STANCE_COLOR, (-0.2, 0.05))
+    _angle_arc(ax, hip, a_torso + np.pi, a_femur["swing"] + np.pi, 0.24,
+               f"q2 = {q[1]:+.2f}", SWING_COLOR, (0.0, -0.06))
+    # q3, q4: femur's extension through the knee -> tibia.
+    for knee, leg, qi, color, offset in (("stance_knee", "stance", 2, STANCE_COLOR, (0.2, 0.0)),
+                                         ("swing_knee", "swing", 3, SWING_COLOR, (0.2, 0.05))):
+        _reference(ax, pts[knee], a_femur[leg] + np.pi, 0.2)
+        _angle_arc(ax, pts[knee], a_femur[leg] + np.pi, a_femur[leg] + q[qi] + np.pi, 0.13,
+                   f"q{qi + 1} = {q[qi]:+.2f}", color, offset)
+    for name, p in pts.items():
+        ax.annotate(name, p, xytext=(8, -10), textcoords="offset points", fontsize=8,
+                    color="0.25")
+    ax.annotate("", xy=(-0.25, -0.09), xytext=(-0.55, -0.09),
+                arrowprops=dict(arrowstyle="->", color="0.3"))
+    ax.text(-0.55, -0.07, "walking direction (+x)", fontsize=8, color="0.3")
+    ax.set_title("RABBIT angle convention (rad): forward pitch positive,\n"
+                 "all zero standing straight; arrows point in the positive sense", fontsize=10)
+    ax.text(-0.6, 1.5, "q1, q2: femur rel. torso (hip flexion < 0)\n"
+                       "q3, q4: knee (flexion > 0)\nq5: torso from vertical (lean fwd > 0)",
+            fontsize=8, va="top")
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.65, 0.75)
+    ax.set_ylim(-0.15, 1.6)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
