@@ -1,0 +1,22 @@
+"""Build-time code generation for rabbit_cbf (imports casadi; never imported at run time).
+
+`modules()` lists every C module that `python -m codegen` (make codegen) emits.
+"""
+
+from __future__ import annotations
+
+
+def modules() -> dict:
+    """{C module name: [casadi.Function]}: everything compiled into generated/."""
+    from codegen.model import model_functions
+    from codegen.outputs import virtual_constraint_functions
+
+    model = model_functions()
+    by_name = {f.name(): f for f in model}
+    control = virtual_constraint_functions(by_name["mass_matrix"], by_name["bias"],
+                                           by_name["friction"])
+    return {"rabbit_model": model, "rabbit_control": control}
+
+
+def all_functions() -> list:
+    return [f for functions in modules().values() for f in functions]

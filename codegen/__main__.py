@@ -7,16 +7,10 @@ import sys
 import time
 from pathlib import Path
 
-from codegen import emit
-from codegen.model import model_functions
+from codegen import emit, modules
 from rabbit_cbf.generated import DEFAULT_GENERATED_DIR
 
 LIBRARY_NAME = "librabbit_model.so"
-
-
-def modules() -> dict:
-    """Every C module to emit, {module name: [casadi.Function]}."""
-    return {"rabbit_model": model_functions()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,7 +19,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="output directory (default: generated/)")
     args = parser.parse_args(argv)
     start = time.perf_counter()
-    print(f"codegen: deriving the symbolic model ...", flush=True)
+    print("codegen: deriving the symbolic model ...", flush=True)
     mods = modules()
     print(f"codegen: emitting C and compiling into {args.out} ...", flush=True)
     try:

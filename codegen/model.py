@@ -173,7 +173,7 @@ def model_functions() -> list[ca.Function]:
     J_swing_foot = ca.jacobian(p_swing_foot, q)
     v_swing_foot = J_swing_foot @ dq
 
-    v_com = ca.jtimes(kin.com, q, dq)
+    v_com = ca.reshape(ca.jtimes(ca.vec(kin.com), q, dq), 2, len(kin.links))
     omega = ca.jacobian(kin.link_angles, q) @ dq
 
     # Extended 7-DOF model: stance-foot position (x_s, z_s) appended to q.
@@ -192,6 +192,29 @@ def model_functions() -> list[ca.Function]:
     q_plus, dq_plus = relabel(q, dqe_plus[: st.N_Q])
 
     q_r, dq_r = relabel(q, dq)
+
+    # Ground reaction force on the pinned stance foot: Newton for the whole robot,
+    # lambda + m g (0, -1) = sum_i m_i a_com_i, with a_com_i = Jp_i ddq + dJp_i/dt dq.
+    ddq_in = ca.SX.sym("ddq", st.N_Q)
+    total_mass = sum(link.mass for link in kin.links)
+    a_com = ca.jacobian(ca.vec(kin.com), q) @ ddq_in + ca.jtimes(ca.vec(v_com), q, dq)
+    a_com = ca.reshape(a_com, 2, len(kin.links))
+    stance_force = sum(link.mass * a_com[:, i] for i, link in enumerate(kin.links))
+    stance_force += ca.vertcat(0, total_mass * par.GRAVITY)
+
+    # One classical Runge-Kutta step of the stance dynamics with u held (zero-order hold).
+    h = ca.SX.sym("h")
+    f_ddq = ca.Function("f_ddq", [q, dq, u, model_params], [ddq])
+
+    def flow(x):
+        return ca.vertcat(x[st.N_Q:], f_ddq(x[:st.N_Q], x[st.N_Q:], u, model_params))
+
+    x = ca.vertcat(q, dq)
+    k1 = flow(x)
+    k2 = flow(x + h / 2 * k1)
+    k3 = flow(x + h / 2 * k2)
+    k4 = flow(x + h * k3)
+    x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     dense = ca.densify
     return [
         ca.Function("mass_matrix", [q, model_params], [dense(M)], ["q", "model_params"], ["M"]),
@@ -217,4 +240,9 @@ def model_functions() -> list[ca.Function]:
                     ["q_minus", "dq_minus", "model_params"],
                     ["q_plus", "dq_plus", "impulse", "dqe_plus"]),
         ca.Function("relabel", [q, dq], [dense(q_r), dense(dq_r)], ["q", "dq"], ["q_r", "dq_r"]),
+        ca.Function("stance_force", [q, dq, ddq_in], [dense(stance_force)], ["q", "dq", "ddq"],
+                    ["force"]),
+        ca.Function("rk4_step", [q, dq, u, h, model_params],
+                    [dense(x_next[: st.N_Q]), dense(x_next[st.N_Q:])],
+                    ["q", "dq", "u", "h", "model_params"], ["q_next", "dq_next"]),
     ]

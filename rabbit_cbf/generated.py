@@ -30,17 +30,19 @@ DEFAULT_CODEGEN_DIR = REPO_ROOT / "codegen"
 MANIFEST_NAME = "manifest.json"
 GENERATED_DIR_ENV = "RABBIT_CBF_GENERATED_DIR"
 FIX = "run: make codegen"
+NOT_CODEGEN_INPUTS = ("gait_design.py",)
 
 
 def codegen_input_files(repo_root: Path = REPO_ROOT) -> list[Path]:
     """The files whose content determines the generated code, sorted.
 
-    Every Python file under codegen/, plus the hand-written data it reads from the runtime
-    package (the parameters and the state layout). Shared by codegen (which records the hash)
-    and the loader (which recomputes it), so the two can never disagree about the list.
+    Every Python file under codegen/ except the gait optimiser (it writes a gait file, not C),
+    plus the hand-written data codegen reads from the runtime package (the parameters and the
+    state layout). Shared by codegen (which records the hash) and the loader (which recomputes
+    it), so the two can never disagree about the list.
     """
     root = Path(repo_root)
-    files = sorted((root / "codegen").rglob("*.py"))
+    files = sorted(p for p in (root / "codegen").rglob("*.py") if p.name not in NOT_CODEGEN_INPUTS)
     files += [root / "rabbit_cbf" / "parameters.py", root / "rabbit_cbf" / "state.py"]
     return files
 

@@ -56,3 +56,13 @@ MODEL_PARAM_NAMES = (
     "friction_smoothing",
 )
 """Runtime parameter vector of the generated model functions (switchable without codegen)."""
+
+THETA_COEFFS = (1.0, 0.0, 0.5, 0.0, 1.0)
+"""theta(q) = THETA_COEFFS . q = q5 + q1 + q3/2, rad: the angle from the vertical of the line
+from the stance foot to the hip (forward pitch positive). It is exactly linear in q because the
+femur and the tibia are equally long (0.4 m). It increases monotonically through a step: negative
+at touchdown of the new stance foot (hip behind it), positive at the end (hip in front)."""
+
+BEZIER_DEGREE = 5
+"""Degree of the virtual-constraint Bezier polynomials: 6 coefficients per actuated joint."""
+N_ALPHA = BEZIER_DEGREE + 1

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codegen.model import model_functions
+from codegen import all_functions
 from conftest import random_states
 from rabbit_cbf import parameters as par
 from tolerances import max_rel_error
@@ -18,12 +18,14 @@ FULL_PARAMS = np.array([par.REFLECTED_ROTOR_INERTIA, par.HIP_VISCOUS, par.HIP_CO
                         par.KNEE_VISCOUS, par.KNEE_COULOMB, par.FRICTION_SMOOTHING])
 
 
-def _inputs_for(f: ca.Function, q, dq, u, params):
-    by_name = {"q": q, "q_minus": q, "dq": dq, "dq_minus": dq, "u": u, "model_params": params}
+def _inputs_for(f: ca.Function, q, dq, u, params, rng):
+    by_name = {"q": q, "q_minus": q, "dq": dq, "dq_minus": dq, "u": u, "model_params": params,
+               "ddq": rng.uniform(-20, 20, 5), "h": rng.uniform(1e-4, 1e-3),
+               "alpha": rng.uniform(-1, 1, (4, 6)), "theta_bounds": np.array([-0.3, 0.3])}
     return [by_name[f.name_in(i)] for i in range(f.n_in())]
 
 
-@pytest.mark.parametrize("function", model_functions(), ids=lambda f: f.name())
+@pytest.mark.parametrize("function", all_functions(), ids=lambda f: f.name())
 def test_compiled_equals_symbolic(function, lib):
     compiled = lib.functions[function.name()]
     qs, dqs, us = random_states(seed=7, n=N_STATES)
@@ -32,7 +34,7 @@ def test_compiled_equals_symbolic(function, lib):
     for q, dq, u in zip(qs, dqs, us):
         params = FULL_PARAMS * rng.choice([0.0, 1.0], size=6)  # rotor / friction on and off
         params[5] = par.FRICTION_SMOOTHING
-        args = _inputs_for(function, q, dq, u, params)
+        args = _inputs_for(function, q, dq, u, params, rng)
         expected = [np.asarray(e) for e in function.call([ca.DM(a) for a in args])]
         actual = compiled(*args)
         actual = [actual] if function.n_out() == 1 else list(actual)
@@ -46,8 +48,8 @@ def test_manifest_describes_every_function(lib):
     assert manifest["casadi_version"] == ca.__version__
     assert manifest["compiler_flags"] and len(manifest["codegen_inputs_hash"]) == 64
     specs = {f["name"]: f for f in manifest["functions"]}
-    assert set(specs) == {f.name() for f in model_functions()}
-    for f in model_functions():
+    assert set(specs) == {f.name() for f in all_functions()}
+    for f in all_functions():
         spec = specs[f.name()]
         assert [tuple(i["shape"]) for i in spec["inputs"]] == [f.size_in(i) for i in
                                                                  range(f.n_in())]
