@@ -1,0 +1,54 @@
+"""A periodic HZD gait: virtual-constraint coefficients and the orbit's boundary states.
+
+Gait files are written by `make gait` (codegen/gait_design.py) into rabbit_cbf/gaits/.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rabbit_cbf import state as st
+
+GAITS_DIR = Path(__file__).resolve().parent / "gaits"
+
+
+@dataclass(frozen=True)
+class Gait:
+    """alpha: (4, 6) Bezier coefficients of y_d for q1..q4, rad.
+    theta_bounds: (2,) theta at the start and end of the step, rad.
+    q_minus, dq_minus: (5,) pre-impact state of the periodic orbit; q_plus, dq_plus: post-impact.
+    step_length: m. period: s. speed: m/s. record: the whole gait file.
+    """
+
+    alpha: np.ndarray
+    theta_bounds: np.ndarray
+    q_minus: np.ndarray
+    dq_minus: np.ndarray
+    q_plus: np.ndarray
+    dq_plus: np.ndarray
+    step_length: float
+    period: float
+    speed: float
+    record: dict
+
+    @classmethod
+    def load(cls, path: Path | str | None = None) -> "Gait":
+        """Load a gait file (default: the shipped nominal 0.45 m gait)."""
+        path = Path(path) if path is not None else GAITS_DIR / "nominal.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"gait file {path} does not exist; run: make gait")
+        rec = json.loads(path.read_text())
+        alpha = np.array(rec["alpha"], dtype=float)
+        if alpha.shape != (st.N_U, st.N_ALPHA):
+            raise ValueError(f"{path}: alpha must have shape ({st.N_U}, {st.N_ALPHA}) for Bezier "
+                             f"degree {st.BEZIER_DEGREE}, got {alpha.shape}")
+        vec = {k: np.array(rec[k], dtype=float) for k in
+               ("theta_bounds", "q_minus", "dq_minus", "q_plus", "dq_plus")}
+        if not vec["theta_bounds"][1] > vec["theta_bounds"][0]:
+            raise ValueError(f"{path}: theta_bounds must increase, got {vec['theta_bounds']}")
+        return cls(alpha=alpha, step_length=float(rec["step_length"]),
+                   period=float(rec["period"]), speed=float(rec["speed"]), record=rec, **vec)

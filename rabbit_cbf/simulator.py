@@ -1,0 +1,265 @@
+"""Hybrid walking simulator: flow (stance dynamics), guard (swing-foot touchdown), reset (impact).
+
+    flow:  M ddq + bias + F = B u, u held over each 1 ms control tick (zero-order hold),
+           integrated by the generated RK4 step with `substeps` steps per tick
+    guard: the swing-foot height crosses zero moving down, located by bisection on the RK4
+           step to `GUARD_TIME_TOL` (1e-9 s)
+    reset: rigid impact map + leg relabelling (`Rabbit.impact`), then validity checks
+
+A run ends early, with a reason, on: a fall (hip below `MIN_HIP_HEIGHT` or a knee or the head
+below the ground), a scuff (the swing foot reaches the ground less than `MIN_STEP_LENGTH` in
+front of the stance foot), an invalid impact (normal impulse <= 0, |t/n| > 0.6, or the trailing
+foot not lifting off), the stance foot lifting off or slipping, theta not progressing (a step
+longer than `max_step_duration`), or a non-finite state or torque.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rabbit_cbf import parameters as par
+from rabbit_cbf import state as st
+from rabbit_cbf.robot import Rabbit, as_vector
+
+GUARD_TIME_TOL = 1e-9
+"""s, width of the bracket the touchdown time is located to."""
+MIN_STEP_LENGTH = 0.10
+"""m: a touchdown closer than this in front of the stance foot is a scuff, not a step."""
+MIN_HIP_HEIGHT = 0.45
+"""m: the hip below this height is a fall (it is ~0.75 m when walking)."""
+
+
+@dataclass
+class SimConfig:
+    """control_dt: control period, s (1 kHz). substeps: RK4 steps per control tick.
+    max_step_duration: s, a longer step means theta stopped progressing."""
+
+    control_dt: float = 1e-3
+    substeps: int = 4
+    max_step_duration: float = 3.0
+
+    def __post_init__(self):
+        if not self.control_dt > 0:
+            raise ValueError(f"control_dt must be > 0 s, got {self.control_dt}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {self.substeps}")
+
+
+@dataclass
+class StepRecord:
+    """One completed step: it ends with the impact at t_impact. Lengths in m, times in s,
+    impulse (tangential, normal) in N s. l_min/l_max: foothold relative to the stance foot."""
+
+    index: int
+    t_start: float
+    t_impact: float
+    step_length: float
+    impulse: tuple
+    l_min: float | None = None
+    l_max: float | None = None
+
+    @property
+    def duration(self) -> float:
+        return self.t_impact - self.t_start
+
+    @property
+    def in_range(self) -> bool | None:
+        if self.l_min is None:
+            return None
+        return bool(self.l_min <= self.step_length <= self.l_max)
+
+
+@dataclass
+class WalkResult:
+    """Everything a walk produced. Per tick (N,): t, q (N,5), dq (N,5), u (N,4), stance_x.
+    Per impact (S,): impact_t, impact_q, impact_dq (pre-impact state)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    u: np.ndarray
+    stance_x: np.ndarray
+    impact_t: np.ndarray
+    impact_q: np.ndarray
+    impact_dq: np.ndarray
+    steps: list
+    completed: bool
+    failure: str | None
+    extra: dict = field(default_factory=dict)
+
+
+class _Recorder:
+    def __init__(self):
+        self.t, self.q, self.dq, self.u, self.stance_x = [], [], [], [], []
+        self.impact_t, self.impact_q, self.impact_dq = [], [], []
+
+    def tick(self, t, q, dq, u, stance_x):
+        self.t.append(t)
+        self.q.append(q.copy())
+        self.dq.append(dq.copy())
+        self.u.append(u.copy())
+        self.stance_x.append(stance_x)
+
+    def result(self, steps, completed, failure, extra) -> WalkResult:
+        def arr(x, width):
+            return np.array(x, dtype=float).reshape(-1, width) if width else np.array(x, float)
+        return WalkResult(arr(self.t, 0), arr(self.q, 5), arr(self.dq, 5), arr(self.u, 4),
+                          arr(self.stance_x, 0), arr(self.impact_t, 0), arr(self.impact_q, 5),
+                          arr(self.impact_dq, 5), steps, completed, failure, extra)
+
+
+class HybridSimulator:
+    """Simulates `robot` under `controller` (callable (q, dq) -> u, with begin_step(k, x))."""
+
+    def __init__(self, robot: Rabbit, config: SimConfig | None = None):
+        self.robot = robot
+        self.config = config or SimConfig()
+        lib = robot.lib
+        self._rk4 = lib.functions["rk4_step"]
+        self._rk4.inputs[4][:] = robot.model_params
+        self._swing = lib.functions["swing_foot"]
+        self._points = lib.functions["points"]
+        self._ddq = lib.functions["stance_dynamics"]
+        self._ddq.inputs[3][:] = robot.model_params
+        self._force = lib.functions["stance_force"]
+
+    # --- the hybrid pieces -------------------------------------------------------------------
+    def flow(self, q, dq, u, h):
+        """One RK4 step of length h s with u held: returns copies (q, dq)."""
+        rk4 = self._rk4
+        rk4.inputs[0][:] = q
+        rk4.inputs[1][:] = dq
+        rk4.inputs[2][:] = u
+        rk4.inputs[3][0] = h
+        rk4.call()
+        return rk4.outputs[0].copy(), rk4.outputs[1].copy()
+
+    def guard(self, q, dq):
+        """(swing-foot height m, its vertical velocity m/s, its x m) relative to the stance foot."""
+        sw = self._swing
+        sw.inputs[0][:] = q
+        sw.inputs[1][:] = dq
+        sw.call()
+        p, v = sw.outputs[0], sw.outputs[1]
+        return p[1], v[1], p[0]
+
+    def reset(self, q_minus, dq_minus):
+        """Impact map and relabelling: `Rabbit.impact` (validated, copies)."""
+        return self.robot.impact(q_minus, dq_minus)
+
+    def _locate_touchdown(self, q, dq, u, h):
+        """Bisect the RK4 step length in (0, h] where the swing foot height reaches zero."""
+        lo, hi = 0.0, h
+        while hi - lo > GUARD_TIME_TOL:
+            mid = 0.5 * (lo + hi)
+            qm, dqm = self.flow(q, dq, u, mid)
+            if self.guard(qm, dqm)[0] > 0:
+                lo = mid
+            else:
+                hi = mid
+        q_td, dq_td = self.flow(q, dq, u, hi)
+        return hi, q_td, dq_td
+
+    def _stance_check(self, q, dq, u):
+        """Reason the state is not a valid walking state, or None."""
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            return "non-finite state"
+        pts = self._points(q)
+        if pts[1, 2] < MIN_HIP_HEIGHT:
+            return f"fall: hip height {pts[1, 2]:.3f} m < {MIN_HIP_HEIGHT} m"
+        for col in (1, 3, 4):
+            if pts[1, col] < 0:
+                return f"fall: {st.POINT_NAMES[col]} below the ground (z = {pts[1, col]:.3f} m)"
+        ddq = self._ddq(q, dq, u)
+        force = self._force(q, dq, ddq)
+        if force[1] <= 0:
+            return f"stance foot lifts off: normal force {force[1]:.1f} N"
+        if abs(force[0]) > par.GROUND_FRICTION * force[1]:
+            return (f"stance foot slips: |tangential/normal| = {abs(force[0]) / force[1]:.2f} "
+                    f"> {par.GROUND_FRICTION}")
+        return None
+
+    def _impact_check(self, post, q_plus, dq_plus):
+        t_imp, n_imp = post.impulse
+        if n_imp <= 0:
+            return f"invalid impact: normal impulse {n_imp:.3f} N s <= 0"
+        if abs(t_imp) > par.GROUND_FRICTION * n_imp:
+            return (f"invalid impact: foot slips at touchdown, |t/n| = {abs(t_imp) / n_imp:.2f} "
+                    f"> {par.GROUND_FRICTION}")
+        _, vz_trailing, _ = self.guard(q_plus, dq_plus)
+        if vz_trailing <= 0:
+            return (f"invalid impact: the trailing foot does not lift off (vertical velocity "
+                    f"{vz_trailing:.3f} m/s)")
+        return None
+
+    # --- the run -----------------------------------------------------------------------------
+    def run(self, controller, q0, dq0, n_steps: int, *, footholds=None, t0: float = 0.0,
+            stance_x0: float = 0.0, progress=None) -> WalkResult:
+        """Walk n_steps steps from (q0, dq0) (typically a post-impact state).
+
+        footholds: optional callable k -> (l_min, l_max) relative to step k's stance foot,
+        recorded on each step. progress: optional callable(step_record) after each impact.
+        """
+        q = as_vector(q0, "q0", st.N_Q).copy()
+        dq = as_vector(dq0, "dq0", st.N_Q).copy()
+        if n_steps < 1:
+            raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+        cfg = self.config
+        h = cfg.control_dt / cfg.substeps
+        rec = _Recorder()
+        steps: list[StepRecord] = []
+        t, stance_x, t_step = t0, stance_x0, t0
+        failure = None
+        k = 0
+        limits = footholds(0) if footholds else (None, None)
+        controller.begin_step(0, stance_x)
+        while k < n_steps and failure is None:
+            u = np.asarray(controller(q, dq), dtype=float)
+            if u.shape != (st.N_U,) or not np.all(np.isfinite(u)):
+                failure = f"controller returned a non-finite or mis-shaped torque {u!r}"
+                break
+            failure = self._stance_check(q, dq, u)
+            rec.tick(t, q, dq, u, stance_x)
+            if failure:
+                break
+            impacted = False
+            for _ in range(cfg.substeps):
+                z0 = self.guard(q, dq)[0]
+                q1, dq1 = self.flow(q, dq, u, h)
+                z1, vz1, _ = self.guard(q1, dq1)
+                if z0 > 0 and z1 <= 0 and vz1 < 0:
+                    dt, q_m, dq_m = self._locate_touchdown(q, dq, u, h)
+                    t += dt
+                    x_sw = self.guard(q_m, dq_m)[2]
+                    if x_sw < MIN_STEP_LENGTH:
+                        failure = (f"scuff: swing foot touched the ground at x = {x_sw:.3f} m, "
+                                   f"less than {MIN_STEP_LENGTH} m in front of the stance foot")
+                        rec.tick(t, q_m, dq_m, u, stance_x)
+                        break
+                    post = self.reset(q_m, dq_m)
+                    rec.impact_t.append(t)
+                    rec.impact_q.append(q_m.copy())
+                    rec.impact_dq.append(dq_m.copy())
+                    steps.append(StepRecord(k, t_step, t, float(x_sw),
+                                            tuple(float(v) for v in post.impulse), *limits))
+                    failure = self._impact_check(post, post.q, post.dq)
+                    if progress:
+                        progress(steps[-1])
+                    q, dq = post.q, post.dq
+                    stance_x += x_sw
+                    t_step = t
+                    k += 1
+                    impacted = True
+                    if k < n_steps and failure is None:
+                        limits = footholds(k) if footholds else (None, None)
+                        controller.begin_step(k, stance_x)
+                    break
+                q, dq = q1, dq1
+                t += h
+            if failure is None and not impacted and t - t_step > cfg.max_step_duration:
+                failure = (f"theta not progressing: step {k} lasted {t - t_step:.2f} s "
+                           f"> {cfg.max_step_duration} s")
+        extra = controller.report() if hasattr(controller, "report") else {}
+        return rec.result(steps, failure is None and k == n_steps, failure, extra)
