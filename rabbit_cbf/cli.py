@@ -1,6 +1,7 @@
 """Command line: `rabbit-cbf <command>` (also `python -m rabbit_cbf`).
 
 Commands available now:
+  walk         simulate a walk, write summary.json, trajectory.npz and figures
   model        print the compiled model's key numbers and draw the angle convention (the demo)
   convention   draw the angle-convention figure
   bench-model  per-call time of each generated function called from Python
@@ -26,6 +27,24 @@ def _positive_int(text: str) -> int:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
     return value
+
+
+def _cmd_walk(args) -> int:
+    from rabbit_cbf.walk import run_walk
+
+    def progress(step):
+        print(f"  step {step.index + 1:3d}/{args.steps}: length {step.step_length:.4f} m, "
+              f"duration {step.duration:.3f} s, impulse (t, n) = ({step.impulse[0]:+.2f}, "
+              f"{step.impulse[1]:+.2f}) N s", flush=True)
+
+    print(f"walk: {args.scenario} scenario, {args.controller} controller, {args.steps} steps",
+          flush=True)
+    _, summary = run_walk(scenario=args.scenario, controller=args.controller, steps=args.steps,
+                          out=args.out, seed=args.seed, progress=progress)
+    status = "completed" if summary["completed"] else f"ended early: {summary['failure']}"
+    print(f"walk: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time factor "
+          f"{summary['real_time_factor']:.1f}; wrote {args.out}")
+    return EXIT_OK if summary["completed"] else EXIT_FAILED
 
 
 def _cmd_convention(args) -> int:
@@ -92,6 +111,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rabbit-cbf", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
+    from rabbit_cbf.walk import CONTROLLERS, SCENARIOS
+
+    p = sub.add_parser("walk", help="simulate a walk and write its files")
+    p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
+    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="io-pd")
+    p.add_argument("--steps", type=_positive_int, default=10, help="number of steps (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (echoed in summary.json)")
+    p.add_argument("--out", required=True, type=Path, help="output directory (created)")
+    p.set_defaults(run=_cmd_walk)
     p = sub.add_parser("model", help="print the model's key numbers, draw the convention")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(run=_cmd_model)

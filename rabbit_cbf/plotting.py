@@ -103,3 +103,85 @@ def plot_angle_convention(robot, path: Path | str, q=SAMPLE_Q) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def nominal_orbit(robot, gait, n: int = 200):
+    """(q5, dq5) along the gait's periodic orbit, by simulating one io-pd step from its
+    fixed point (so the cycle is the one the closed loop actually follows)."""
+    from rabbit_cbf.controllers import IoPd
+    from rabbit_cbf.simulator import HybridSimulator
+
+    res = HybridSimulator(robot).run(IoPd(robot, gait), gait.q_plus, gait.dq_plus, 1)
+    return res.q[:, st.TORSO], res.dq[:, st.TORSO]
+
+
+def plot_stick_walk(robot, result, path, every: float = 0.08, footholds=None) -> Path:
+    """Stick figures every `every` s along the walk, in world coordinates."""
+    fig, ax = plt.subplots(figsize=(12, 3.6))
+    ax.axhline(0.0, color="saddlebrown", lw=1.2)
+    if footholds:
+        for x0, x1 in footholds:
+            ax.add_patch(plt.Rectangle((x0, -0.06), x1 - x0, 0.06, color="k"))
+    next_t = result.t[0]
+    for t, q, x in zip(result.t, result.q, result.stance_x):
+        if t >= next_t:
+            pts = {k: v + np.array([x, 0.0]) for k, v in robot.points(q).items()}
+            draw_robot(ax, pts, alpha=0.55, lw=1.4)
+            next_t += every
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_title("RABBIT walking (stance leg blue, swing leg red)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_joints_and_torques(result, path, u_max: float) -> Path:
+    fig, (ax_q, ax_u) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+    for i, name in enumerate(st.Q_NAMES):
+        ax_q.plot(result.t, result.q[:, i], lw=1, label=name)
+    for t in result.impact_t:
+        ax_q.axvline(t, color="0.85", lw=0.6, zorder=0)
+    ax_q.set_ylabel("angle (rad)")
+    ax_q.legend(fontsize=7, ncol=5, loc="upper right")
+    for i, name in enumerate(st.U_NAMES):
+        ax_u.plot(result.t, result.u[:, i], lw=0.8, label=name)
+    for lim in (-u_max, u_max):
+        ax_u.axhline(lim, color="k", ls="--", lw=0.8)
+    ax_u.set_ylabel("torque (N m)")
+    ax_u.set_xlabel("t (s)")
+    ax_u.legend(fontsize=7, ncol=4, loc="upper right")
+    ax_q.set_title("joint angles and torques (dashed: torque limits; grey: impacts)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_phase_portrait(result, path, orbit=None) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 5))
+    ax.plot(result.q[:, st.TORSO], result.dq[:, st.TORSO], lw=0.8, label="walk")
+    if orbit is not None:
+        ax.plot(*orbit, color="red", lw=2.5, alpha=0.7, label="nominal limit cycle")
+    ax.set_xlabel("torso angle q5 (rad)")
+    ax.set_ylabel("torso velocity dq5 (rad/s)")
+    ax.set_title("phase portrait of the torso")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def walk_figures(robot, gait, result, out: Path) -> list[Path]:
+    """The PNGs of a walk: stick figure, joints and torques, phase portrait."""
+    from rabbit_cbf import parameters as par
+
+    out = Path(out)
+    return [
+        plot_stick_walk(robot, result, out / "stick_figure.png"),
+        plot_joints_and_torques(result, out / "joints_torques.png", par.TORQUE_LIMIT),
+        plot_phase_portrait(result, out / "phase_portrait.png", nominal_orbit(robot, gait)),
+    ]

@@ -1,0 +1,101 @@
+"""Run a walk and write what `rabbit-cbf walk` writes (DESIGN.md): summary.json,
+trajectory.npz and the scenario's PNG figures.
+
+    from rabbit_cbf.walk import run_walk
+    result, summary = run_walk(scenario="nominal", controller="io-pd", steps=10, out="out/w")
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rabbit_cbf import parameters as par
+from rabbit_cbf.controllers import IoPd
+from rabbit_cbf.gait import Gait
+from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.simulator import HybridSimulator, SimConfig, WalkResult
+
+SCENARIOS = ("nominal",)
+CONTROLLERS = {"io-pd": IoPd}
+
+
+def make_controller(name: str, robot: Rabbit, gait: Gait):
+    try:
+        return CONTROLLERS[name](robot, gait)
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}") from None
+
+
+def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_time: float,
+              scenario_params: dict | None = None) -> dict:
+    """The summary.json record of DESIGN.md (plus timing)."""
+    max_abs = float(np.abs(result.u).max()) if result.u.size else 0.0
+    extra = result.extra
+    simulated = float(result.t[-1] - result.t[0]) if result.t.size else 0.0
+    return {
+        "scenario": scenario,
+        "controller": controller,
+        "seed": seed,
+        "completed": bool(result.completed),
+        "failure": result.failure,
+        "u_max": par.TORQUE_LIMIT,
+        "max_abs_torque": max_abs,
+        "max_abs_torque_per_joint": np.abs(result.u).max(axis=0).tolist() if result.u.size
+        else [0.0] * 4,
+        "steps": [{"index": s.index, "l_min": s.l_min, "l_max": s.l_max,
+                   "step_length": s.step_length, "in_range": s.in_range,
+                   "duration": s.duration, "impulse": list(s.impulse)} for s in result.steps],
+        "qp": {"ticks": int(extra.get("ticks", 0)), "failures": int(extra.get("failures", 0)),
+               "solve_us": extra.get("solve_us", {"median": None, "p99": None, "max": None}),
+               "saturated_ticks": int(extra.get("saturated_ticks", 0))},
+        "scenario_params": scenario_params or {},
+        "simulated_time_s": simulated,
+        "wall_time_s": wall_time,
+        "real_time_factor": simulated / wall_time if wall_time > 0 else None,
+    }
+
+
+def write_outputs(result: WalkResult, summary: dict, out: Path, robot: Rabbit, gait: Gait,
+                  figures: bool = True) -> list[Path]:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    np.savez_compressed(out / "trajectory.npz", t=result.t, q=result.q, dq=result.dq, u=result.u,
+                        stance_x=result.stance_x, impact_t=result.impact_t,
+                        impact_q=result.impact_q, impact_dq=result.impact_dq)
+    written = [out / "summary.json", out / "trajectory.npz"]
+    if figures and result.t.size:
+        from rabbit_cbf import plotting
+
+        written += plotting.walk_figures(robot, gait, result, out)
+    return written
+
+
+def run_walk(scenario: str = "nominal", controller: str = "io-pd", steps: int = 10,
+             out: Path | str | None = None, seed=None, gait: Gait | None = None,
+             robot: Rabbit | None = None, q0=None, dq0=None, config: SimConfig | None = None,
+             figures: bool = True, progress=None):
+    """Simulate a walk; write its files into `out` (if given). Returns (WalkResult, summary).
+
+    q0, dq0: initial state (default: the gait's periodic post-impact state).
+    """
+    if scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; choose from {list(SCENARIOS)}")
+    robot = robot or Rabbit()
+    gait = gait or Gait.load()
+    ctrl = make_controller(controller, robot, gait)
+    sim = HybridSimulator(robot, config)
+    q0 = gait.q_plus if q0 is None else q0
+    dq0 = gait.dq_plus if dq0 is None else dq0
+    start = time.perf_counter()
+    result = sim.run(ctrl, q0, dq0, steps, progress=progress)
+    wall = time.perf_counter() - start
+    summary = summarize(result, scenario=scenario, controller=controller, seed=seed,
+                        wall_time=wall)
+    if out is not None:
+        write_outputs(result, summary, Path(out), robot, gait, figures)
+    return result, summary
