@@ -10,7 +10,7 @@ CODEGEN_INPUTS := $(filter-out codegen/gait_design.py,$(wildcard codegen/*.py)) 
 MANIFEST := generated/manifest.json
 OUT ?= out
 
-.PHONY: setup codegen demo figures test bench-model clean distclean
+.PHONY: setup codegen gait demo figures test bench-model clean distclean
 
 ## setup: create the virtual environment in .venv/ and install rabbit_cbf (editable) with the
 ##        codegen and test extras (casadi pinned in pyproject.toml).
@@ -26,9 +26,15 @@ codegen: $(MANIFEST)
 $(MANIFEST): $(STAMP) $(CODEGEN_INPUTS)
 	$(PY) -m codegen
 
-## demo: the main demo (for now: the model and its angle convention; see README).
+## gait: rerun the HZD gait optimisation (CasADi + IPOPT, about 30 s) and write the shipped
+##       gait file rabbit_cbf/gaits/nominal.json.
+gait: codegen
+	$(PY) -m codegen.gait_design --quiet --out rabbit_cbf/gaits/nominal.json
+
+## demo: the main demo (for now: the model's numbers, then 10 io-pd steps of the nominal gait).
 demo: codegen
 	$(VENV)/bin/rabbit-cbf model --out $(OUT)/demo
+	$(VENV)/bin/rabbit-cbf walk --scenario nominal --controller io-pd --steps 10 --out $(OUT)/demo/walk
 
 ## figures: regenerate the figures shown in the README (docs/).
 figures: codegen
