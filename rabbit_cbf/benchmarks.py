@@ -55,8 +55,13 @@ def time_model_functions(robot: Rabbit | None = None, n_calls: int = 10_000,
     robot = robot or Rabbit()
     rng = np.random.default_rng(seed)
     q, dq, u = rng.uniform(-1, 1, 5), rng.uniform(-3, 3, 5), rng.uniform(-100, 100, 4)
+    from rabbit_cbf.gait import Gait
+
+    gait = Gait.load()
     by_name = {"q": q, "q_minus": q, "dq": dq, "dq_minus": dq, "u": u,
-               "model_params": robot.model_params}
+               "model_params": robot.model_params, "ddq": rng.uniform(-10, 10, 5),
+               "h": np.array([2.5e-4]), "alpha": gait.alpha.ravel(order="F"),
+               "theta_bounds": gait.theta_bounds}
     results = {}
     for spec in robot.lib.manifest["functions"]:
         name = spec["name"]

@@ -59,6 +59,8 @@ class StepRecord:
     impulse: tuple
     l_min: float | None = None
     l_max: float | None = None
+    valid: bool = True
+    """False if the impact failed a validity check (the run's failure says which)."""
 
     @property
     def duration(self) -> float:
@@ -245,6 +247,7 @@ class HybridSimulator:
                     steps.append(StepRecord(k, t_step, t, float(x_sw),
                                             tuple(float(v) for v in post.impulse), *limits))
                     failure = self._impact_check(post, post.q, post.dq)
+                    steps[-1].valid = failure is None
                     if progress:
                         progress(steps[-1])
                     q, dq = post.q, post.dq

@@ -48,7 +48,8 @@ def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_
         else [0.0] * 4,
         "steps": [{"index": s.index, "l_min": s.l_min, "l_max": s.l_max,
                    "step_length": s.step_length, "in_range": s.in_range,
-                   "duration": s.duration, "impulse": list(s.impulse)} for s in result.steps],
+                   "duration": s.duration, "impulse": list(s.impulse), "valid": s.valid}
+                  for s in result.steps],
         "qp": {"ticks": int(extra.get("ticks", 0)), "failures": int(extra.get("failures", 0)),
                "solve_us": extra.get("solve_us", {"median": None, "p99": None, "max": None}),
                "saturated_ticks": int(extra.get("saturated_ticks", 0))},

@@ -32,6 +32,7 @@ def test_fifty_steps_from_the_fixed_point(walk50, gait):
     result, summary, _ = walk50
     assert summary["completed"] and summary["failure"] is None
     assert len(summary["steps"]) == 50
+    assert all(s["valid"] for s in summary["steps"])
     lengths = np.array([s["step_length"] for s in summary["steps"]])
     assert np.abs(lengths[5:] - 0.45).max() < 1e-3, lengths
     assert np.abs(result.u).max() <= par.TORQUE_LIMIT
@@ -121,6 +122,7 @@ def test_negative_normal_impulse_ends_the_run(robot, gait, tmp_path):
     assert not on_disk["completed"]
     assert on_disk["failure"].startswith("invalid impact: normal impulse")
     assert on_disk["steps"][0]["impulse"][1] < 0
+    assert on_disk["steps"][0]["valid"] is False
 
 
 def test_scuff_ends_the_run(robot, gait, tmp_path):
@@ -142,3 +144,12 @@ def test_cli_walk_exit_status(tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["walk", "--steps", "0", "--out", str(tmp_path / "bad")])
     assert exc.value.code == 2
+
+
+def test_cli_bench_model_times_every_function(tmp_path):
+    from rabbit_cbf.cli import main
+
+    assert main(["bench-model", "--calls", "50", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "model_calls.json").read_text())
+    assert "virtual_constraints" in report["functions"] and "rk4_step" in report["functions"]
+    assert all(r["hot_us"]["median"] > 0 for r in report["functions"].values())
