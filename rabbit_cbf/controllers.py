@@ -22,7 +22,7 @@ class VirtualConstraints:
     """
 
     def __init__(self, robot: Rabbit, gait: Gait):
-        self.fn = robot.lib.functions["virtual_constraints"]
+        self.fn = robot.lib.bind("virtual_constraints")  # private: the gait stays preloaded
         q_buf, dq_buf, alpha_buf, tb_buf, params_buf = self.fn.inputs
         alpha_buf[:] = gait.alpha.ravel(order="F")
         tb_buf[:] = gait.theta_bounds

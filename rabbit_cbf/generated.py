@@ -142,15 +142,25 @@ class CompiledFunction:
 
 
 class GeneratedLibrary:
-    """All functions of generated/manifest.json, bound; attribute access by function name."""
+    """All functions of generated/manifest.json, bound; attribute access by function name.
+
+    Each `GeneratedLibrary` (one per `load()` call, so one per `Rabbit`) owns its buffers. A
+    component that keeps inputs preloaded between calls (a simulator, a controller) takes a
+    private copy with `bind(name)`, so nobody else can overwrite its buffers.
+    """
 
     def __init__(self, generated_dir: Path, manifest: dict, lib: ctypes.CDLL):
         self.generated_dir = generated_dir
         self.manifest = manifest
         self._lib = lib
-        self.functions = {
-            spec["name"]: CompiledFunction(lib, spec) for spec in manifest["functions"]
-        }
+        self._specs = {spec["name"]: spec for spec in manifest["functions"]}
+        self.functions = {name: CompiledFunction(lib, spec) for name, spec in self._specs.items()}
+
+    def bind(self, name: str) -> CompiledFunction:
+        """A new binding of function `name` with its own input, output and work buffers."""
+        if name not in self._specs:
+            raise AttributeError(f"no generated function {name!r}; have {sorted(self._specs)}")
+        return CompiledFunction(self._lib, self._specs[name])
 
     def __getattr__(self, name: str) -> CompiledFunction:
         try:
@@ -200,10 +210,17 @@ def check_manifest(generated_dir: Path, manifest: dict, codegen_root: Path | Non
                 f"{manifest_path} was built from codegen inputs {str(recorded)[:12]}..., "
                 f"the inputs now hash to {now[:12]}... (changed: {', '.join(changed)}); {FIX}"
             )
-    library = generated_dir / manifest["library"]["file"]
+    try:
+        library = generated_dir / manifest["library"]["file"]
+        recorded_sha = manifest["library"]["sha256"]
+        [(spec["name"], spec["inputs"], spec["outputs"]) for spec in manifest["functions"]]
+    except (KeyError, TypeError) as exc:
+        raise StaleGeneratedCode(
+            f"{manifest_path} lacks the entry {exc} (an old or hand-edited manifest); {FIX}"
+        ) from exc
     if not library.is_file():
         raise MissingGeneratedCode(f"{library} does not exist; {FIX}")
-    if file_sha256(library) != manifest["library"]["sha256"]:
+    if file_sha256(library) != recorded_sha:
         raise StaleGeneratedCode(
             f"{library} does not match the sha256 recorded in {manifest_path} "
             f"(rebuilt or edited by hand?); {FIX}"
@@ -211,11 +228,13 @@ def check_manifest(generated_dir: Path, manifest: dict, codegen_root: Path | Non
     return library
 
 
-_CACHE: dict[tuple, GeneratedLibrary] = {}
+_LOADED: dict[str, tuple[str, ctypes.CDLL]] = {}
+"""Shared libraries opened by this process: path -> (sha256, handle). dlopen returns the first
+handle for a path, so a library rebuilt at the same path cannot be reloaded in-process."""
 
 
 def load(generated_dir: Path | str | None = None, codegen_root: Path | str | None = REPO_ROOT):
-    """Check and bind the generated code; cached per (directory, manifest content).
+    """Check the generated code and bind it; returns a new `GeneratedLibrary` (own buffers).
 
     generated_dir: defaults to $RABBIT_CBF_GENERATED_DIR, else generated/ of the source tree.
     codegen_root: tree whose codegen/ the manifest's input hash is checked against.
@@ -227,7 +246,13 @@ def load(generated_dir: Path | str | None = None, codegen_root: Path | str | Non
     manifest = _read_manifest(generated_dir)
     library = check_manifest(generated_dir, manifest, None if codegen_root is None
                              else Path(codegen_root))
-    key = (str(generated_dir), manifest["library"]["sha256"])
-    if key not in _CACHE:
-        _CACHE[key] = GeneratedLibrary(generated_dir, manifest, ctypes.CDLL(str(library)))
-    return _CACHE[key]
+    sha = manifest["library"]["sha256"]
+    loaded = _LOADED.get(str(library))
+    if loaded is None:
+        loaded = _LOADED[str(library)] = (sha, ctypes.CDLL(str(library)))
+    elif loaded[0] != sha:
+        raise StaleGeneratedCode(
+            f"{library} was rebuilt after this process loaded it (the old code is still "
+            f"mapped); restart Python to use the new build"
+        )
+    return GeneratedLibrary(generated_dir, manifest, loaded[1])

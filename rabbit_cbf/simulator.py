@@ -27,6 +27,9 @@ GUARD_TIME_TOL = 1e-9
 """s, width of the bracket the touchdown time is located to."""
 MIN_STEP_LENGTH = 0.10
 """m: a touchdown closer than this in front of the stance foot is a scuff, not a step."""
+SWING_FOOT_PENETRATION = 1e-3
+"""m: the swing foot this far below the ground outside a touchdown is a failure (the margin
+absorbs round-off right after an impact, where the trailing foot starts at z = 0)."""
 MIN_HIP_HEIGHT = 0.45
 """m: the hip below this height is a fall (it is ~0.75 m when walking)."""
 
@@ -118,14 +121,15 @@ class HybridSimulator:
     def __init__(self, robot: Rabbit, config: SimConfig | None = None):
         self.robot = robot
         self.config = config or SimConfig()
+        # Private bindings: the model parameters stay preloaded in buffers nobody else writes.
         lib = robot.lib
-        self._rk4 = lib.functions["rk4_step"]
+        self._rk4 = lib.bind("rk4_step")
         self._rk4.inputs[4][:] = robot.model_params
-        self._swing = lib.functions["swing_foot"]
-        self._points = lib.functions["points"]
-        self._ddq = lib.functions["stance_dynamics"]
+        self._swing = lib.bind("swing_foot")
+        self._points = lib.bind("points")
+        self._ddq = lib.bind("stance_dynamics")
         self._ddq.inputs[3][:] = robot.model_params
-        self._force = lib.functions["stance_force"]
+        self._force = lib.bind("stance_force")
 
     # --- the hybrid pieces -------------------------------------------------------------------
     def flow(self, q, dq, u, h):
@@ -174,6 +178,9 @@ class HybridSimulator:
         for col in (1, 3, 4):
             if pts[1, col] < 0:
                 return f"fall: {st.POINT_NAMES[col]} below the ground (z = {pts[1, col]:.3f} m)"
+        if pts[1, 5] < -SWING_FOOT_PENETRATION:
+            return (f"scuff: swing foot {-pts[1, 5] * 1000:.1f} mm below the ground without a "
+                    f"touchdown (it crossed the ground moving up, or started below it)")
         ddq = self._ddq(q, dq, u)
         force = self._force(q, dq, ddq)
         if force[1] <= 0:
@@ -218,6 +225,9 @@ class HybridSimulator:
         limits = footholds(0) if footholds else (None, None)
         controller.begin_step(0, stance_x)
         while k < n_steps and failure is None:
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+                failure = "non-finite state"
+                break  # never recorded: every recorded array is finite
             u = np.asarray(controller(q, dq), dtype=float)
             if u.shape != (st.N_U,) or not np.all(np.isfinite(u)):
                 failure = f"controller returned a non-finite or mis-shaped torque {u!r}"

@@ -111,3 +111,13 @@ def test_every_generated_file_has_the_banner():
     for path in Path(generated.DEFAULT_GENERATED_DIR).glob("*.[ch]"):
         head = path.read_text()[:400]
         assert "GENERATED FILE - DO NOT EDIT" in head and "make codegen" in head, path.name
+
+
+def test_manifest_without_library_entry_is_refused(tree_copy):
+    manifest_path = tree_copy / "generated" / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    del manifest["library"]
+    manifest_path.write_text(json.dumps(manifest))
+    with pytest.raises(rc.StaleGeneratedCode, match=r"manifest\.json lacks the entry 'library'"
+                       r".*; run: make codegen"):
+        generated.load(tree_copy / "generated", codegen_root=tree_copy)

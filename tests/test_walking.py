@@ -35,12 +35,14 @@ def test_fifty_steps_from_the_fixed_point(walk50, gait):
     assert all(s["valid"] for s in summary["steps"])
     lengths = np.array([s["step_length"] for s in summary["steps"]])
     assert np.abs(lengths[5:] - 0.45).max() < 1e-3, lengths
-    assert np.abs(result.u).max() <= par.TORQUE_LIMIT
+    # io-pd clips at the limit, so the real check is that it never had to.
     assert summary["qp"]["saturated_ticks"] == 0
+    assert np.abs(result.u).max() <= par.TORQUE_LIMIT
 
 
 def test_walk_files_follow_the_design(walk50):
     result, summary, out = walk50
+    del result
     on_disk = json.loads((out / "summary.json").read_text())
     assert on_disk["steps"] == summary["steps"]
     for key in ("scenario", "controller", "seed", "completed", "failure", "u_max",
@@ -51,11 +53,43 @@ def test_walk_files_follow_the_design(walk50):
     assert traj["q"].shape == (n, 5) and traj["u"].shape == (n, 4)
     assert traj["impact_q"].shape == (50, 5)
     assert all(np.all(np.isfinite(traj[k])) for k in traj.files)
-    # stance_x jumps by the step length at each impact.
-    jumps = np.diff(np.unique(traj["stance_x"]))
-    assert np.allclose(jumps, [s["step_length"] for s in summary["steps"][:-1]], atol=1e-12)
+    # steps[k] ends with impact k; its length is the swing foot's x at impact_q[k].
+    for k, step in enumerate(summary["steps"]):
+        assert step["duration"] > 0.5
+        assert robot_points_x(traj["impact_q"][k]) == pytest.approx(step["step_length"],
+                                                                   abs=1e-12)
+    assert np.allclose(np.cumsum([s["duration"] for s in summary["steps"]]),
+                       traj["impact_t"], atol=1e-9)
+    # stance_x jumps by exactly the step length at each impact, never backwards.
+    jumps = np.diff(traj["stance_x"])
+    assert np.all(jumps >= 0)
+    taken = jumps[jumps > 0]
+    assert np.allclose(taken, [s["step_length"] for s in summary["steps"][:-1]], atol=1e-12)
     for png in ("stick_figure.png", "joints_torques.png", "phase_portrait.png"):
         assert (out / png).stat().st_size > 10_000
+
+
+def robot_points_x(q):
+    import rabbit_cbf as rc
+
+    return float(rc.Rabbit().points(q)["swing_foot"][0])
+
+
+def test_models_and_controllers_do_not_share_buffers(robot, gait):
+    """Interleaving two models and two controllers in one process changes nothing."""
+    import rabbit_cbf as rc
+
+    solo = HybridSimulator(robot).run(IoPd(robot, gait), gait.q_plus, gait.dq_plus, 2)
+    sim_a = HybridSimulator(robot)
+    ctrl_a = IoPd(robot, gait)
+    frictionless = rc.Rabbit(friction=False, rotor_inertia=False)
+    sim_b = HybridSimulator(frictionless)
+    other_gait = Gait(**{**gait.__dict__, "alpha": gait.alpha + 0.01})
+    IoPd(frictionless, other_gait)  # a second controller with another gait
+    frictionless.stance_dynamics(gait.q_plus, gait.dq_plus, np.zeros(4))
+    sim_b.run(IoPd(frictionless, gait), gait.q_plus, gait.dq_plus, 1)
+    again = sim_a.run(ctrl_a, gait.q_plus, gait.dq_plus, 2)
+    assert np.array_equal(solo.q, again.q) and np.array_equal(solo.u, again.u)
 
 
 def test_gait_fixed_point_is_hybrid_invariant(robot, gait):
@@ -153,3 +187,11 @@ def test_cli_bench_model_times_every_function(tmp_path):
     report = json.loads((tmp_path / "model_calls.json").read_text())
     assert "virtual_constraints" in report["functions"] and "rk4_step" in report["functions"]
     assert all(r["hot_us"]["median"] > 0 for r in report["functions"].values())
+
+
+def test_swing_foot_below_ground_without_touchdown_ends_the_run(robot, gait):
+    """A foot that never crossed the guard moving down must not walk underground."""
+    q0 = _near_guard(robot, gait.q_plus, -5e-3)
+    result, summary = run_walk(steps=2, robot=robot, gait=gait, q0=q0, dq0=gait.dq_plus)
+    assert not summary["completed"]
+    assert summary["failure"].startswith("scuff: swing foot 5.0 mm below the ground")
