@@ -71,8 +71,7 @@ def _zero_dynamics_pieces(fns: dict):
     phi = ca.vertcat(qa, theta - qa[0] - qa[2] / 2)
     dphi = ca.vertcat(dqa, 1 - dqa[0] - dqa[2] / 2)
     ddphi = ca.vertcat(ddqa, -ddqa[0] - ddqa[2] / 2)
-    params = ca.DM([par.REFLECTED_ROTOR_INERTIA, par.HIP_VISCOUS, par.HIP_COULOMB,
-                    par.KNEE_VISCOUS, par.KNEE_COULOMB, par.FRICTION_SMOOTHING])
+    params = ca.DM(par.model_params())
     M = fns["mass_matrix"](phi, params)
     G = fns["gravity"](phi)
     b1 = fns["bias"](phi, dphi)  # bias at w = 1: Coriolis is quadratic in w
@@ -99,8 +98,7 @@ def design_gait(step_length: float = STEP_LENGTH, verbose: bool = True) -> dict:
     """Solve the gait NLP; return the gait record written to the gait file."""
     fns = {f.name(): f for f in model_functions()}
     zd = _zero_dynamics_pieces(fns)
-    params = ca.DM([par.REFLECTED_ROTOR_INERTIA, par.HIP_VISCOUS, par.HIP_COULOMB,
-                    par.KNEE_VISCOUS, par.KNEE_COULOMB, par.FRICTION_SMOOTHING])
+    params = ca.DM(par.model_params())
     opti = ca.Opti()
     alpha = opti.variable(st.N_U, st.N_ALPHA)
     tb = opti.variable(2)

@@ -59,3 +59,16 @@ TORQUE_LIMIT = 150.0
 """Joint torque limit |u_i|, N m."""
 GROUND_FRICTION = 0.6
 """Ground friction coefficient used by the validity checks (no-slip requires |t/n| <= 0.6)."""
+
+
+def model_params(rotor_inertia: bool = True, friction: bool = True) -> list[float]:
+    """The runtime parameter vector of the generated model functions, (6,), in
+    `state.MODEL_PARAM_NAMES` order; switching a feature off zeroes its coefficients."""
+    return [
+        REFLECTED_ROTOR_INERTIA if rotor_inertia else 0.0,
+        HIP_VISCOUS if friction else 0.0,
+        HIP_COULOMB if friction else 0.0,
+        KNEE_VISCOUS if friction else 0.0,
+        KNEE_COULOMB if friction else 0.0,
+        FRICTION_SMOOTHING,
+    ]

@@ -60,14 +60,7 @@ class Rabbit:
         self.lib = generated.load(generated_dir)
         self.rotor_inertia = bool(rotor_inertia)
         self.has_friction = bool(friction)
-        self.model_params = np.array([
-            par.REFLECTED_ROTOR_INERTIA if rotor_inertia else 0.0,
-            par.HIP_VISCOUS if friction else 0.0,
-            par.HIP_COULOMB if friction else 0.0,
-            par.KNEE_VISCOUS if friction else 0.0,
-            par.KNEE_COULOMB if friction else 0.0,
-            par.FRICTION_SMOOTHING,
-        ])
+        self.model_params = np.array(par.model_params(rotor_inertia, friction))
         """Runtime parameter vector of the generated functions, `state.MODEL_PARAM_NAMES`."""
         self._B = self.lib.input_matrix().copy()
         self._B.setflags(write=False)

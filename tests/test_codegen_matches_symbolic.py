@@ -14,8 +14,7 @@ from tolerances import max_rel_error
 RTOL = 1e-12
 N_STATES = 100
 
-FULL_PARAMS = np.array([par.REFLECTED_ROTOR_INERTIA, par.HIP_VISCOUS, par.HIP_COULOMB,
-                        par.KNEE_VISCOUS, par.KNEE_COULOMB, par.FRICTION_SMOOTHING])
+FULL_PARAMS = np.array(par.model_params())
 
 
 def _inputs_for(f: ca.Function, q, dq, u, params, rng):
