@@ -237,8 +237,8 @@ class HybridSimulator:
             if failure:
                 break
             impacted = False
+            z0 = self.guard(q, dq)[0]
             for _ in range(cfg.substeps):
-                z0 = self.guard(q, dq)[0]
                 q1, dq1 = self.flow(q, dq, u, h)
                 z1, vz1, _ = self.guard(q1, dq1)
                 if z0 > 0 and z1 <= 0 and vz1 < 0:
@@ -269,7 +269,7 @@ class HybridSimulator:
                         limits = footholds(k) if footholds else (None, None)
                         controller.begin_step(k, stance_x)
                     break
-                q, dq = q1, dq1
+                q, dq, z0 = q1, dq1, z1  # the next substep starts where this one ended
                 t += h
             if failure is None and not impacted and t - t_step > cfg.max_step_duration:
                 failure = (f"theta not progressing: step {k} lasted {t - t_step:.2f} s "

@@ -81,11 +81,16 @@ def test_edited_parameter_makes_code_stale(tree_copy):
         generated.load(tree_copy / "generated", codegen_root=tree_copy)
 
 
-def test_other_casadi_version_is_refused(tree_copy):
-    manifest_path = tree_copy / "generated" / "manifest.json"
+def _edit_manifest(tree, edit) -> None:
+    """Apply edit(manifest dict) to the copied tree's generated/manifest.json."""
+    manifest_path = tree / "generated" / "manifest.json"
     manifest = json.loads(manifest_path.read_text())
-    manifest["casadi_version"] = "3.6.0"
+    edit(manifest)
     manifest_path.write_text(json.dumps(manifest))
+
+
+def test_other_casadi_version_is_refused(tree_copy):
+    _edit_manifest(tree_copy, lambda m: m.update(casadi_version="3.6.0"))
     with pytest.raises(rc.StaleGeneratedCode,
                        match=rf"built by CasADi 3\.6\.0, this rabbit_cbf expects CasADi "
                              rf"{re.escape(generated.CASADI_VERSION)}; run: make codegen"):
@@ -114,10 +119,7 @@ def test_every_generated_file_has_the_banner():
 
 
 def test_manifest_without_library_entry_is_refused(tree_copy):
-    manifest_path = tree_copy / "generated" / "manifest.json"
-    manifest = json.loads(manifest_path.read_text())
-    del manifest["library"]
-    manifest_path.write_text(json.dumps(manifest))
+    _edit_manifest(tree_copy, lambda m: m.pop("library"))
     with pytest.raises(rc.StaleGeneratedCode, match=r"manifest\.json lacks the entry 'library'"
                        r".*; run: make codegen"):
         generated.load(tree_copy / "generated", codegen_root=tree_copy)
