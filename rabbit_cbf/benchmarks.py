@@ -14,7 +14,10 @@ import time
 
 import numpy as np
 
+from rabbit_cbf import parameters as par
+from rabbit_cbf.clf import ResClf
 from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.timing import percentiles_us
 
 API_CALLS = {
     "mass_matrix": lambda r, q, dq, u: r.mass_matrix(q),
@@ -29,12 +32,6 @@ API_CALLS = {
     "impact": lambda r, q, dq, u: r.impact(q, dq),
     "relabel": lambda r, q, dq, u: r.relabel(q, dq),
 }
-
-
-def _percentiles_us(samples_s: np.ndarray) -> dict:
-    us = samples_s * 1e6
-    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)),
-            "max": float(us.max())}
 
 
 def _time(fn, n_calls: int) -> np.ndarray:
@@ -61,7 +58,9 @@ def time_model_functions(robot: Rabbit | None = None, n_calls: int = 10_000,
     by_name = {"q": q, "q_minus": q, "dq": dq, "dq_minus": dq, "u": u,
                "model_params": robot.model_params, "ddq": rng.uniform(-10, 10, 5),
                "h": np.array([2.5e-4]), "alpha": gait.alpha.ravel(order="F"),
-               "theta_bounds": gait.theta_bounds}
+               "theta_bounds": gait.theta_bounds,
+               "P_eps": ResClf().P_eps.ravel(order="F"),
+               "qp_params": np.array([ResClf().rate, -1.0, par.TORQUE_LIMIT])}
     results = {}
     for spec in robot.lib.manifest["functions"]:
         name = spec["name"]
@@ -76,7 +75,7 @@ def time_model_functions(robot: Rabbit | None = None, n_calls: int = 10_000,
             api_fn = lambda api=api: api(robot, q, dq, u)  # noqa: E731
         results[name] = {
             "n_instructions": spec["n_instructions"],
-            "hot_us": _percentiles_us(_time(fn.call, n_calls)),
-            "api_us": _percentiles_us(_time(api_fn, n_calls)),
+            "hot_us": percentiles_us(_time(fn.call, n_calls)),
+            "api_us": percentiles_us(_time(api_fn, n_calls)),
         }
     return results

@@ -66,3 +66,43 @@ at touchdown of the new stance foot (hip behind it), positive at the end (hip in
 BEZIER_DEGREE = 5
 """Degree of the virtual-constraint Bezier polynomials: 6 coefficients per actuated joint."""
 N_ALPHA = BEZIER_DEGREE + 1
+
+# --- QP layout (paper eq. 18-20) --------------------------------------------------------------
+ETA_DIM = 2 * N_U
+"""Transverse variables eta = (y, dy), paper eq. 8: 8 entries."""
+QP_VARIABLES = ("mu1", "mu2", "mu3", "mu4", "d1")
+"""QP decision vector x = (mu, d1): mu (4,) the linearised output accelerations ddy, rad/s^2
+(paper eq. 5-7), d1 the CLF relaxation (paper eq. 17)."""
+N_QP_VARIABLES = len(QP_VARIABLES)
+SLACK = N_QP_VARIABLES - 1
+"""Index of d1 in the QP decision vector."""
+CLF_ROW = 0
+"""Every QP's first constraint row is the relaxed CLF condition (paper eq. 19)."""
+TORQUE_ROWS = tuple(f"{n}_max" for n in U_NAMES) + tuple(f"{n}_min" for n in U_NAMES)
+"""The eight torque-saturation rows of paper eq. 20 (u <= u_max, then -u <= -u_min), always
+the last rows of a QP."""
+CLF_QP_ROWS = ("clf",) + TORQUE_ROWS
+"""Constraint rows of the CLF-QP, in order: A x <= b, all in one nonnegative cone."""
+
+
+def qp_sparsity(n_rows: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Fixed CSC sparsity (indptr, indices) of a QP's constraint matrix A (n_rows, 5).
+
+    The mu columns are dense (every row constrains the output accelerations); the d1 column
+    has a single entry, in the CLF row. The generated QP-data functions return A's nonzeros in
+    exactly this order (column by column, rows ascending), so one tick's data is a flat vector
+    that the solver takes without reshaping.
+    """
+    indptr = [0]
+    indices: list[int] = []
+    for _ in range(N_U):
+        indices.extend(range(n_rows))
+        indptr.append(len(indices))
+    indices.append(CLF_ROW)
+    indptr.append(len(indices))
+    return tuple(indptr), tuple(indices)
+
+CLF_QP_PARAM_NAMES = ("clf_rate", "clf_slack_coefficient", "torque_limit")
+"""Runtime parameter vector of the generated QP-data functions: lambda (1/s, paper eq. 12), the
+coefficient of d1 in the CLF row (-1: relaxed CLF, eq. 17; 0: hard CLF condition, eq. 16) and
+the symmetric torque limit u_max = -u_min (N m)."""

@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from rabbit_cbf import parameters as par
-from rabbit_cbf.controllers import IoPd
+from rabbit_cbf.controllers import ClfQp, IoPd
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.simulator import HybridSimulator, SimConfig, WalkResult
 
 SCENARIOS = ("nominal",)
-CONTROLLERS = {"io-pd": IoPd}
+CONTROLLERS = {"io-pd": IoPd, "clf-qp": ClfQp}
 
 
 def make_controller(name: str, robot: Rabbit, gait: Gait):
@@ -28,6 +28,25 @@ def make_controller(name: str, robot: Rabbit, gait: Gait):
         return CONTROLLERS[name](robot, gait)
     except KeyError:
         raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}") from None
+
+
+NO_TIMING = {"median": None, "p99": None, "max": None}
+
+
+def qp_summary(report: dict, u: np.ndarray, u_max: float = par.TORQUE_LIMIT) -> dict:
+    """summary.json's `qp` record from a controller's report (io-pd has no QP: zero failures,
+    null timings). failures: ticks that used the fallback torque; fresh_solves: ticks the
+    reused solver could not answer and a freshly built one was asked; outcomes: ticks per
+    outcome (`rabbit_cbf.qp.OUTCOMES`); saturated_ticks: ticks with some |u_i| at the limit
+    (within 1e-9 relative), whether the QP put it there or io-pd clipped it."""
+    at_limit = int((np.abs(u) >= u_max * (1 - 1e-9)).any(axis=1).sum()) if u.size else 0
+    return {"ticks": int(report.get("ticks", 0)), "failures": int(report.get("failures", 0)),
+            "fresh_solves": int(report.get("fresh_solves", 0)),
+            "outcomes": dict(report.get("outcomes", {})),
+            "solve_us": report.get("solve_us", NO_TIMING),
+            "tick_us": report.get("tick_us", NO_TIMING),
+            "max_slack": report.get("max_slack"),
+            "saturated_ticks": at_limit}
 
 
 def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_time: float,
@@ -50,9 +69,7 @@ def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_
                    "step_length": s.step_length, "in_range": s.in_range,
                    "duration": s.duration, "impulse": list(s.impulse), "valid": s.valid}
                   for s in result.steps],
-        "qp": {"ticks": int(extra.get("ticks", 0)), "failures": int(extra.get("failures", 0)),
-               "solve_us": extra.get("solve_us", {"median": None, "p99": None, "max": None}),
-               "saturated_ticks": int(extra.get("saturated_ticks", 0))},
+        "qp": qp_summary(extra, result.u),
         "scenario_params": scenario_params or {},
         "simulated_time_s": simulated,
         "wall_time_s": wall_time,
@@ -65,9 +82,10 @@ def write_outputs(result: WalkResult, summary: dict, out: Path, robot: Rabbit, g
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    per_tick = result.extra.get("per_tick", {})  # e.g. qp_outcome, qp_slack, clf_V (clf-qp)
     np.savez_compressed(out / "trajectory.npz", t=result.t, q=result.q, dq=result.dq, u=result.u,
                         stance_x=result.stance_x, impact_t=result.impact_t,
-                        impact_q=result.impact_q, impact_dq=result.impact_dq)
+                        impact_q=result.impact_q, impact_dq=result.impact_dq, **per_tick)
     written = [out / "summary.json", out / "trajectory.npz"]
     if figures and result.t.size:
         from rabbit_cbf import plotting

@@ -20,8 +20,15 @@ FULL_PARAMS = np.array(par.model_params())
 def _inputs_for(f: ca.Function, q, dq, u, params, rng):
     by_name = {"q": q, "q_minus": q, "dq": dq, "dq_minus": dq, "u": u, "model_params": params,
                "ddq": rng.uniform(-20, 20, 5), "h": rng.uniform(1e-4, 1e-3),
-               "alpha": rng.uniform(-1, 1, (4, 6)), "theta_bounds": np.array([-0.3, 0.3])}
+               "alpha": rng.uniform(-1, 1, (4, 6)), "theta_bounds": np.array([-0.3, 0.3]),
+               "P_eps": _random_spd(rng, 8),
+               "qp_params": np.array([rng.uniform(1, 10), rng.choice([-1.0, 0.0]), 150.0])}
     return [by_name[f.name_in(i)] for i in range(f.n_in())]
+
+
+def _random_spd(rng, n):
+    root = rng.uniform(-1, 1, (n, n))
+    return root @ root.T + n * np.eye(n)
 
 
 @pytest.mark.parametrize("function", all_functions(), ids=lambda f: f.name())

@@ -1,0 +1,115 @@
+"""QP data of the CLF-QP with torque saturation (paper eq. 13-20), one generated call per tick.
+
+With the pre-control u = u* + LgLf_y^-1 mu (eq. 5) the outputs obey ddy = mu, so the
+transverse state eta = (y, dy) (8,) follows eta' = F eta + G mu (eq. 8-10). The CLF is the
+rapidly exponentially stabilising V = eta^T P_eps eta (Ames et al. 2014), P_eps a runtime input
+(see `rabbit_cbf.clf.ResClf`), and
+
+    LfV = eta^T (F^T P_eps + P_eps F) eta,   LgV = 2 eta^T P_eps G          (eq. 15)
+
+The QP in x = (mu, d1) is  min 1/2 x^T H x  s.t.  A x <= b  with rows
+
+    CLF:    [LgV, c_d]      x <= -LfV - lambda V                           (eq. 19)
+    torque: [ LgLf_y^-1, 0] x <= u_max - u*                                 (eq. 20)
+            [-LgLf_y^-1, 0] x <= u* - u_min
+
+c_d = -1 relaxes the CLF condition by d1 (eq. 17); c_d = 0 gives the hard condition (eq. 16).
+
+Each row of (A, b) is divided by the Euclidean norm of its mu part (the CLF row by the norm of
+its whole row): the feasible set is unchanged, every row has unit size whatever the state, so
+the equilibration Clarabel computes on its first problem stays right for every later tick.
+A is returned as its nonzeros in the fixed CSC order of `state.qp_sparsity`; `data_sum` is
+the sum of all entries of A and b, finite exactly when all of them are.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from rabbit_cbf import state as st
+
+ROW_NORM_FLOOR = 1e-12
+"""A row whose norm is below this is left unscaled (only reachable for a zero CLF gradient at
+eta = 0, where the CLF row reads 0 <= 0 + d1 and any scaling is harmless)."""
+
+
+def transverse_dynamics():
+    """F (8, 8), G (8, 4) of paper eq. 10: the double integrator eta' = F eta + G mu."""
+    n = st.N_U
+    F = ca.DM.zeros(2 * n, 2 * n)
+    F[:n, n:] = ca.DM.eye(n)
+    G = ca.DM.zeros(2 * n, n)
+    G[n:, :] = ca.DM.eye(n)
+    return F, G
+
+
+def clf_terms(eta, P_eps):
+    """(V, LfV, LgV (1, 4)) of paper eq. 13-15 for eta (8,), P_eps (8, 8)."""
+    F, G = transverse_dynamics()
+    V = ca.dot(eta, P_eps @ eta)
+    LfV = ca.dot(eta, (F.T @ P_eps + P_eps @ F) @ eta)
+    LgV = 2 * eta.T @ P_eps @ G
+    return V, LfV, LgV
+
+
+def _normalised(rows_mu, row_extra, b):
+    """Divide each row (mu part, extra column entry, rhs) by its norm; see the module doc."""
+    scaled_mu, scaled_extra, scaled_b = [], [], []
+    for mu, extra, rhs in zip(rows_mu, row_extra, b):
+        norm = ca.sqrt(ca.sumsqr(mu) + extra**2)
+        scale = ca.if_else(norm > ROW_NORM_FLOOR, 1 / norm, 1.0)
+        scaled_mu.append(mu * scale)
+        scaled_extra.append(extra * scale)
+        scaled_b.append(rhs * scale)
+    return scaled_mu, scaled_extra, scaled_b
+
+
+def csc_values(rows_mu, d1_entry):
+    """A's nonzeros in `state.qp_sparsity` order: mu columns top to bottom, then d1's entry."""
+    columns = [rows_mu[r][c] for c in range(st.N_U) for r in range(len(rows_mu))]
+    return ca.vertcat(*columns, d1_entry)
+
+
+def clf_qp_functions(virtual_constraints: ca.Function) -> list[ca.Function]:
+    """The generated `clf_qp_data` function, built on the generated virtual constraints."""
+    q = ca.SX.sym("q", st.N_Q)
+    dq = ca.SX.sym("dq", st.N_Q)
+    alpha = ca.SX.sym("alpha", st.N_U, st.N_ALPHA)
+    theta_bounds = ca.SX.sym("theta_bounds", 2)
+    model_params = ca.SX.sym("model_params", len(st.MODEL_PARAM_NAMES))
+    P_eps = ca.SX.sym("P_eps", st.ETA_DIM, st.ETA_DIM)
+    qp_params = ca.SX.sym("qp_params", len(st.CLF_QP_PARAM_NAMES))
+    clf_rate, slack_coeff, u_max = qp_params[0], qp_params[1], qp_params[2]
+
+    vc = virtual_constraints(q=q, dq=dq, alpha=alpha, theta_bounds=theta_bounds,
+                             model_params=model_params)
+    eta = ca.vertcat(vc["y"], vc["dy"])
+    u_star = vc["u_star"]
+    LgLf_inv = ca.inv(vc["LgLf_y"])  # 4x4, symbolic cofactor inverse: no pivoting branches
+    V, LfV, LgV = clf_terms(eta, P_eps)
+
+    rows_mu = [LgV.T]
+    extra = [slack_coeff]
+    b = [-LfV - clf_rate * V]
+    for i in range(st.N_U):
+        rows_mu.append(LgLf_inv[i, :].T)
+        extra.append(0)
+        b.append(u_max - u_star[i])
+    for i in range(st.N_U):
+        rows_mu.append(-LgLf_inv[i, :].T)
+        extra.append(0)
+        b.append(u_star[i] + u_max)
+    rows_mu, extra, b = _normalised(rows_mu, extra, b)
+    A_data = csc_values(rows_mu, extra[0])
+    b = ca.vertcat(*b)
+    # One number the runtime can test instead of 46: finite iff every entry of A and b is.
+    data_sum = ca.sum1(A_data) + ca.sum1(b)
+    d = ca.densify
+    return [
+        ca.Function(
+            "clf_qp_data",
+            [q, dq, alpha, theta_bounds, model_params, P_eps, qp_params],
+            [d(A_data), d(b), d(data_sum), d(u_star), d(LgLf_inv), d(eta), d(V)],
+            ["q", "dq", "alpha", "theta_bounds", "model_params", "P_eps", "qp_params"],
+            ["A_data", "b", "data_sum", "u_star", "LgLf_inv", "eta", "V"]),
+    ]
