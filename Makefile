@@ -10,7 +10,7 @@ CODEGEN_INPUTS := $(filter-out codegen/gait_design.py,$(wildcard codegen/*.py)) 
 MANIFEST := generated/manifest.json
 OUT ?= out
 
-.PHONY: setup codegen gait demo figures test bench-model clean distclean
+.PHONY: setup codegen gait demo figures test bench bench-model clean distclean
 
 ## setup: create the virtual environment in .venv/ and install rabbit_cbf (editable) with the
 ##        codegen and test extras (casadi pinned in pyproject.toml).
@@ -43,6 +43,11 @@ figures: codegen
 ## test: run the whole test suite (builds what it needs first).
 test: codegen
 	$(PY) -m pytest
+
+## bench: time the clf-qp control tick (>= 10,000 ticks of a real walk) against a naive
+##        baseline; writes $(OUT)/bench/bench.json (about a minute).
+bench: codegen
+	$(VENV)/bin/rabbit-cbf bench --out $(OUT)/bench
 
 ## bench-model: per-call time of each generated model function called from Python.
 bench-model: codegen

@@ -15,9 +15,10 @@ The QP in x = (mu, d1) is  min 1/2 x^T H x  s.t.  A x <= b  with rows
 
 c_d = -1 relaxes the CLF condition by d1 (eq. 17); c_d = 0 gives the hard condition (eq. 16).
 
-Each row of (A, b) is divided by the Euclidean norm of its mu part (the CLF row by the norm of
-its whole row): the feasible set is unchanged, every row has unit size whatever the state, so
-the equilibration Clarabel computes on its first problem stays right for every later tick.
+Each row of (A, b) is divided by the Euclidean norm of its row of A: the feasible set is
+unchanged and every row has unit size whatever the state. That is the row scaling the solver
+needs, done fresh every tick (the runtime's reused solver does no equilibration of its own,
+see `rabbit_cbf.qp`).
 A is returned as its nonzeros in the fixed CSC order of `state.qp_sparsity`; `data_sum` is
 the sum of all entries of A and b, finite exactly when all of them are.
 """

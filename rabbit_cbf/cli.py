@@ -4,6 +4,7 @@ Commands available now:
   walk         simulate a walk, write summary.json, trajectory.npz and figures
   model        print the compiled model's key numbers and draw the angle convention (the demo)
   convention   draw the angle-convention figure
+  bench        time the clf-qp control tick against a naive baseline, write bench.json
   bench-model  per-call time of each generated function called from Python
 """
 
@@ -107,6 +108,34 @@ def _cmd_bench_model(args) -> int:
     return EXIT_OK
 
 
+def _cmd_bench(args) -> int:
+    from rabbit_cbf.tick_bench import MIN_TICKS, bench_control_tick
+
+    if args.ticks < MIN_TICKS:
+        print(f"bench: note: {args.ticks} ticks is a quick check; DESIGN.md's figures use "
+              f">= {MIN_TICKS}", flush=True)
+    result = bench_control_tick(n_ticks=args.ticks, progress=lambda m: print(m, flush=True))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(f"{'part':22s} {'median':>8s} {'p99':>8s} {'max':>8s}   (us per tick, "
+          f"{result['n_ticks']} ticks)")
+    for key in ("eval_us", "update_us", "solve_us", "tick_us", "in_walk_tick_us",
+                "baseline_tick_us"):
+        r = result[key]
+        print(f"{key:22s} {r['median']:8.1f} {r['p99']:8.1f} {r['max']:8.1f}")
+    met = result["targets_met"]
+    print(f"baseline / tick (median): {result['ratio_baseline_over_tick']:.1f}x; targets: "
+          f"median <= {result['targets']['tick_median_us']:.0f} us "
+          f"{'met' if met['tick_median_us'] else 'NOT met'}, p99 <= "
+          f"{result['targets']['tick_p99_us']:.0f} us {'met' if met['tick_p99_us'] else 'NOT met'}"
+          f", >= {result['targets']['ratio_min']:.0f}x {'met' if met['ratio_min'] else 'NOT met'}")
+    print(f"fast vs baseline torque: max difference "
+          f"{result['max_torque_difference_fast_vs_baseline']:.1e} N m")
+    print(f"wrote {out / 'bench.json'}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rabbit-cbf", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -126,6 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("convention", help="draw the angle-convention figure")
     p.add_argument("--out", required=True, type=Path, help="PNG file to write")
     p.set_defaults(run=_cmd_convention)
+    p = sub.add_parser("bench", help="time the control tick against a naive baseline")
+    p.add_argument("--out", required=True, type=Path, help="output directory (bench.json)")
+    p.add_argument("--ticks", type=_positive_int, default=10_000,
+                   help="at least this many ticks of a real walk (default 10000)")
+    p.set_defaults(run=_cmd_bench)
     p = sub.add_parser("bench-model", help="time each generated function called from Python")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--calls", type=_positive_int, default=10_000,

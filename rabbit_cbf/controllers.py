@@ -126,7 +126,7 @@ class ClfQp:
         self._u_star, self._LgLf_inv, self._eta = out["u_star"], out["LgLf_inv"], out["eta"]
         self._V, self._data_sum = out["V"], out["data_sum"]
         self.n_rows = self._b.size
-        # The first problem fixes the solver's scaling: build it at the gait's own start state.
+        # The solver is built on a first problem with finite data: the gait's own start state.
         self._evaluate(gait.q_plus, gait.dq_plus)
         self.qp = qpmod.ReusedQp(qpmod.cost_matrix(slack_penalty), self.n_rows,
                                  self._A.copy(), self._b.copy(), settings)
@@ -174,6 +174,9 @@ class ClfQp:
         if outcome == qpmod.SOLVED:
             x = qp.x
             u = self._u_star + self._LgLf_inv @ x[:st.N_U]
+            # The QP's torque rows hold to the solver tolerance (an active row can land 1e-7 N m
+            # past the limit); clipping removes only that round-off, so |u| <= u_max exactly.
+            u.clip(-self.torque_limit, self.torque_limit, out=u)
             slack = x[st.SLACK]
         else:
             u = self.fallback_torque()

@@ -11,9 +11,10 @@ Clarabel pitfalls this module is designed around (Clarabel 0.11):
   zero on the first tick must keep its slot). Because presolve is off, a row must never be
   "switched off" with b = inf (the update refuses it): a row that does not apply is written as
   0 x <= 1 by the generated code.
-- An updated solver keeps the equilibration (scaling) computed for its first problem. The
-  generated code normalises every row to unit norm so that scaling stays appropriate, and every
-  answer is checked here, independently of the solver's word, for finiteness and primal
+- An updated solver keeps the equilibration (scaling) computed for its first problem, which
+  can be wrong for a later, harder tick. The generated code normalises every row to unit norm
+  each tick instead, and the reused solver runs without equilibration (`solver_settings`).
+  Every answer is checked here, independently of the solver's word, for finiteness and primal
   feasibility (max(A x - b) <= `FEASIBILITY_TOL`). A tick whose answer is not `Solved`, or fails
   that check, is solved once more by a freshly built solver (`solve_fresh`).
 - The reused solver runs lean settings (`solver_settings`); the retry runs Clarabel's robust
@@ -36,11 +37,13 @@ from scipy import sparse
 
 from rabbit_cbf import state as st
 
+TOLERANCE = 1e-9
+"""Clarabel's gap and feasibility tolerances (`robust_settings` says why not the default)."""
 MAX_ITER = 50
 """Interior-point iterations per solve (a well-posed tick takes 5-10)."""
 FEASIBILITY_TOL = 1e-6
 """Largest accepted row violation max(A x - b); rows are unit-normalised, so this is a distance
-in the normalised units, far above Clarabel's own tolerance (1e-8) on a good solve."""
+in the normalised units, far above the solver's own tolerance (`TOLERANCE`) on a good solve."""
 
 STATUS_NAMES = {
     clarabel.SolverStatus.Solved: "solved",
@@ -72,25 +75,42 @@ _CODE = {status: OUTCOMES.index(name) for status, name in STATUS_NAMES.items()}
 def solver_settings(max_iter: int = MAX_ITER) -> clarabel.DefaultSettings:
     """Lean Clarabel settings for the reused, every-tick solver.
 
-    Besides the update requirements (module docstring): H is positive definite, so the KKT
-    matrix [[H, A^T], [A, -W]] is quasi-definite and its LDL^T factorisation exists without
-    static regularisation; and with rows of unit norm the 14x14 KKT solves need no iterative
-    refinement. Both are switched off; together they cut the solve time by about a quarter.
-    The fresh solver of a retry uses `robust_settings` instead.
+    Besides the update requirements (module docstring):
+    - equilibration off: the generated code gives every row unit norm each tick, which is the
+      scaling that matters here, while Clarabel's own would be computed once and then go stale;
+    - static regularisation off: H is positive definite, so the KKT matrix [[H, A^T], [A, -W]]
+      is quasi-definite and its LDL^T factorisation exists without it;
+    - iterative refinement off: the 14x14 KKT solves of unit-norm rows do not need it;
+    - max_step_fraction 0.999 (default 0.99): a bolder step towards the cone boundary.
+    Measured on the first 2,560 ticks of the benchmark walk, against `robust_settings` on the
+    same reused solver: 8.26 interior-point iterations a tick instead of 8.35, torques within
+    7.6e-8 N m, update + solve 33-35 us instead of 40 us (median). A tick the lean solver
+    cannot answer is retried with `robust_settings`.
     """
     settings = robust_settings(max_iter)
+    settings.equilibrate_enable = False
     settings.static_regularization_enable = False
     settings.iterative_refinement_enable = False
+    settings.max_step_fraction = 0.999
     return settings
 
 
 def robust_settings(max_iter: int = MAX_ITER) -> clarabel.DefaultSettings:
-    """Clarabel's defaults (regularisation and iterative refinement on), quiet, updatable."""
+    """Clarabel's defaults (equilibration, regularisation, iterative refinement on), quiet,
+    updatable, with tolerances tightened from 1e-8 to `TOLERANCE`.
+
+    Why tighter: where a torque row switches between active and inactive the QP is degenerate
+    (its multiplier passes through zero), and there two solvers stopping at 1e-8 gave torques
+    up to 1.3e-4 N m apart on the hard benchmark walk (each ~1e-4 from a 1e-12 solution). At
+    1e-9 the worst difference is 2.3e-5 N m, for 0.2 more iterations per tick (measured).
+    """
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.presolve_enable = False
     settings.input_sparse_dropzeros = False
     settings.max_iter = max_iter
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = TOLERANCE
+    settings.tol_ktratio = 100 * TOLERANCE
     return settings
 
 
@@ -107,8 +127,8 @@ def cost_matrix(slack_penalty: float) -> sparse.csc_matrix:
 class ReusedQp:
     """One Clarabel solver for a QP of fixed structure, updated and solved every tick.
 
-    H: (5, 5) CSC cost; n_rows: constraint rows; A_data (nnz,) and b (n_rows,) of a first,
-    representative problem (its scaling is kept for every later tick).
+    H: (5, 5) CSC cost; n_rows: constraint rows; A_data (nnz,) and b (n_rows,) of a first
+    problem (finite; any walking state will do).
     After `solve`/`solve_fresh`, `x` (5,) holds the last accepted answer, `solution` Clarabel's
     raw result and `z` (n_rows,) its multipliers.
     """
@@ -119,6 +139,11 @@ class ReusedQp:
         self.n_rows = n_rows
         self.indptr, self.indices = (np.array(a, dtype=np.int64) for a in st.qp_sparsity(n_rows))
         self.settings = settings or solver_settings()
+        if self.settings.presolve_enable or self.settings.input_sparse_dropzeros:
+            # Clarabel only refuses updates once presolve has actually removed a row, i.e. on
+            # the first tick with an infinite b; refuse the settings up front instead.
+            raise ValueError("a reused QP needs presolve_enable = False and "
+                             "input_sparse_dropzeros = False (see rabbit_cbf.qp)")
         self.fresh_settings = robust_settings(self.settings.max_iter)
         self._q = np.zeros(st.N_QP_VARIABLES)
         self._cones = [clarabel.NonnegativeConeT(n_rows)]
@@ -126,8 +151,8 @@ class ReusedQp:
         self.b = np.array(b, dtype=float)
         self._A_mu = self.A_data[: st.N_U * n_rows].reshape(st.N_U, n_rows)
         if not self.data_finite(self.A_data, self.b):
-            raise ValueError("the first QP of a ReusedQp must have finite data (it fixes the "
-                             "solver's scaling); build it at a regular walking state")
+            raise ValueError("the first QP of a ReusedQp must have finite data (Clarabel "
+                             "refuses NaN/inf); build it at a regular walking state")
         self.solver = self._build(self.A_data, self.b)
         if not self.solver.is_data_update_allowed():
             raise RuntimeError("Clarabel refuses data updates with these settings; keep "

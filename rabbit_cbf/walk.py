@@ -30,6 +30,9 @@ def make_controller(name: str, robot: Rabbit, gait: Gait):
         raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}") from None
 
 
+AT_LIMIT_TOL = 1e-3
+"""N m: a torque this close to the limit counts as saturated (a QP's active torque row is met
+to the solver's tolerance, about 1e-7 N m)."""
 NO_TIMING = {"median": None, "p99": None, "max": None}
 
 
@@ -38,8 +41,8 @@ def qp_summary(report: dict, u: np.ndarray, u_max: float = par.TORQUE_LIMIT) -> 
     null timings). failures: ticks that used the fallback torque; fresh_solves: ticks the
     reused solver could not answer and a freshly built one was asked; outcomes: ticks per
     outcome (`rabbit_cbf.qp.OUTCOMES`); saturated_ticks: ticks with some |u_i| at the limit
-    (within 1e-9 relative), whether the QP put it there or io-pd clipped it."""
-    at_limit = int((np.abs(u) >= u_max * (1 - 1e-9)).any(axis=1).sum()) if u.size else 0
+    (within `AT_LIMIT_TOL`), whether the QP put it there or io-pd clipped it."""
+    at_limit = int((np.abs(u) >= u_max - AT_LIMIT_TOL).any(axis=1).sum()) if u.size else 0
     return {"ticks": int(report.get("ticks", 0)), "failures": int(report.get("failures", 0)),
             "fresh_solves": int(report.get("fresh_solves", 0)),
             "outcomes": dict(report.get("outcomes", {})),

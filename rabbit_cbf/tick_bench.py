@@ -1,0 +1,194 @@
+"""The control-tick benchmark (`rabbit-cbf bench`, `make bench`): bench.json of DESIGN.md.
+
+1. A real walk: the clf-qp controller walks `BENCH_START` (the gait's periodic state with the
+   torso tilted 0.05 rad forward and every velocity 10% high, so the first steps exercise the
+   CLF row and the torque rows) until at least `n_ticks` control ticks have been simulated.
+   The controller times itself during the walk (`in_walk_tick_us`).
+2. Fast path: a new clf-qp controller is called on every recorded state of that walk, in order,
+   timing each tick's parts: generated-code evaluation (one C call), the solver data update,
+   the Clarabel solve (with the answer check), and the whole tick (state in, torque out).
+3. Naive baseline, on the same states in the same run: the CasADi `virtual_constraints`
+   Function evaluated from Python, the QP assembled with numpy and scipy.sparse, and a new
+   Clarabel solver built and solved every tick. Its torques are compared with the fast path's.
+
+Both paths run back to back on the same states, so their ratio compares like with like; the
+in-walk figure shows what the simulator's work between ticks costs the fast path (caches).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import time
+
+import clarabel
+import numpy as np
+from scipy import sparse
+
+from rabbit_cbf import parameters as par
+from rabbit_cbf import state as st
+from rabbit_cbf.clf import transverse_dynamics
+from rabbit_cbf.controllers import ClfQp
+from rabbit_cbf.gait import Gait
+from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.simulator import HybridSimulator
+from rabbit_cbf.timing import percentiles_us
+
+MIN_TICKS = 10_000
+"""DESIGN.md: the benchmark covers at least this many ticks of a real walk."""
+TORSO_TILT, VELOCITY_SCALE = 0.05, 1.10
+"""The benchmark walk's start: the gait's post-impact state, torso +0.05 rad, velocities +10%."""
+TARGETS = {"tick_median_us": 40.0, "tick_p99_us": 150.0, "ratio_min": 5.0}
+"""The speed goals of DESIGN.md, reported (never asserted by a timed test)."""
+
+
+def bench_start(gait: Gait) -> tuple[np.ndarray, np.ndarray]:
+    q0, dq0 = gait.q_plus.copy(), gait.dq_plus * VELOCITY_SCALE
+    q0[st.TORSO] += TORSO_TILT
+    return q0, dq0
+
+
+class NaiveClfQp:
+    """The CLF-QP of `ClfQp`, written the obvious way (the benchmark's baseline).
+
+    Per tick: the symbolic CasADi Function `virtual_constraints` is evaluated from Python, the
+    CLF terms and the rows of paper eq. 19-20 are built with numpy, A becomes a
+    scipy.sparse CSC matrix, and a new Clarabel solver (default settings) is built and solved.
+    """
+
+    def __init__(self, robot: Rabbit, gait: Gait, reference: ClfQp):
+        try:
+            from codegen import modules
+        except ImportError as exc:  # casadi lives in the [codegen] extra
+            raise RuntimeError(
+                f"the naive baseline needs CasADi ({exc}); install the codegen extra: "
+                "pip install -e '.[codegen]' (make setup does)") from None
+        control = {f.name(): f for f in modules()["rabbit_control"]}
+        self.vc = control["virtual_constraints"]
+        self.fixed = {"alpha": gait.alpha, "theta_bounds": gait.theta_bounds,
+                      "model_params": robot.model_params}
+        self.P_eps = reference.clf.P_eps
+        # Constant matrices are built once, as anyone would: the baseline is naive about the
+        # per-tick work only (what the issue lists), not deliberately slow.
+        F, self.G = transverse_dynamics()
+        self.Lf_matrix = F.T @ self.P_eps + self.P_eps @ F
+        self.rate = reference.clf.rate
+        self.slack_coefficient = -1.0 if reference.relaxed else 0.0
+        self.u_max = reference.torque_limit
+        self.H = reference.qp.H
+        self.settings = clarabel.DefaultSettings()
+        self.settings.verbose = False
+        self.n_rows = 1 + 2 * st.N_U
+        self.eval_s: list[float] = []
+        self.build_s: list[float] = []
+        self.solve_s: list[float] = []
+        self.tick_s: list[float] = []
+        self.failures = 0
+
+    def __call__(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        clock = time.perf_counter
+        t0 = clock()
+        out = self.vc(q=q, dq=dq, **self.fixed)
+        y, dy = np.array(out["y"]).ravel(), np.array(out["dy"]).ravel()
+        LgLf_y = np.array(out["LgLf_y"])
+        u_star = np.array(out["u_star"]).ravel()
+        t1 = clock()
+        eta = np.concatenate([y, dy])
+        n = st.N_U
+        V = eta @ self.P_eps @ eta
+        LfV = eta @ self.Lf_matrix @ eta
+        LgV = 2 * eta @ self.P_eps @ self.G
+        L_inv = np.linalg.inv(LgLf_y)
+        A = np.zeros((self.n_rows, st.N_QP_VARIABLES))
+        A[0, :n], A[0, n] = LgV, self.slack_coefficient
+        A[1:1 + n, :n], A[1 + n:, :n] = L_inv, -L_inv
+        b = np.concatenate([[-LfV - self.rate * V], self.u_max - u_star, u_star + self.u_max])
+        solver = clarabel.DefaultSolver(self.H, np.zeros(st.N_QP_VARIABLES),
+                                        sparse.csc_matrix(A), b,
+                                        [clarabel.NonnegativeConeT(self.n_rows)], self.settings)
+        t2 = clock()
+        solution = solver.solve()
+        t3 = clock()
+        if solution.status == clarabel.SolverStatus.Solved:
+            u = np.clip(u_star + L_inv @ np.array(solution.x)[:n], -self.u_max, self.u_max)
+        else:
+            self.failures += 1
+            u = np.full(n, np.nan)
+        t4 = clock()
+        self.eval_s.append(t1 - t0)
+        self.build_s.append(t2 - t1)
+        self.solve_s.append(t3 - t2)
+        self.tick_s.append(t4 - t0)
+        return u
+
+
+def _steps_for(n_ticks: int, gait: Gait, control_dt: float) -> int:
+    return math.ceil(1.25 * n_ticks * control_dt / gait.period) + 1
+
+
+def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
+                       gait: Gait | None = None, progress=print) -> dict:
+    """Run the benchmark (module docstring) and return the bench.json record."""
+    if n_ticks < 1:
+        raise ValueError(f"n_ticks must be >= 1, got {n_ticks}")
+    robot = robot or Rabbit()
+    gait = gait or Gait.load()
+    sim = HybridSimulator(robot)
+    q0, dq0 = bench_start(gait)
+
+    walker = ClfQp(robot, gait)
+    n_steps = _steps_for(n_ticks, gait, sim.config.control_dt)
+    progress(f"bench: walking clf-qp for up to {n_steps} steps (>= {n_ticks} ticks) ...")
+    walk = sim.run(walker, q0, dq0, n_steps)
+    if not walk.completed:
+        raise RuntimeError(f"the benchmark walk failed: {walk.failure}")
+    n = walker.report()["ticks"]
+    if n < n_ticks:
+        raise RuntimeError(f"the benchmark walk gave {n} ticks < {n_ticks}")
+    states = list(zip(walk.q[:n], walk.dq[:n]))
+
+    progress(f"bench: fast path on the {n} recorded states ...")
+    fast = ClfQp(robot, gait)
+    u_fast = np.array([fast(q, dq) for q, dq in states])
+    progress(f"bench: naive baseline on the same {n} states ...")
+    naive = NaiveClfQp(robot, gait, fast)
+    u_naive = np.array([naive(q, dq) for q, dq in states])
+
+    report = fast.report()
+    tick = percentiles_us(fast.tick_s)
+    baseline = percentiles_us(naive.tick_s)
+    outcome = report["outcomes"]
+    result = {
+        "n_ticks": n,
+        "walk": {"controller": fast.name, "steps": len(walk.steps),
+                 "start": f"gait post-impact state, torso +{TORSO_TILT} rad, velocities "
+                          f"x{VELOCITY_SCALE}",
+                 "max_abs_torque": float(np.abs(walk.u).max()),
+                 "ticks_at_torque_limit": int((np.abs(walk.u) >= par.TORQUE_LIMIT - 1e-3)
+                                              .any(axis=1).sum())},
+        "unit": "microseconds per tick",
+        "tick_us": tick,
+        "eval_us": percentiles_us(fast.eval_s),
+        "update_us": percentiles_us(fast.update_s),
+        "solve_us": percentiles_us(fast.solve_s),
+        "in_walk_tick_us": walker.report()["tick_us"],
+        "baseline_tick_us": baseline,
+        "baseline_eval_us": percentiles_us(naive.eval_s),
+        "baseline_build_us": percentiles_us(naive.build_s),
+        "baseline_solve_us": percentiles_us(naive.solve_s),
+        "ratio_baseline_over_tick": baseline["median"] / tick["median"],
+        "max_torque_difference_fast_vs_baseline": float(np.nanmax(np.abs(u_fast - u_naive))),
+        "fast_outcomes": outcome,
+        "fast_fresh_solves": report["fresh_solves"],
+        "baseline_failures": naive.failures,
+        "targets": TARGETS,
+        "targets_met": {
+            "tick_median_us": tick["median"] <= TARGETS["tick_median_us"],
+            "tick_p99_us": tick["p99"] <= TARGETS["tick_p99_us"],
+            "ratio_min": baseline["median"] / tick["median"] >= TARGETS["ratio_min"]},
+        "machine": {"platform": platform.platform(), "processor": platform.machine(),
+                    "cpus": os.cpu_count(), "python": platform.python_version(),
+                    "clarabel": clarabel.__version__, "numpy": np.__version__},
+    }
+    return result
