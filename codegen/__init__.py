@@ -10,13 +10,13 @@ def modules() -> dict:
     """{C module name: [casadi.Function]}: everything compiled into generated/."""
     from codegen.model import model_functions
     from codegen.outputs import virtual_constraint_functions
-    from codegen.qp import clf_qp_functions
+    from codegen.qp import qp_functions
 
     model = model_functions()
     by_name = {f.name(): f for f in model}
     control = virtual_constraint_functions(by_name["mass_matrix"], by_name["bias"],
                                            by_name["friction"])
-    control += clf_qp_functions(control[0])
+    control += qp_functions(by_name["mass_matrix"], by_name["bias"], by_name["friction"])
     return {"rabbit_model": model, "rabbit_control": control}
 
 

@@ -55,15 +55,10 @@ def outputs(q, alpha, theta_bounds):
     return q[list(st.ACTUATED)] - desired_outputs(q, alpha, theta_bounds)
 
 
-def virtual_constraint_functions(mass_matrix: ca.Function, bias: ca.Function,
-                                 friction: ca.Function) -> list[ca.Function]:
-    """Generated functions of the virtual constraints, built on the model's functions."""
-    q = ca.SX.sym("q", st.N_Q)
-    dq = ca.SX.sym("dq", st.N_Q)
-    alpha = ca.SX.sym("alpha", st.N_U, st.N_ALPHA)
-    theta_bounds = ca.SX.sym("theta_bounds", 2)
-    model_params = ca.SX.sym("model_params", len(st.MODEL_PARAM_NAMES))
-
+def virtual_constraint_terms(q, dq, alpha, theta_bounds, model_params, mass_matrix: ca.Function,
+                             bias: ca.Function, friction: ca.Function) -> dict:
+    """Symbolic y, dy, Lf2_y, LgLf_y, u*, theta, dtheta, s, plus the stance dynamics' split
+    ddq = drift + Minv_B u (drift (5,), Minv_B (5, 4)), which the barrier rows reuse."""
     y = outputs(q, alpha, theta_bounds)
     J_y = ca.jacobian(y, q)
     dy = J_y @ dq
@@ -75,14 +70,30 @@ def virtual_constraint_functions(mass_matrix: ca.Function, bias: ca.Function,
     Minv_B = ca.solve(M, B)
     Lf2_y = ca.jtimes(dy, q, dq) + J_y @ drift
     LgLf_y = J_y @ Minv_B
-    u_star = -ca.solve(LgLf_y, Lf2_y)
-    theta = theta_of(q)
-    s = phase(q, theta_bounds)
-    dtheta = ca.dot(ca.DM(st.THETA_COEFFS), dq)
-    d = ca.densify
+    return {"y": y, "dy": dy, "Lf2_y": Lf2_y, "LgLf_y": LgLf_y,
+            "u_star": -ca.solve(LgLf_y, Lf2_y), "theta": theta_of(q),
+            "dtheta": ca.dot(ca.DM(st.THETA_COEFFS), dq), "s": phase(q, theta_bounds),
+            "drift": drift, "Minv_B": Minv_B}
+
+
+def virtual_constraint_symbols():
+    """The shared input symbols (q, dq, alpha, theta_bounds, model_params) of the control
+    functions, with their generated-input names."""
+    return {"q": ca.SX.sym("q", st.N_Q), "dq": ca.SX.sym("dq", st.N_Q),
+            "alpha": ca.SX.sym("alpha", st.N_U, st.N_ALPHA),
+            "theta_bounds": ca.SX.sym("theta_bounds", 2),
+            "model_params": ca.SX.sym("model_params", len(st.MODEL_PARAM_NAMES))}
+
+
+VC_OUTPUTS = ("y", "dy", "Lf2_y", "LgLf_y", "u_star", "theta", "dtheta", "s")
+
+
+def virtual_constraint_functions(mass_matrix: ca.Function, bias: ca.Function,
+                                 friction: ca.Function) -> list[ca.Function]:
+    """Generated functions of the virtual constraints, built on the model's functions."""
+    sym = virtual_constraint_symbols()
+    terms = virtual_constraint_terms(*sym.values(), mass_matrix, bias, friction)
     return [
-        ca.Function("virtual_constraints", [q, dq, alpha, theta_bounds, model_params],
-                    [d(y), d(dy), d(Lf2_y), d(LgLf_y), d(u_star), d(theta), d(dtheta), d(s)],
-                    ["q", "dq", "alpha", "theta_bounds", "model_params"],
-                    ["y", "dy", "Lf2_y", "LgLf_y", "u_star", "theta", "dtheta", "s"]),
+        ca.Function("virtual_constraints", list(sym.values()),
+                    [ca.densify(terms[name]) for name in VC_OUTPUTS], list(sym), list(VC_OUTPUTS)),
     ]

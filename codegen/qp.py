@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import casadi as ca
 
+from codegen.barriers import barrier_rows, barrier_terms
+from codegen.outputs import virtual_constraint_symbols, virtual_constraint_terms
 from rabbit_cbf import state as st
 
 ROW_NORM_FLOOR = 1e-12
@@ -71,46 +73,68 @@ def csc_values(rows_mu, d1_entry):
     return ca.vertcat(*columns, d1_entry)
 
 
-def clf_qp_functions(virtual_constraints: ca.Function) -> list[ca.Function]:
-    """The generated `clf_qp_data` function, built on the generated virtual constraints."""
-    q = ca.SX.sym("q", st.N_Q)
-    dq = ca.SX.sym("dq", st.N_Q)
-    alpha = ca.SX.sym("alpha", st.N_U, st.N_ALPHA)
-    theta_bounds = ca.SX.sym("theta_bounds", 2)
-    model_params = ca.SX.sym("model_params", len(st.MODEL_PARAM_NAMES))
-    P_eps = ca.SX.sym("P_eps", st.ETA_DIM, st.ETA_DIM)
-    qp_params = ca.SX.sym("qp_params", len(st.CLF_QP_PARAM_NAMES))
+def _clf_and_torque_rows(terms, P_eps, qp_params):
+    """(CLF row, torque rows) as lists of (mu part (4,), d1 entry, rhs), plus (V, eta)."""
     clf_rate, slack_coeff, u_max = qp_params[0], qp_params[1], qp_params[2]
-
-    vc = virtual_constraints(q=q, dq=dq, alpha=alpha, theta_bounds=theta_bounds,
-                             model_params=model_params)
-    eta = ca.vertcat(vc["y"], vc["dy"])
-    u_star = vc["u_star"]
-    LgLf_inv = ca.inv(vc["LgLf_y"])  # 4x4, symbolic cofactor inverse: no pivoting branches
+    eta = ca.vertcat(terms["y"], terms["dy"])
+    u_star = terms["u_star"]
+    LgLf_inv = ca.inv(terms["LgLf_y"])  # 4x4, symbolic cofactor inverse: no pivoting branches
     V, LfV, LgV = clf_terms(eta, P_eps)
+    clf = [(LgV.T, slack_coeff, -LfV - clf_rate * V)]
+    torque = [(LgLf_inv[i, :].T, 0, u_max - u_star[i]) for i in range(st.N_U)]
+    torque += [(-LgLf_inv[i, :].T, 0, u_star[i] + u_max) for i in range(st.N_U)]
+    return clf, torque, V, eta, LgLf_inv
 
-    rows_mu = [LgV.T]
-    extra = [slack_coeff]
-    b = [-LfV - clf_rate * V]
-    for i in range(st.N_U):
-        rows_mu.append(LgLf_inv[i, :].T)
-        extra.append(0)
-        b.append(u_max - u_star[i])
-    for i in range(st.N_U):
-        rows_mu.append(-LgLf_inv[i, :].T)
-        extra.append(0)
-        b.append(u_star[i] + u_max)
-    rows_mu, extra, b = _normalised(rows_mu, extra, b)
+
+def _qp_outputs(rows):
+    """Normalise rows [(mu, d1 entry, rhs)] (the first is the CLF row) and flatten them into
+    (A_data in `state.qp_sparsity` order, b, data_sum)."""
+    rows_mu, extra, b = _normalised(*zip(*rows))
     A_data = csc_values(rows_mu, extra[0])
     b = ca.vertcat(*b)
-    # One number the runtime can test instead of 46: finite iff every entry of A and b is.
-    data_sum = ca.sum1(A_data) + ca.sum1(b)
+    # One number the runtime can test instead of all of them: finite iff every entry is.
+    return A_data, b, ca.sum1(A_data) + ca.sum1(b)
+
+
+QP_OUTPUTS = ("A_data", "b", "data_sum", "u_star", "LgLf_inv", "eta", "V")
+
+
+def qp_functions(mass_matrix: ca.Function, bias: ca.Function,
+                 friction: ca.Function) -> list[ca.Function]:
+    """The generated `clf_qp_data` and `clf_cbf_qp_data` (all QP data of one tick) and
+    `barriers` (g, dg, h and dh/dt of every barrier for a given torque: the independent check
+    of the CBF condition)."""
+    sym = virtual_constraint_symbols()
+    q, dq, model_params = sym["q"], sym["dq"], sym["model_params"]
+    P_eps = ca.SX.sym("P_eps", st.ETA_DIM, st.ETA_DIM)
+    qp_params = ca.SX.sym("qp_params", len(st.CLF_QP_PARAM_NAMES))
+    barrier_params = ca.SX.sym("barrier_params", len(st.BARRIER_PARAM_NAMES))
+    u = ca.SX.sym("u", st.N_U)
+    terms = virtual_constraint_terms(*sym.values(), mass_matrix, bias, friction)
+    clf, torque, V, eta, LgLf_inv = _clf_and_torque_rows(terms, P_eps, qp_params)
+    u_star = terms["u_star"]
+    common = [u_star, LgLf_inv, eta, V]
     d = ca.densify
+
+    clf_qp = _qp_outputs(clf + torque)
+    bterms = barrier_terms(q, dq, terms["drift"], terms["Minv_B"], barrier_params)
+    cbf_mu, cbf_b = barrier_rows(bterms, u_star, LgLf_inv)
+    cbf = [(mu, 0, rhs) for mu, rhs in zip(cbf_mu, cbf_b)]
+    clf_cbf_qp = _qp_outputs(clf + cbf + torque)
+    h = ca.vertcat(*[t["h"] for t in bterms])
+
+    in_names = [*sym, "P_eps", "qp_params"]
+    inputs = [*sym.values(), P_eps, qp_params]
+    stack = lambda key: d(ca.vertcat(*[t[key] for t in bterms]))  # noqa: E731
+    dh = ca.vertcat(*[t["Lf_h"] + t["Lg_h"] @ u for t in bterms])
     return [
-        ca.Function(
-            "clf_qp_data",
-            [q, dq, alpha, theta_bounds, model_params, P_eps, qp_params],
-            [d(A_data), d(b), d(data_sum), d(u_star), d(LgLf_inv), d(eta), d(V)],
-            ["q", "dq", "alpha", "theta_bounds", "model_params", "P_eps", "qp_params"],
-            ["A_data", "b", "data_sum", "u_star", "LgLf_inv", "eta", "V"]),
+        ca.Function("clf_qp_data", inputs, [d(x) for x in (*clf_qp, *common)], in_names,
+                    list(QP_OUTPUTS)),
+        ca.Function("clf_cbf_qp_data", [*inputs, barrier_params],
+                    [d(x) for x in (*clf_cbf_qp, *common, h)], [*in_names, "barrier_params"],
+                    [*QP_OUTPUTS, "h"]),
+        ca.Function("barriers", [q, dq, u, barrier_params, model_params],
+                    [stack("g"), stack("dg"), stack("h"), d(dh)],
+                    ["q", "dq", "u", "barrier_params", "model_params"],
+                    ["g", "dg", "h", "dh"]),
     ]

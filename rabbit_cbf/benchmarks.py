@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from rabbit_cbf import parameters as par
+from rabbit_cbf.barriers import BarrierParams
 from rabbit_cbf.clf import ResClf
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.timing import percentiles_us
@@ -32,6 +33,12 @@ API_CALLS = {
     "impact": lambda r, q, dq, u: r.impact(q, dq),
     "relabel": lambda r, q, dq, u: r.relabel(q, dq),
 }
+
+
+def _foothold_barrier(l_min: float, l_max: float) -> np.ndarray:
+    params = BarrierParams()
+    params.set_foothold(l_min, l_max)
+    return params.vector
 
 
 def _time(fn, n_calls: int) -> np.ndarray:
@@ -60,7 +67,8 @@ def time_model_functions(robot: Rabbit | None = None, n_calls: int = 10_000,
                "h": np.array([2.5e-4]), "alpha": gait.alpha.ravel(order="F"),
                "theta_bounds": gait.theta_bounds,
                "P_eps": ResClf().P_eps.ravel(order="F"),
-               "qp_params": np.array([ResClf().rate, -1.0, par.TORQUE_LIMIT])}
+               "qp_params": np.array([ResClf().rate, -1.0, par.TORQUE_LIMIT]),
+               "barrier_params": _foothold_barrier(0.30, 0.34)}
     results = {}
     for spec in robot.lib.manifest["functions"]:
         name = spec["name"]

@@ -106,3 +106,20 @@ CLF_QP_PARAM_NAMES = ("clf_rate", "clf_slack_coefficient", "torque_limit")
 """Runtime parameter vector of the generated QP-data functions: lambda (1/s, paper eq. 12), the
 coefficient of d1 in the CLF row (-1: relaxed CLF, eq. 17; 0: hard CLF condition, eq. 16) and
 the symmetric torque limit u_max = -u_min (N m)."""
+
+BARRIERS = ("foothold_far", "foothold_near", "ceiling", "obstacle")
+"""The barrier rows of the CLF-CBF-QP, in row order after the CLF row (paper eq. 35-45):
+swing foot inside the far circle (lands before l_max), outside the near circle (lands after
+l_min), head below the ceiling, head outside the circle above the obstacle."""
+BARRIER_PARAM_NAMES = (
+    "foothold_on", "l_min", "l_max", "foothold_R1", "foothold_R2", "foothold_gamma_b",
+    "foothold_gamma",
+    "ceiling_on", "ceiling_height", "ceiling_gamma_b", "ceiling_gamma",
+    "obstacle_on", "obstacle_x", "obstacle_z", "obstacle_radius", "obstacle_gamma_b",
+    "obstacle_gamma",
+)
+"""Runtime parameter vector of the barrier functions. Lengths in m relative to the stance
+foot, gamma_b in 1/s (eq. 34), gamma in 1/(s unit(h)^2) (eq. 30: dh/dt >= -gamma h^3). A row
+whose *_on is 0 is written 0 x <= 1 (never b = inf, see rabbit_cbf.qp)."""
+CLF_CBF_QP_ROWS = ("clf",) + BARRIERS + TORQUE_ROWS
+"""Constraint rows of the CLF-CBF-QP, in order."""

@@ -9,6 +9,7 @@ import pytest
 from codegen import all_functions
 from conftest import random_states
 from rabbit_cbf import parameters as par
+from rabbit_cbf import state as st
 from tolerances import max_rel_error
 
 RTOL = 1e-12
@@ -22,8 +23,20 @@ def _inputs_for(f: ca.Function, q, dq, u, params, rng):
                "ddq": rng.uniform(-20, 20, 5), "h": rng.uniform(1e-4, 1e-3),
                "alpha": rng.uniform(-1, 1, (4, 6)), "theta_bounds": np.array([-0.3, 0.3]),
                "P_eps": _random_spd(rng, 8),
-               "qp_params": np.array([rng.uniform(1, 10), rng.choice([-1.0, 0.0]), 150.0])}
+               "qp_params": np.array([rng.uniform(1, 10), rng.choice([-1.0, 0.0]), 150.0]),
+               "barrier_params": _random_barrier_params(rng)}
     return [by_name[f.name_in(i)] for i in range(f.n_in())]
+
+
+def _random_barrier_params(rng):
+    """Walking-like barrier parameters, each barrier switched on or off at random."""
+    p = dict(zip(st.BARRIER_PARAM_NAMES, rng.uniform(0.5, 5.0, len(st.BARRIER_PARAM_NAMES))))
+    p.update(l_min=rng.uniform(0.2, 0.4), l_max=rng.uniform(0.45, 0.65),
+             ceiling_height=rng.uniform(0.9, 1.5), obstacle_x=rng.uniform(-0.3, 0.3),
+             obstacle_z=rng.uniform(1.2, 1.6), obstacle_radius=rng.uniform(0.05, 0.5))
+    for flag in ("foothold_on", "ceiling_on", "obstacle_on"):
+        p[flag] = float(rng.choice([0.0, 1.0]))
+    return np.array([p[name] for name in st.BARRIER_PARAM_NAMES])
 
 
 def _random_spd(rng, n):

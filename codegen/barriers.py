@@ -1,0 +1,90 @@
+"""Position barriers of the CLF-CBF-QP (paper Section 4, eq. 34-45), symbolic.
+
+Each safety condition is a position constraint g(q) >= 0 of relative degree two, made relative
+degree one by h = gamma_b g + dg/dt (eq. 34). Along the stance dynamics ddq = drift + Minv_B u,
+
+    dh/dt = Lf_h + Lg_h u,   Lf_h = gamma_b dg + d(J_g dq)/dq dq + J_g drift,  Lg_h = J_g Minv_B
+
+With the reciprocal barrier B = 1/h (eq. 25) the CBF condition dB/dt <= gamma / B (eq. 30)
+reads -dh/dt / h^2 <= gamma h, i.e. (for h > 0, multiplying by h^2)
+
+    dh/dt >= -gamma h^3,
+
+which is the row generated here, in mu coordinates (u = u* + LgLf_y^-1 mu, eq. 27-29):
+
+    -(Lg_h LgLf_y^-1) mu <= Lf_h + Lg_h u* + gamma h^3.
+
+After row normalisation it is the same row as eq. 33's [Lg_B, 0] x <= -Lf_B + gamma/B (that
+row is this one divided by h^2 > 0). This form is also defined where h <= 0, where it asks
+dh/dt >= gamma |h|^3 and drives h back to the safe set instead of dividing by zero.
+
+Geometry (stance foot at the origin, x forward, z up; `state.BARRIER_PARAM_NAMES`):
+- foothold_far (eq. 42, g_ST1): the swing foot F = (l_f, h_f) inside the circle of centre
+  (-R1, 0) through (l_max, 0): R1 + l_max - |F - (-R1, 0)| >= 0, so it reaches the ground at
+  or before l_max.
+- foothold_near (eq. 42, g_ST2): F outside the circle of centre (l_min/2, -R2) through (0, 0)
+  and (l_min, 0): |F - (l_min/2, -R2)| - sqrt(R2^2 + l_min^2/4) >= 0, so it cannot touch the
+  ground in (0, l_min).
+- ceiling (eq. 35): the head H (torso top) below z = ceiling_height.
+- obstacle (eq. 37-38): H outside the circle of radius R centred (obstacle_x, obstacle_z + R),
+  i.e. above the obstacle's lowest point (obstacle_x, obstacle_z).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from codegen.model import kinematics
+from rabbit_cbf import state as st
+
+HEAD, SWING_FOOT = st.POINT_NAMES.index("torso_top"), st.POINT_NAMES.index("swing_foot")
+
+
+def _param(barrier_params, name):
+    return barrier_params[st.BARRIER_PARAM_NAMES.index(name)]
+
+
+def position_constraints(q, barrier_params) -> list[tuple]:
+    """[(g(q), on flag, gamma_b, gamma)] in `state.BARRIERS` order."""
+    p = lambda name: _param(barrier_params, name)  # noqa: E731
+    points = kinematics(q).points
+    l_f, h_f = points[0, SWING_FOOT], points[1, SWING_FOOT]
+    l_h, h_h = points[0, HEAD], points[1, HEAD]
+    R1, R2, l_min, l_max = p("foothold_R1"), p("foothold_R2"), p("l_min"), p("l_max")
+    g_far = R1 + l_max - ca.sqrt((R1 + l_f) ** 2 + h_f**2)
+    g_near = ca.sqrt((R2 + h_f) ** 2 + (l_f - l_min / 2) ** 2) - ca.sqrt(R2**2 + (l_min / 2) ** 2)
+    g_ceiling = p("ceiling_height") - h_h
+    R, x_m, z_m = p("obstacle_radius"), p("obstacle_x"), p("obstacle_z")
+    g_obstacle = ca.sqrt((R + z_m - h_h) ** 2 + (l_h - x_m) ** 2) - R
+    foothold = (p("foothold_on"), p("foothold_gamma_b"), p("foothold_gamma"))
+    return [
+        (g_far, *foothold),
+        (g_near, *foothold),
+        (g_ceiling, p("ceiling_on"), p("ceiling_gamma_b"), p("ceiling_gamma")),
+        (g_obstacle, p("obstacle_on"), p("obstacle_gamma_b"), p("obstacle_gamma")),
+    ]
+
+
+def barrier_terms(q, dq, drift, Minv_B, barrier_params) -> list[dict]:
+    """Per barrier: g, dg, h, Lf_h (scalars), Lg_h (1, 4), on, gamma (see the module doc)."""
+    terms = []
+    for g, on, gamma_b, gamma in position_constraints(q, barrier_params):
+        J_g = ca.jacobian(g, q)
+        dg = J_g @ dq
+        Lf_h = gamma_b * dg + ca.jtimes(dg, q, dq) + J_g @ drift
+        terms.append({"g": g, "dg": dg, "h": gamma_b * g + dg, "Lf_h": Lf_h,
+                      "Lg_h": J_g @ Minv_B, "on": on, "gamma": gamma})
+    return terms
+
+
+def barrier_rows(terms, u_star, LgLf_inv):
+    """CBF rows (mu part (4,), rhs) of eq. 33 in the h form (module doc); a row switched off
+    reads 0 mu <= 1."""
+    rows_mu, b = [], []
+    for t in terms:
+        on = t["on"] > 0.5
+        row = -(t["Lg_h"] @ LgLf_inv).T
+        rhs = t["Lf_h"] + t["Lg_h"] @ u_star + t["gamma"] * t["h"] ** 3
+        rows_mu.append(ca.if_else(on, row, ca.SX.zeros(st.N_U)))
+        b.append(ca.if_else(on, rhs, 1.0))
+    return rows_mu, b

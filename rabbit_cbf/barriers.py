@@ -1,0 +1,92 @@
+"""Barrier parameters of the CLF-CBF-QP (paper Section 4): gains and per-step geometry.
+
+The generated functions take one vector `barrier_params` (`state.BARRIER_PARAM_NAMES`); this
+module is its only writer. Geometry is relative to the current stance foot (m); a controller
+updates it at the start of every step. See `codegen/barriers.py` for the barriers themselves.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from rabbit_cbf import state as st
+
+_INDEX = {name: i for i, name in enumerate(st.BARRIER_PARAM_NAMES)}
+
+
+@dataclass(frozen=True)
+class BarrierGains:
+    """Gains and shapes of the barriers (paper eq. 34, 30, 42).
+
+    gamma_b (1/s): h = gamma_b g + dg/dt; the larger, the later the barrier bites (g may
+        approach zero at rate gamma_b). gamma: dh/dt >= -gamma h^3 (eq. 30 with B = 1/h).
+    foothold_R1, foothold_R2 (m): radii offsets of the two foothold circles (eq. 42). A large
+        R1 makes the far circle a near-vertical wall at l_max; R2 sets how high the near circle's
+        dome rises between the stance foot and l_min (height ~ (l_min/2)^2 / (2 R2)).
+    """
+
+    foothold_R1: float = 0.5
+    foothold_R2: float = 0.3
+    foothold_gamma_b: float = 10.0
+    foothold_gamma: float = 1.0
+    ceiling_gamma_b: float = 10.0
+    ceiling_gamma: float = 1.0
+    obstacle_gamma_b: float = 10.0
+    obstacle_gamma: float = 1.0
+
+    def __post_init__(self):
+        for name, value in asdict(self).items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"barrier gain {name} must be a finite number > 0, got {value}")
+
+
+class BarrierParams:
+    """The `barrier_params` vector, written in place (`vector` may be a generated input
+    buffer). Every barrier starts switched off."""
+
+    def __init__(self, gains: BarrierGains | None = None, vector: np.ndarray | None = None):
+        self.gains = gains or BarrierGains()
+        self.vector = np.zeros(len(st.BARRIER_PARAM_NAMES)) if vector is None else vector
+        self.vector[:] = 0.0
+        for name, value in asdict(self.gains).items():
+            self.vector[_INDEX[name]] = value
+
+    def __getitem__(self, name: str) -> float:
+        return float(self.vector[_INDEX[name]])
+
+    def _set(self, **values) -> None:
+        for name, value in values.items():
+            self.vector[_INDEX[name]] = value
+
+    def set_foothold(self, l_min: float, l_max: float) -> None:
+        """The next foothold spans [l_min, l_max] m ahead of the stance foot."""
+        if not (math.isfinite(l_min) and math.isfinite(l_max) and 0 < l_min < l_max):
+            raise ValueError(f"a foothold needs 0 < l_min < l_max (m ahead of the stance foot), "
+                             f"got [{l_min}, {l_max}]")
+        self._set(foothold_on=1.0, l_min=l_min, l_max=l_max)
+
+    def clear_foothold(self) -> None:
+        self._set(foothold_on=0.0)
+
+    def set_ceiling(self, height: float) -> None:
+        """The head stays below `height` m (above the stance foot's ground level)."""
+        if not (math.isfinite(height) and height > 0):
+            raise ValueError(f"the ceiling height must be a finite number > 0 m, got {height}")
+        self._set(ceiling_on=1.0, ceiling_height=height)
+
+    def clear_ceiling(self) -> None:
+        self._set(ceiling_on=0.0)
+
+    def set_obstacle(self, x: float, z: float, radius: float) -> None:
+        """The head stays outside the circle of `radius` m resting on (x, z) from above
+        (x relative to the stance foot)."""
+        if not (math.isfinite(x) and math.isfinite(z) and math.isfinite(radius) and radius > 0):
+            raise ValueError(f"an obstacle needs finite x, z and a radius > 0 m, got "
+                             f"({x}, {z}, {radius})")
+        self._set(obstacle_on=1.0, obstacle_x=x, obstacle_z=z, obstacle_radius=radius)
+
+    def clear_obstacle(self) -> None:
+        self._set(obstacle_on=0.0)
