@@ -16,7 +16,8 @@ def modules() -> dict:
     by_name = {f.name(): f for f in model}
     control = virtual_constraint_functions(by_name["mass_matrix"], by_name["bias"],
                                            by_name["friction"])
-    control += qp_functions(by_name["mass_matrix"], by_name["bias"], by_name["friction"])
+    control += qp_functions(by_name["mass_matrix"], by_name["bias"], by_name["friction"],
+                            by_name["stance_force"])
     return {"rabbit_model": model, "rabbit_control": control}
 
 

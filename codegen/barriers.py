@@ -19,9 +19,15 @@ row is this one divided by h^2 > 0). This form is also defined where h <= 0, whe
 dh/dt >= gamma |h|^3 and drives h back to the safe set instead of dividing by zero.
 
 Geometry (stance foot at the origin, x forward, z up; `state.BARRIER_PARAM_NAMES`):
-- foothold_far (eq. 42, g_ST1): the swing foot F = (l_f, h_f) inside the circle of centre
-  (-R1, 0) through (l_max, 0): R1 + l_max - |F - (-R1, 0)| >= 0, so it reaches the ground at
-  or before l_max.
+- foothold_far (eq. 42, g_ST1, generalised): the swing foot F = (l_f, h_f) inside the circle
+  of radius rho = R1 + l_max through (l_max, 0) whose centre is rho behind that point along
+  the direction `far_tilt` (beta) below the horizontal: c = (l_max - rho cos beta,
+  -rho sin beta), g = rho - |F - c| >= 0, so the foot reaches the ground at or before l_max.
+  beta = 0 is the paper's circle, centred (-R1, 0), whose boundary is vertical at l_max: the
+  h-form then allows a touchdown near l_max only with almost no forward foot speed. A
+  beta > 0 tilts the boundary at (l_max, 0) to descend forward at angle beta from the
+  vertical. With beta set to the gait's touchdown direction (`BarrierGains.far_tilt`), a foot
+  arriving the way the gait lands it runs tangent to the boundary.
 - foothold_near (eq. 42, g_ST2): F outside the circle of centre (l_min/2, -R2) through (0, 0)
   and (l_min, 0): |F - (l_min/2, -R2)| - sqrt(R2^2 + l_min^2/4) >= 0, so it cannot touch the
   ground in (0, l_min).
@@ -51,15 +57,17 @@ def position_constraints(q, barrier_params) -> list[tuple]:
     l_f, h_f = points[0, SWING_FOOT], points[1, SWING_FOOT]
     l_h, h_h = points[0, HEAD], points[1, HEAD]
     R1, R2, l_min, l_max = p("foothold_R1"), p("foothold_R2"), p("l_min"), p("l_max")
-    g_far = R1 + l_max - ca.sqrt((R1 + l_f) ** 2 + h_f**2)
+    rho, tilt = R1 + l_max, p("far_tilt")
+    g_far = rho - ca.sqrt((l_f - l_max + rho * ca.cos(tilt)) ** 2
+                          + (h_f + rho * ca.sin(tilt)) ** 2)
     g_near = ca.sqrt((R2 + h_f) ** 2 + (l_f - l_min / 2) ** 2) - ca.sqrt(R2**2 + (l_min / 2) ** 2)
     g_ceiling = p("ceiling_height") - h_h
     R, x_m, z_m = p("obstacle_radius"), p("obstacle_x"), p("obstacle_z")
     g_obstacle = ca.sqrt((R + z_m - h_h) ** 2 + (l_h - x_m) ** 2) - R
-    foothold = (p("foothold_on"), p("foothold_gamma_b"), p("foothold_gamma"))
+    on = p("foothold_on")
     return [
-        (g_far, *foothold),
-        (g_near, *foothold),
+        (g_far, on, p("far_gamma_b"), p("far_gamma")),
+        (g_near, on, p("near_gamma_b"), p("near_gamma")),
         (g_ceiling, p("ceiling_on"), p("ceiling_gamma_b"), p("ceiling_gamma")),
         (g_obstacle, p("obstacle_on"), p("obstacle_gamma_b"), p("obstacle_gamma")),
     ]
@@ -88,3 +96,25 @@ def barrier_rows(terms, u_star, LgLf_inv):
         rows_mu.append(ca.if_else(on, row, ca.SX.zeros(st.N_U)))
         b.append(ca.if_else(on, rhs, 1.0))
     return rows_mu, b
+
+
+def contact_rows(q, dq, drift, Minv_B, u_star, LgLf_inv, barrier_params, stance_force):
+    """Contact rows (mu part (4,), rhs) in `state.CONTACT_ROWS` order.
+
+    The ground reaction F = (F_t, F_n) on the stance foot is affine in ddq (`stance_force`),
+    and ddq = drift + Minv_B (u* + LgLf_y^-1 mu), so F = F0 + F_mu mu with F0 (2,), F_mu
+    (2, 4). Rows: F_n >= F_min; F_t - mu_f F_n <= 0; -F_t - mu_f F_n <= 0. Switched off
+    (contact_on = 0) they read 0 mu <= 1.
+    """
+    p = lambda name: _param(barrier_params, name)  # noqa: E731
+    ddq = ca.SX.sym("ddq", st.N_Q)
+    force = stance_force(q, dq, ddq)
+    J_F = ca.jacobian(force, ddq)
+    F0 = ca.substitute(force, ddq, drift + Minv_B @ u_star)
+    F_mu = J_F @ Minv_B @ LgLf_inv
+    mu_f, f_min, on = p("friction_coefficient"), p("min_normal_force"), p("contact_on") > 0.5
+    rows = [(-F_mu[1, :].T, F0[1] - f_min),
+            ((F_mu[0, :] - mu_f * F_mu[1, :]).T, mu_f * F0[1] - F0[0]),
+            ((-F_mu[0, :] - mu_f * F_mu[1, :]).T, mu_f * F0[1] + F0[0])]
+    return ([ca.if_else(on, row, ca.SX.zeros(st.N_U)) for row, _ in rows],
+            [ca.if_else(on, rhs, 1.0) for _, rhs in rows])

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from codegen.barriers import barrier_rows, barrier_terms
+from codegen.barriers import barrier_rows, barrier_terms, contact_rows
 from codegen.outputs import virtual_constraint_symbols, virtual_constraint_terms
 from rabbit_cbf import state as st
 
@@ -99,8 +99,8 @@ def _qp_outputs(rows):
 QP_OUTPUTS = ("A_data", "b", "data_sum", "u_star", "LgLf_inv", "eta", "V")
 
 
-def qp_functions(mass_matrix: ca.Function, bias: ca.Function,
-                 friction: ca.Function) -> list[ca.Function]:
+def qp_functions(mass_matrix: ca.Function, bias: ca.Function, friction: ca.Function,
+                 stance_force: ca.Function) -> list[ca.Function]:
     """The generated `clf_qp_data` and `clf_cbf_qp_data` (all QP data of one tick) and
     `barriers` (g, dg, h and dh/dt of every barrier for a given torque: the independent check
     of the CBF condition)."""
@@ -120,7 +120,10 @@ def qp_functions(mass_matrix: ca.Function, bias: ca.Function,
     bterms = barrier_terms(q, dq, terms["drift"], terms["Minv_B"], barrier_params)
     cbf_mu, cbf_b = barrier_rows(bterms, u_star, LgLf_inv)
     cbf = [(mu, 0, rhs) for mu, rhs in zip(cbf_mu, cbf_b)]
-    clf_cbf_qp = _qp_outputs(clf + cbf + torque)
+    contact_mu, contact_b = contact_rows(q, dq, terms["drift"], terms["Minv_B"], u_star,
+                                         LgLf_inv, barrier_params, stance_force)
+    contact = [(mu, 0, rhs) for mu, rhs in zip(contact_mu, contact_b)]
+    clf_cbf_qp = _qp_outputs(clf + cbf + contact + torque)
     h = ca.vertcat(*[t["h"] for t in bterms])
 
     in_names = [*sym, "P_eps", "qp_params"]

@@ -28,10 +28,13 @@ class BarrierGains:
         dome rises between the stance foot and l_min (height ~ (l_min/2)^2 / (2 R2)).
     """
 
-    foothold_R1: float = 0.5
-    foothold_R2: float = 0.3
-    foothold_gamma_b: float = 10.0
-    foothold_gamma: float = 1.0
+    foothold_R1: float = 2.0
+    foothold_R2: float = 0.8
+    far_tilt: float = 1.14
+    far_gamma_b: float = 26.0
+    far_gamma: float = 185.0
+    near_gamma_b: float = 86.0
+    near_gamma: float = 8.0e4
     ceiling_gamma_b: float = 10.0
     ceiling_gamma: float = 1.0
     obstacle_gamma_b: float = 10.0
@@ -90,3 +93,17 @@ class BarrierParams:
 
     def clear_obstacle(self) -> None:
         self._set(obstacle_on=0.0)
+
+    def set_contact(self, friction_coefficient: float, min_normal_force: float) -> None:
+        """Keep the stance foot's reaction inside the friction cone |F_t| <= mu F_n with
+        F_n >= min_normal_force (N)."""
+        if not (math.isfinite(friction_coefficient) and friction_coefficient > 0
+                and math.isfinite(min_normal_force) and min_normal_force >= 0):
+            raise ValueError(f"contact rows need a friction coefficient > 0 and a minimum "
+                             f"normal force >= 0 N, got ({friction_coefficient}, "
+                             f"{min_normal_force})")
+        self._set(contact_on=1.0, friction_coefficient=friction_coefficient,
+                  min_normal_force=min_normal_force)
+
+    def clear_contact(self) -> None:
+        self._set(contact_on=0.0)

@@ -30,18 +30,39 @@ def _positive_int(text: str) -> int:
     return value
 
 
+DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp"}
+
+
 def _cmd_walk(args) -> int:
-    from rabbit_cbf.walk import run_walk
+    from rabbit_cbf.terrain import check_foothold_parameters
+    from rabbit_cbf.walk import DEFAULT_TERRAIN, run_walk
+
+    controller = args.controller or DEFAULT_CONTROLLER[args.scenario]
+    terrain = {k: getattr(args, k) for k in DEFAULT_TERRAIN}
+    if args.scenario == "footholds":
+        try:
+            check_foothold_parameters(**{k: DEFAULT_TERRAIN[k] if v is None else v
+                                         for k, v in terrain.items()})
+        except ValueError as exc:
+            print(f"rabbit-cbf walk: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_ARGS
+    elif any(v is not None for v in terrain.values()):
+        print("rabbit-cbf walk: error: --min-step, --max-step and --width describe footholds; "
+              "use them with --scenario footholds", file=sys.stderr)
+        return EXIT_BAD_ARGS
 
     def progress(step):
-        print(f"  step {step.index + 1:3d}/{args.steps}: length {step.step_length:.4f} m, "
-              f"duration {step.duration:.3f} s, impulse (t, n) = ({step.impulse[0]:+.2f}, "
-              f"{step.impulse[1]:+.2f}) N s", flush=True)
+        foothold = ("" if step.l_min is None else
+                    f", foothold [{step.l_min:.3f}, {step.l_max:.3f}] m "
+                    f"{'hit' if step.in_range else 'MISSED'}")
+        print(f"  step {step.index + 1:3d}/{args.steps}: length {step.step_length:.4f} m"
+              f"{foothold}, duration {step.duration:.3f} s, impulse (t, n) = "
+              f"({step.impulse[0]:+.2f}, {step.impulse[1]:+.2f}) N s", flush=True)
 
-    print(f"walk: {args.scenario} scenario, {args.controller} controller, {args.steps} steps",
+    print(f"walk: {args.scenario} scenario, {controller} controller, {args.steps} steps",
           flush=True)
-    _, summary = run_walk(scenario=args.scenario, controller=args.controller, steps=args.steps,
-                          out=args.out, seed=args.seed, progress=progress)
+    _, summary = run_walk(scenario=args.scenario, controller=controller, steps=args.steps,
+                          out=args.out, seed=args.seed, progress=progress, **terrain)
     status = "completed" if summary["completed"] else f"ended early: {summary['failure']}"
     print(f"walk: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time factor "
           f"{summary['real_time_factor']:.1f}; wrote {args.out}")
@@ -144,9 +165,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("walk", help="simulate a walk and write its files")
     p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
-    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="io-pd")
+    p.add_argument("--controller", choices=sorted(CONTROLLERS), default=None,
+                   help="default: io-pd for nominal, clf-cbf-qp for footholds")
     p.add_argument("--steps", type=_positive_int, default=10, help="number of steps (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (echoed in summary.json)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="random seed of the terrain (echoed in summary.json; default 0)")
+    p.add_argument("--min-step", type=float, default=None, dest="min_step",
+                   help="footholds: smallest centre spacing, m (default 0.25)")
+    p.add_argument("--max-step", type=float, default=None, dest="max_step",
+                   help="footholds: largest centre spacing, m (default 0.60)")
+    p.add_argument("--width", type=float, default=None, help="footholds: width, m (default 0.04)")
     p.add_argument("--out", required=True, type=Path, help="output directory (created)")
     p.set_defaults(run=_cmd_walk)
     p = sub.add_parser("model", help="print the model's key numbers, draw the convention")

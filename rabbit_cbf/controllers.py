@@ -65,7 +65,7 @@ class IoPd:
         self.torque_limit = torque_limit
         self.ticks = 0
 
-    def begin_step(self, index: int, stance_x: float) -> None:
+    def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
         """Called at the start of each step (nothing to do for io-pd)."""
 
     def __call__(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
@@ -88,6 +88,8 @@ class ClfQp:
         normalised, so d1 is in the row's unit-norm scale).
     relaxed: True (default) relaxes the CLF row by d1 (eq. 17); False enforces the hard CLF
         condition (eq. 16), which torque limits can make infeasible.
+    reanchor: at the start of every step, re-anchor the outputs on the actual initial state
+        (`reanchor_outputs`), so an off-orbit impact leaves no output error to correct.
     torque_limit: u_max = -u_min, N m.
 
     Failure rule, per tick: if the reused solver's answer is not `Solved` (or fails the
@@ -106,10 +108,13 @@ class ClfQp:
 
     def __init__(self, robot: Rabbit, gait: Gait, clf: ResClf | None = None,
                  slack_penalty: float = 1e6, relaxed: bool = True,
-                 torque_limit: float = par.TORQUE_LIMIT, settings=None):
+                 torque_limit: float = par.TORQUE_LIMIT, settings=None,
+                 reanchor: bool = False):
         if not (np.isfinite(torque_limit) and torque_limit > 0):
             raise ValueError(f"torque_limit must be a finite number > 0 N m, got {torque_limit}")
         self.clf = clf or ResClf()
+        self.gait = gait
+        self.reanchor = bool(reanchor)
         self.torque_limit = float(torque_limit)
         self.relaxed = bool(relaxed)
         self.fn = robot.lib.bind(self.qp_function)  # private buffers: the gait stays preloaded
@@ -120,7 +125,9 @@ class ClfQp:
         inputs["model_params"][:] = robot.model_params
         inputs["P_eps"][:] = self.clf.P_eps.ravel(order="F")
         inputs["qp_params"][:] = self.qp_params()
+        self._preload(inputs)
         self._q, self._dq = inputs["q"], inputs["dq"]
+        self._alpha, self._theta_bounds = inputs["alpha"], inputs["theta_bounds"]
         out = dict(zip(self.fn.output_names, self.fn.outputs))
         self._A, self._b = out["A_data"], out["b"]
         self._u_star, self._LgLf_inv, self._eta = out["u_star"], out["LgLf_inv"], out["eta"]
@@ -132,6 +139,9 @@ class ClfQp:
                                  self._A.copy(), self._b.copy(), settings)
         self._fallback_gain = self.clf.feedback_gain
         self.reset_records()
+
+    def _preload(self, inputs: dict) -> None:
+        """Hook for subclasses with more runtime inputs (before the first evaluation)."""
 
     def qp_params(self) -> np.ndarray:
         """The generated function's `qp_params` vector (`state.CLF_QP_PARAM_NAMES`)."""
@@ -147,8 +157,35 @@ class ClfQp:
         self.solve_s: list[float] = []
         self.tick_s: list[float] = []
 
-    def begin_step(self, index: int, stance_x: float) -> None:
-        """Called at the start of each step (the CLF-QP has no per-step data)."""
+    def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
+        """Called with each step's initial state; re-anchors the outputs if asked."""
+        if self.reanchor and q is not None:
+            self.reanchor_outputs(q, dq)
+
+    def reanchor_outputs(self, q: np.ndarray, dq: np.ndarray) -> bool:
+        """Make y = dy = 0 at the step's initial state (q, dq) (Westervelt et al. 2003).
+
+        theta_start becomes theta(q), and the first two Bezier coefficients of every output
+        are set from the state: alpha_0 = q_act, alpha_1 = alpha_0 + (theta_end - theta_start)
+        / M * dq_act / dtheta. alpha_2..alpha_5 stay the gait's, so the outputs blend back onto
+        the gait within the step. On the gait's own orbit this changes nothing (there alpha_0,
+        alpha_1 already satisfy it, to 1e-9). Skipped (returns False) if theta is not
+        increasing.
+        """
+        theta = float(np.dot(st.THETA_COEFFS, q))
+        dtheta = float(np.dot(st.THETA_COEFFS, dq))
+        theta_end = self.gait.theta_bounds[1]
+        if not (dtheta > 0 and theta < theta_end):
+            self._alpha[:] = self.gait.alpha.ravel(order="F")
+            self._theta_bounds[:] = self.gait.theta_bounds
+            return False
+        alpha = self.gait.alpha.copy()
+        q_act, dq_act = np.asarray(q)[list(st.ACTUATED)], np.asarray(dq)[list(st.ACTUATED)]
+        alpha[:, 0] = q_act
+        alpha[:, 1] = q_act + (theta_end - theta) / st.BEZIER_DEGREE * dq_act / dtheta
+        self._alpha[:] = alpha.ravel(order="F")
+        self._theta_bounds[:] = (theta, theta_end)
+        return True
 
     def _evaluate(self, q, dq) -> None:
         self._q[:] = q
@@ -216,3 +253,124 @@ class ClfQp:
             "per_tick": {"qp_outcome": outcome, "qp_slack": slack,
                          "clf_V": np.array(self.V, dtype=float)},
         }
+
+
+CONTACT_FRICTION = 0.55
+"""Friction coefficient of the QP's contact rows: a margin below the simulated ground's 0.6
+(`parameters.GROUND_FRICTION`), which ends a run when exceeded."""
+CONTACT_MIN_NORMAL_FORCE = 30.0
+"""N: the QP keeps the stance foot pressed down at least this hard (about 10% of the weight)."""
+
+
+CBF_CLF_EPSILON = 0.1
+"""s: the CLF time scale of the CLF-CBF-QP. Slower than the CLF-QP's 0.05 s: with the outputs
+re-anchored at every impact there is no impact error to remove quickly, and a gentler CLF
+leaves the barriers and the contact rows more room (tuned on seeded terrain)."""
+SOFT_BARRIER_PENALTY = 1e8
+"""Weight of d2^2, the barrier relaxation of the soft fallback QP (`ClfCbfQp`)."""
+
+
+class ClfCbfQp(ClfQp):
+    """CLF-CBF-QP with torque saturation (paper eq. 31-33, 45): the CLF-QP plus barrier rows.
+
+    footholds: a `rabbit_cbf.terrain.Footholds` (or None): at the start of step k the two
+        foothold barriers get [l_min, l_max] of foothold k relative to the stance foot.
+    friction_coefficient, min_normal_force: the contact rows (`state.CONTACT_ROWS`) keep the
+        stance foot's reaction in a friction cone narrower than the ground's 0.6 and pressed
+        down with at least this force (N). None switches them off (the paper's QP).
+    ceiling, obstacle: the head barriers (issue 6; None: off).
+    gains: `rabbit_cbf.barriers.BarrierGains`.
+    Other arguments and the failure rule as `ClfQp`. The barrier values h (4,) of every tick
+    are recorded (`report()["per_tick"]["barrier_h"]`, NaN where a barrier is off).
+    """
+
+    name = "clf-cbf-qp"
+    qp_function = "clf_cbf_qp_data"
+
+    def __init__(self, robot: Rabbit, gait: Gait, footholds=None, gains=None,
+                 friction_coefficient: float | None = CONTACT_FRICTION,
+                 min_normal_force: float = CONTACT_MIN_NORMAL_FORCE, reanchor: bool = True,
+                 **kwargs):
+        self.footholds = footholds
+        self.gains = gains
+        self.contact = (None if friction_coefficient is None
+                        else (friction_coefficient, min_normal_force))
+        kwargs.setdefault("clf", ResClf(epsilon=CBF_CLF_EPSILON))
+        super().__init__(robot, gait, reanchor=reanchor, **kwargs)
+        self._h = dict(zip(self.fn.output_names, self.fn.outputs))["h"]
+
+    def _preload(self, inputs: dict) -> None:
+        from rabbit_cbf.barriers import BarrierParams
+
+        self.barriers = BarrierParams(self.gains, vector=inputs["barrier_params"])
+        self.gains = self.barriers.gains
+        if self.contact is not None:
+            self.barriers.set_contact(*self.contact)
+
+    def reset_records(self) -> None:
+        super().reset_records()
+        self.soft_fallbacks = 0
+        self.h: list[tuple] = []
+        self._on = np.ones(len(st.BARRIERS))
+
+    def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
+        """Set step `index`'s barrier geometry relative to the stance foot at `stance_x` m
+        (and re-anchor the outputs on (q, dq), see `ClfQp`)."""
+        super().begin_step(index, stance_x, q, dq)
+        if self.footholds is not None and index < len(self.footholds):
+            self.barriers.set_foothold(*self.footholds.limits(index, stance_x))
+        else:
+            self.barriers.clear_foothold()
+        on = [self.barriers["foothold_on"]] * 2 + [self.barriers["ceiling_on"],
+                                                    self.barriers["obstacle_on"]]
+        self._on = np.where(np.array(on) > 0.5, 1.0, np.nan)
+
+    def __call__(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        u = super().__call__(q, dq)
+        self.h.append(tuple(self._h * self._on))
+        return u
+
+    def fallback_torque(self) -> np.ndarray:
+        """On a failed tick: first the soft-barrier QP (`soft_barrier_torque`), which keeps
+        the torque and contact limits and violates the barriers as little as it must; if
+        that fails too, the saturated Riccati feedback of `ClfQp.fallback_torque`."""
+        u = self.soft_barrier_torque()
+        if u is not None:
+            self.soft_fallbacks += 1
+            return u
+        return super().fallback_torque()
+
+    def soft_barrier_torque(self) -> np.ndarray | None:
+        """Solve this tick's QP with the barrier rows relaxed by one more slack d2,
+        penalised by `SOFT_BARRIER_PENALTY` d2^2 (torque and contact rows stay hard), with a
+        freshly built robust solver. None if that fails or the data is not finite."""
+        import clarabel
+        from scipy import sparse
+
+        A_data, b = self._A, self._b
+        if not qpmod.ReusedQp.data_finite(A_data, b):
+            return None
+        A = self.qp.A_matrix(A_data).toarray()
+        relax = np.zeros((self.n_rows, 1))
+        first = 1 + 0  # barrier rows follow the CLF row (state.CLF_CBF_QP_ROWS)
+        relax[first:first + len(st.BARRIERS), 0] = -1.0
+        H = sparse.block_diag([self.qp.H, sparse.csc_matrix([[2.0 * SOFT_BARRIER_PENALTY]])],
+                              format="csc")
+        solver = clarabel.DefaultSolver(H, np.zeros(st.N_QP_VARIABLES + 1),
+                                        sparse.csc_matrix(np.hstack([A, relax])), np.array(b),
+                                        [clarabel.NonnegativeConeT(self.n_rows)],
+                                        qpmod.robust_settings())
+        solution = solver.solve()
+        if solution.status != clarabel.SolverStatus.Solved:
+            return None
+        x = np.array(solution.x)
+        u = self._u_star + self._LgLf_inv @ x[:st.N_U]
+        if not np.all(np.isfinite(u)):
+            return None
+        return np.clip(u, -self.torque_limit, self.torque_limit)
+
+    def report(self) -> dict:
+        report = super().report()
+        report["per_tick"]["barrier_h"] = np.array(self.h, dtype=float).reshape(-1, 4)
+        report["soft_fallbacks"] = self.soft_fallbacks
+        return report

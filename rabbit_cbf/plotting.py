@@ -115,15 +115,27 @@ def nominal_orbit(robot, gait, n: int = 200):
     return res.q[:, st.TORSO], res.dq[:, st.TORSO]
 
 
-def plot_stick_walk(robot, result, path, every: float = 0.08, footholds=None) -> Path:
-    """Stick figures every `every` s along the walk, in world coordinates."""
+def _draw_footholds(ax, footholds, depth: float = 0.08) -> None:
+    """Footholds [(x_start, x_end)] as black pillars below the ground line (paper Fig. 7)."""
+    for x0, x1 in footholds:
+        ax.add_patch(plt.Rectangle((x0, -depth), x1 - x0, depth, color="k", zorder=3))
+
+
+def plot_stick_walk(robot, result, path, every: float = 0.08, footholds=None,
+                    t_range=None, title=None) -> Path:
+    """Stick figures every `every` s along the walk (or within t_range (t0, t1) s), in world
+    coordinates; footholds [(x_start, x_end)] are drawn as pillars."""
     fig, ax = plt.subplots(figsize=(12, 3.6))
-    ax.axhline(0.0, color="saddlebrown", lw=1.2)
     if footholds:
-        for x0, x1 in footholds:
-            ax.add_patch(plt.Rectangle((x0, -0.06), x1 - x0, 0.06, color="k"))
-    next_t = result.t[0]
+        ax.axhline(0.0, color="0.8", lw=0.8, ls=":")
+        _draw_footholds(ax, footholds)
+    else:
+        ax.axhline(0.0, color="saddlebrown", lw=1.2)
+    t0, t1 = t_range if t_range is not None else (result.t[0], result.t[-1])
+    next_t = t0
     for t, q, x in zip(result.t, result.q, result.stance_x):
+        if t > t1:
+            break
         if t >= next_t:
             pts = {k: v + np.array([x, 0.0]) for k, v in robot.points(q).items()}
             draw_robot(ax, pts, alpha=0.55, lw=1.4)
@@ -131,7 +143,11 @@ def plot_stick_walk(robot, result, path, every: float = 0.08, footholds=None) ->
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
-    ax.set_title("RABBIT walking (stance leg blue, swing leg red)")
+    ax.set_title(title or "RABBIT walking (stance leg blue, swing leg red)")
+    if footholds or t_range is not None:
+        in_view = (result.t >= t0) & (result.t <= t1)
+        xs = result.stance_x[in_view]
+        ax.set_xlim(xs.min() - 0.7, xs.max() + 1.0)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -175,13 +191,120 @@ def plot_phase_portrait(result, path, orbit=None) -> Path:
     return Path(path)
 
 
-def walk_figures(robot, gait, result, out: Path) -> list[Path]:
-    """The PNGs of a walk: stick figure, joints and torques, phase portrait."""
+def plot_step_lengths(runs, path, title=None) -> Path:
+    """Paper Fig. 6: per run, each step's length (dot) against its [l_min, l_max] (bar).
+
+    runs: [(label, steps)] with steps the summary.json step records (dicts) of one walk.
+    A dot is green inside its range and red outside.
+    """
+    fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.4 * len(runs) + 0.6), sharex=True,
+                             squeeze=False)
+    for ax, (label, steps) in zip(axes[:, 0], runs):
+        with_range = [s for s in steps if s["l_min"] is not None]
+        k = np.array([s["index"] + 1 for s in with_range])
+        lo = np.array([s["l_min"] for s in with_range])
+        hi = np.array([s["l_max"] for s in with_range])
+        length = np.array([s["step_length"] for s in with_range])
+        inside = (length >= lo) & (length <= hi)
+        ax.bar(k, hi - lo, bottom=lo, width=0.6, color="0.75", label="[l_min, l_max]")
+        ax.plot(k[inside], length[inside], "o", color="tab:green", ms=4, label="step length")
+        if (~inside).any():
+            ax.plot(k[~inside], length[~inside], "x", color="tab:red", ms=7, mew=2,
+                    label="outside the foothold")
+        ax.axhline(0.45, color="0.4", ls=":", lw=0.8)
+        ax.set_ylabel("step length (m)")
+        ax.set_title(f"{label}: {int(inside.sum())}/{len(steps)} steps on their footholds",
+                     fontsize=9)
+        ax.set_ylim(0.15, 0.7)
+    axes[0, 0].legend(fontsize=7, loc="upper right", ncol=3)
+    axes[-1, 0].set_xlabel("step")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_barriers(result, barrier_h, path, names=st.BARRIERS) -> Path:
+    """Each barrier h (paper eq. 34, 43) against time; NaN (switched off) is not drawn."""
+    fig, ax = plt.subplots(figsize=(10, 3.6))
+    for i, name in enumerate(names):
+        if np.isfinite(barrier_h[:, i]).any():
+            ax.plot(result.t[: len(barrier_h)], barrier_h[:, i], lw=0.8, label=name)
+    ax.axhline(0.0, color="k", lw=0.8)
+    for t in result.impact_t:
+        ax.axvline(t, color="0.85", lw=0.6, zorder=0)
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("h (symlog)")
+    ax.set_title("barrier values h = gamma_b g + dg/dt (safe: h >= 0; grey: impacts)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def animate_walk(robot, result, path, footholds=None, fps: int = 25, speed: float = 1.0,
+                 max_frames: int = 600) -> Path:
+    """An animated GIF of the walk (world coordinates, camera following the hip)."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    dt = speed / fps
+    frames = np.searchsorted(result.t, np.arange(result.t[0], result.t[-1], dt))[:max_frames]
+    fig, ax = plt.subplots(figsize=(6.4, 3.2))
+
+    def draw(i):
+        ax.clear()
+        k = frames[i]
+        pts = {n: v + np.array([result.stance_x[k], 0.0])
+               for n, v in robot.points(result.q[k]).items()}
+        if footholds:
+            ax.axhline(0.0, color="0.8", lw=0.8, ls=":")
+            _draw_footholds(ax, footholds)
+        else:
+            ax.axhline(0.0, color="saddlebrown", lw=1.2)
+        draw_robot(ax, pts)
+        hip = pts["hip"][0]
+        ax.set_xlim(hip - 1.2, hip + 1.2)
+        ax.set_ylim(-0.1, 1.5)
+        ax.set_aspect("equal")
+        ax.set_title(f"t = {result.t[k]:.2f} s", fontsize=9)
+
+    anim = FuncAnimation(fig, draw, frames=len(frames))
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return Path(path)
+
+
+def walk_figures(robot, gait, result, out: Path, scenario=None) -> list[Path]:
+    """The PNGs of a walk: stick figure, joints and torques, phase portrait; with footholds
+    also the step lengths against their footholds, a 5-step close-up (paper Fig. 7), the
+    barrier values and an animated GIF."""
     from rabbit_cbf import parameters as par
 
     out = Path(out)
-    return [
-        plot_stick_walk(robot, result, out / "stick_figure.png"),
+    footholds = scenario.footholds if scenario is not None else None
+    intervals = [footholds.start.tolist()] + footholds.intervals.tolist() if footholds else None
+    written = [
+        plot_stick_walk(robot, result, out / "stick_figure.png", footholds=intervals),
         plot_joints_and_torques(result, out / "joints_torques.png", par.TORQUE_LIMIT),
         plot_phase_portrait(result, out / "phase_portrait.png", nominal_orbit(robot, gait)),
     ]
+    if footholds is None:
+        return written
+    steps = [{"index": s.index, "l_min": s.l_min, "l_max": s.l_max,
+              "step_length": s.step_length} for s in result.steps]
+    written.append(plot_step_lengths([("this walk", steps)], out / "step_lengths.png"))
+    if len(result.impact_t) >= 1:
+        t_end = result.impact_t[min(4, len(result.impact_t) - 1)]
+        written.append(plot_stick_walk(robot, result, out / "footholds_5_steps.png",
+                                       every=0.05, footholds=intervals,
+                                       t_range=(result.t[0], t_end),
+                                       title="the first 5 steps over their footholds"))
+    barrier_h = result.extra.get("per_tick", {}).get("barrier_h")
+    if barrier_h is not None and len(barrier_h):
+        written.append(plot_barriers(result, barrier_h, out / "barriers.png"))
+    written.append(animate_walk(robot, result, out / "walk.gif", footholds=intervals))
+    return written

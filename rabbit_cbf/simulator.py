@@ -9,7 +9,7 @@
 A run ends early, with a reason, on: a fall (hip below `MIN_HIP_HEIGHT` or a knee or the head
 below the ground), a scuff (the swing foot reaches the ground less than `MIN_STEP_LENGTH` in
 front of the stance foot), an invalid impact (normal impulse <= 0, |t/n| > 0.6, or the trailing
-foot not lifting off), the stance foot lifting off or slipping, theta not progressing (a step
+foot not lifting off), a missed foothold (when footholds are given), the stance foot lifting off or slipping, theta not progressing (a step
 longer than `max_step_duration`), or a non-finite state or torque.
 """
 
@@ -116,7 +116,8 @@ class _Recorder:
 
 
 class HybridSimulator:
-    """Simulates `robot` under `controller` (callable (q, dq) -> u, with begin_step(k, x))."""
+    """Simulates `robot` under `controller`: a callable (q, dq) -> u with
+    begin_step(k, stance_x, q, dq), called with each step's initial (post-impact) state."""
 
     def __init__(self, robot: Rabbit, config: SimConfig | None = None):
         self.robot = robot
@@ -208,8 +209,10 @@ class HybridSimulator:
             stance_x0: float = 0.0, progress=None) -> WalkResult:
         """Walk n_steps steps from (q0, dq0) (typically a post-impact state).
 
-        footholds: optional callable k -> (l_min, l_max) relative to step k's stance foot,
-        recorded on each step. progress: optional callable(step_record) after each impact.
+        footholds: optional callable (k, stance_x) -> (l_min, l_max), step k's foothold
+        relative to its stance foot at world x stance_x; recorded on each step, and a step that
+        lands outside it ends the run ("missed foothold"). progress: optional
+        callable(step_record) after each impact.
         """
         q = as_vector(q0, "q0", st.N_Q).copy()
         dq = as_vector(dq0, "dq0", st.N_Q).copy()
@@ -222,8 +225,8 @@ class HybridSimulator:
         t, stance_x, t_step = t0, stance_x0, t0
         failure = None
         k = 0
-        limits = footholds(0) if footholds else (None, None)
-        controller.begin_step(0, stance_x)
+        limits = footholds(0, stance_x) if footholds else (None, None)
+        controller.begin_step(0, stance_x, q, dq)
         while k < n_steps and failure is None:
             if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
                 failure = "non-finite state"
@@ -258,6 +261,10 @@ class HybridSimulator:
                                             tuple(float(v) for v in post.impulse), *limits))
                     failure = self._impact_check(post, post.q, post.dq)
                     steps[-1].valid = failure is None
+                    if failure is None and steps[-1].in_range is False:
+                        failure = (f"missed foothold: step {k} landed {x_sw:.4f} m ahead of the "
+                                   f"stance foot, outside its foothold [{limits[0]:.4f}, "
+                                   f"{limits[1]:.4f}] m")
                     if progress:
                         progress(steps[-1])
                     q, dq = post.q, post.dq
@@ -266,8 +273,8 @@ class HybridSimulator:
                     k += 1
                     impacted = True
                     if k < n_steps and failure is None:
-                        limits = footholds(k) if footholds else (None, None)
-                        controller.begin_step(k, stance_x)
+                        limits = footholds(k, stance_x) if footholds else (None, None)
+                        controller.begin_step(k, stance_x, q, dq)
                     break
                 q, dq, z0 = q1, dq1, z1  # the next substep starts where this one ended
                 t += h

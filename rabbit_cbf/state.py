@@ -112,14 +112,19 @@ BARRIERS = ("foothold_far", "foothold_near", "ceiling", "obstacle")
 swing foot inside the far circle (lands before l_max), outside the near circle (lands after
 l_min), head below the ceiling, head outside the circle above the obstacle."""
 BARRIER_PARAM_NAMES = (
-    "foothold_on", "l_min", "l_max", "foothold_R1", "foothold_R2", "foothold_gamma_b",
-    "foothold_gamma",
+    "foothold_on", "l_min", "l_max", "foothold_R1", "foothold_R2", "far_tilt",
+    "far_gamma_b", "far_gamma", "near_gamma_b", "near_gamma",
     "ceiling_on", "ceiling_height", "ceiling_gamma_b", "ceiling_gamma",
     "obstacle_on", "obstacle_x", "obstacle_z", "obstacle_radius", "obstacle_gamma_b",
     "obstacle_gamma",
+    "contact_on", "friction_coefficient", "min_normal_force",
 )
 """Runtime parameter vector of the barrier functions. Lengths in m relative to the stance
 foot, gamma_b in 1/s (eq. 34), gamma in 1/(s unit(h)^2) (eq. 30: dh/dt >= -gamma h^3). A row
-whose *_on is 0 is written 0 x <= 1 (never b = inf, see rabbit_cbf.qp)."""
-CLF_CBF_QP_ROWS = ("clf",) + BARRIERS + TORQUE_ROWS
+whose *_on is 0 is written 0 x <= 1 (never b = inf, see rabbit_cbf.qp). The last three
+entries parameterise the contact rows (`CONTACT_ROWS`): friction coefficient and N."""
+CONTACT_ROWS = ("normal_force", "friction_forward", "friction_backward")
+"""Stance-foot contact rows of the CLF-CBF-QP (paper eq. 17's "contact force constraints,
+friction constraints"): normal force >= min_normal_force (N), |tangential| <= mu normal."""
+CLF_CBF_QP_ROWS = ("clf",) + BARRIERS + CONTACT_ROWS + TORQUE_ROWS
 """Constraint rows of the CLF-CBF-QP, in order."""

@@ -2,32 +2,63 @@
 trajectory.npz and the scenario's PNG figures.
 
     from rabbit_cbf.walk import run_walk
-    result, summary = run_walk(scenario="nominal", controller="io-pd", steps=10, out="out/w")
+    result, summary = run_walk(scenario="footholds", controller="clf-cbf-qp", steps=30, seed=0,
+                               out="out/footholds")
 """
 
 from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rabbit_cbf import parameters as par
-from rabbit_cbf.controllers import ClfQp, IoPd
+from rabbit_cbf.controllers import ClfCbfQp, ClfQp, IoPd
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.simulator import HybridSimulator, SimConfig, WalkResult
+from rabbit_cbf.terrain import Footholds
 
-SCENARIOS = ("nominal",)
-CONTROLLERS = {"io-pd": IoPd, "clf-qp": ClfQp}
+SCENARIOS = ("nominal", "footholds")
+CONTROLLERS = {"io-pd": IoPd, "clf-qp": ClfQp, "clf-cbf-qp": ClfCbfQp}
+DEFAULT_TERRAIN = {"min_step": 0.25, "max_step": 0.60, "width": 0.04}
+"""The paper's foothold range (Section 5) and a 4 cm foothold."""
 
 
-def make_controller(name: str, robot: Rabbit, gait: Gait):
-    try:
-        return CONTROLLERS[name](robot, gait)
-    except KeyError:
-        raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}") from None
+@dataclass
+class Scenario:
+    """What a walk must respect: footholds (or None), and its record for summary.json."""
+
+    name: str
+    footholds: Footholds | None = None
+
+    def params(self) -> dict:
+        return self.footholds.record() if self.footholds is not None else {}
+
+
+def make_scenario(name: str, steps: int, seed=None, min_step: float | None = None,
+                  max_step: float | None = None, width: float | None = None) -> Scenario:
+    """The scenario's terrain. footholds: `steps` footholds from `seed` (default 0)."""
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; choose from {list(SCENARIOS)}")
+    if name == "footholds":
+        terrain = {**DEFAULT_TERRAIN, **{k: v for k, v in
+                   (("min_step", min_step), ("max_step", max_step), ("width", width))
+                   if v is not None}}
+        return Scenario(name, Footholds.random(steps, 0 if seed is None else seed, **terrain))
+    return Scenario(name)
+
+
+def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | None = None):
+    """The named controller; clf-cbf-qp gets the scenario's barriers."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
+    if name == "clf-cbf-qp":
+        return ClfCbfQp(robot, gait, footholds=scenario.footholds if scenario else None)
+    return CONTROLLERS[name](robot, gait)
 
 
 AT_LIMIT_TOL = 1e-3
@@ -81,7 +112,7 @@ def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_
 
 
 def write_outputs(result: WalkResult, summary: dict, out: Path, robot: Rabbit, gait: Gait,
-                  figures: bool = True) -> list[Path]:
+                  figures: bool = True, scenario: Scenario | None = None) -> list[Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -93,31 +124,35 @@ def write_outputs(result: WalkResult, summary: dict, out: Path, robot: Rabbit, g
     if figures and result.t.size:
         from rabbit_cbf import plotting
 
-        written += plotting.walk_figures(robot, gait, result, out)
+        written += plotting.walk_figures(robot, gait, result, out, scenario)
     return written
 
 
 def run_walk(scenario: str = "nominal", controller: str = "io-pd", steps: int = 10,
              out: Path | str | None = None, seed=None, gait: Gait | None = None,
              robot: Rabbit | None = None, q0=None, dq0=None, config: SimConfig | None = None,
-             figures: bool = True, progress=None):
+             figures: bool = True, progress=None, min_step: float | None = None,
+             max_step: float | None = None, width: float | None = None, ctrl=None):
     """Simulate a walk; write its files into `out` (if given). Returns (WalkResult, summary).
 
-    q0, dq0: initial state (default: the gait's periodic post-impact state).
+    scenario: "nominal" or "footholds" (`steps` footholds from `seed`, centre spacing uniform
+    in [min_step, max_step] m, `width` m wide; defaults `DEFAULT_TERRAIN`). q0, dq0: initial
+    state (default: the gait's periodic post-impact state, stance foot at x = 0, in the middle
+    of the starting foothold). ctrl: a ready controller instead of `controller`'s default.
     """
-    if scenario not in SCENARIOS:
-        raise ValueError(f"unknown scenario {scenario!r}; choose from {list(SCENARIOS)}")
+    scen = make_scenario(scenario, steps, seed, min_step, max_step, width)
     robot = robot or Rabbit()
     gait = gait or Gait.load()
-    ctrl = make_controller(controller, robot, gait)
+    ctrl = ctrl or make_controller(controller, robot, gait, scen)
     sim = HybridSimulator(robot, config)
     q0 = gait.q_plus if q0 is None else q0
     dq0 = gait.dq_plus if dq0 is None else dq0
+    footholds = scen.footholds.limits if scen.footholds is not None else None
     start = time.perf_counter()
-    result = sim.run(ctrl, q0, dq0, steps, progress=progress)
+    result = sim.run(ctrl, q0, dq0, steps, footholds=footholds, progress=progress)
     wall = time.perf_counter() - start
-    summary = summarize(result, scenario=scenario, controller=controller, seed=seed,
-                        wall_time=wall)
+    summary = summarize(result, scenario=scenario, controller=getattr(ctrl, "name", controller),
+                        seed=seed, wall_time=wall, scenario_params=scen.params())
     if out is not None:
-        write_outputs(result, summary, Path(out), robot, gait, figures)
+        write_outputs(result, summary, Path(out), robot, gait, figures, scen)
     return result, summary

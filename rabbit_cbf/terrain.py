@@ -1,0 +1,83 @@
+"""Terrain: discrete footholds (paper Section 4.3 and 5, Fig. 1, 6, 7).
+
+Foothold k is where step k must land, an interval [x_start, x_end] of world x (m). The robot
+starts with its stance foot at x = 0 in the middle of a starting foothold; the centres of
+successive footholds are `spacing` apart, each spacing drawn uniformly from
+[min_step, max_step] with numpy's default generator seeded by `seed`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Footholds:
+    """intervals (n, 2): world x of foothold k (step k's target), m. start (2,): the starting
+    foothold. Generation parameters are kept for the record (summary.json)."""
+
+    intervals: np.ndarray
+    start: np.ndarray
+    seed: int | None
+    min_step: float
+    max_step: float
+    width: float
+
+    @classmethod
+    def random(cls, n_steps: int, seed: int, min_step: float = 0.25, max_step: float = 0.60,
+               width: float = 0.04) -> Footholds:
+        """n_steps footholds of `width` m, centre spacing uniform in [min_step, max_step] m."""
+        check_foothold_parameters(min_step, max_step, width)
+        if n_steps < 1:
+            raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+        rng = np.random.default_rng(seed)
+        centres = np.cumsum(rng.uniform(min_step, max_step, n_steps))
+        return cls.from_centres(centres, width, seed=seed, min_step=min_step, max_step=max_step)
+
+    @classmethod
+    def from_centres(cls, centres, width: float, seed=None, min_step=None,
+                     max_step=None) -> Footholds:
+        """Footholds of `width` m centred at `centres` (world x, m, increasing)."""
+        centres = np.asarray(centres, dtype=float)
+        if centres.ndim != 1 or not np.all(np.diff(np.r_[0.0, centres]) > width):
+            raise ValueError("foothold centres must increase, each more than the width beyond "
+                             f"the previous (and the start at 0), got {centres}")
+        spacing = np.diff(np.r_[0.0, centres])
+        intervals = np.column_stack([centres - width / 2, centres + width / 2])
+        return cls(intervals, np.array([-width / 2, width / 2]), seed,
+                   float(spacing.min()) if min_step is None else min_step,
+                   float(spacing.max()) if max_step is None else max_step, width)
+
+    def __len__(self) -> int:
+        return len(self.intervals)
+
+    def limits(self, k: int, stance_x: float) -> tuple[float, float]:
+        """(l_min, l_max): foothold k relative to a stance foot at world x `stance_x`, m."""
+        x_start, x_end = self.intervals[k]
+        return float(x_start - stance_x), float(x_end - stance_x)
+
+    def record(self) -> dict:
+        """scenario_params of summary.json (world coordinates)."""
+        return {"footholds": self.intervals.tolist(), "start_foothold": self.start.tolist(),
+                "seed": self.seed, "min_step": self.min_step, "max_step": self.max_step,
+                "width": self.width}
+
+
+def check_foothold_parameters(min_step: float, max_step: float, width: float) -> None:
+    """Refuse impossible terrain with a message that says what to change."""
+    for name, value in (("min_step", min_step), ("max_step", max_step), ("width", width)):
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be a finite number of metres, got {value}")
+    if width <= 0:
+        raise ValueError(f"the foothold width must be > 0 m, got {width}")
+    if min_step <= 0:
+        raise ValueError(f"the minimum step must be > 0 m, got {min_step}")
+    if min_step > max_step:
+        raise ValueError(f"the minimum step ({min_step} m) is larger than the maximum step "
+                         f"({max_step} m); swap them or widen the range")
+    if width >= min_step:
+        raise ValueError(f"the foothold width ({width} m) must be smaller than the minimum step "
+                         f"({min_step} m), or neighbouring footholds would overlap")
