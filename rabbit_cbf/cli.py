@@ -3,6 +3,7 @@
 Commands available now:
   walk         simulate a walk, write summary.json, trajectory.npz and figures
   model        print the compiled model's key numbers and draw the angle convention (the demo)
+  step-lengths foothold walks for several seeds and their step lengths (paper Fig. 6)
   convention   draw the angle-convention figure
   bench        time the clf-qp control tick against a naive baseline, write bench.json
   bench-model  per-call time of each generated function called from Python
@@ -67,6 +68,31 @@ def _cmd_walk(args) -> int:
     print(f"walk: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time factor "
           f"{summary['real_time_factor']:.1f}; wrote {args.out}")
     return EXIT_OK if summary["completed"] else EXIT_FAILED
+
+
+def _cmd_step_lengths(args) -> int:
+    from rabbit_cbf.terrain import check_foothold_parameters
+    from rabbit_cbf.walk import DEFAULT_TERRAIN, foothold_runs
+
+    terrain = {k: DEFAULT_TERRAIN[k] if getattr(args, k) is None else getattr(args, k)
+               for k in DEFAULT_TERRAIN}
+    try:
+        check_foothold_parameters(**terrain)
+    except ValueError as exc:
+        print(f"rabbit-cbf step-lengths: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGS
+
+    def progress(summary):
+        landed = sum(1 for s in summary["steps"] if s["in_range"])
+        print(f"  seed {summary['seed']}: {landed}/{args.steps} steps on their footholds"
+              f"{'' if summary['completed'] else '; ended: ' + summary['failure']}", flush=True)
+
+    print(f"step-lengths: {len(args.seeds)} foothold walks of {args.steps} steps ({args.controller})",
+          flush=True)
+    summaries = foothold_runs(args.seeds, args.steps, args.controller, args.out, progress,
+                              **terrain)
+    print(f"wrote {Path(args.out) / 'step_lengths_seeds.png'}")
+    return EXIT_OK if all(s["completed"] for s in summaries) else EXIT_FAILED
 
 
 def _cmd_convention(args) -> int:
@@ -177,6 +203,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=float, default=None, help="footholds: width, m (default 0.04)")
     p.add_argument("--out", required=True, type=Path, help="output directory (created)")
     p.set_defaults(run=_cmd_walk)
+    p = sub.add_parser("step-lengths", help="foothold walks for several seeds (paper Fig. 6)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--steps", type=_positive_int, default=30)
+    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="clf-cbf-qp")
+    p.add_argument("--min-step", type=float, default=None, dest="min_step")
+    p.add_argument("--max-step", type=float, default=None, dest="max_step")
+    p.add_argument("--width", type=float, default=None)
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.set_defaults(run=_cmd_step_lengths)
     p = sub.add_parser("model", help="print the model's key numbers, draw the convention")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(run=_cmd_model)

@@ -83,6 +83,29 @@ def qp_summary(report: dict, u: np.ndarray, u_max: float = par.TORQUE_LIMIT) -> 
             "saturated_ticks": at_limit}
 
 
+def barrier_summary(result: WalkResult) -> dict | None:
+    """For controllers with barriers: the smallest h of each barrier over the run and the
+    first tick where one went negative (the step it happened in, or null if h >= 0 throughout).
+    None for controllers without barriers."""
+    from rabbit_cbf import state as st
+
+    h = result.extra.get("per_tick", {}).get("barrier_h")
+    if h is None:
+        return None
+    n = len(h)
+    min_h = {name: (float(np.nanmin(h[:, i])) if np.isfinite(h[:, i]).any() else None)
+             for i, name in enumerate(st.BARRIERS)}
+    negative = np.argwhere(np.nan_to_num(h, nan=np.inf) < 0)
+    first = None
+    if negative.size:
+        tick, which = negative[0]
+        t = float(result.t[:n][tick])
+        step = int(np.searchsorted(result.impact_t, t, side="right"))
+        first = {"barrier": st.BARRIERS[which], "step": step, "t": t, "h": float(h[tick, which])}
+    return {"min_h": min_h, "first_violation": first,
+            "soft_fallbacks": int(result.extra.get("soft_fallbacks", 0))}
+
+
 def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_time: float,
               scenario_params: dict | None = None) -> dict:
     """The summary.json record of DESIGN.md (plus timing)."""
@@ -104,6 +127,7 @@ def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_
                    "duration": s.duration, "impulse": list(s.impulse), "valid": s.valid}
                   for s in result.steps],
         "qp": qp_summary(extra, result.u),
+        "barriers": barrier_summary(result),
         "scenario_params": scenario_params or {},
         "simulated_time_s": simulated,
         "wall_time_s": wall_time,
@@ -111,12 +135,26 @@ def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_
     }
 
 
+def _pad_rows(values: np.ndarray, n: int) -> np.ndarray:
+    """Per-tick controller records padded to the trajectory's n rows. A run that ends at a
+    touchdown records that state without a controller call: its row is NaN (-1 for integer
+    records)."""
+    values = np.asarray(values)
+    missing = n - len(values)
+    if missing <= 0:
+        return values
+    fill = -1 if np.issubdtype(values.dtype, np.integer) else np.nan
+    return np.concatenate([values, np.full((missing, *values.shape[1:]), fill,
+                                           dtype=values.dtype)])
+
+
 def write_outputs(result: WalkResult, summary: dict, out: Path, robot: Rabbit, gait: Gait,
                   figures: bool = True, scenario: Scenario | None = None) -> list[Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    per_tick = result.extra.get("per_tick", {})  # e.g. qp_outcome, qp_slack, clf_V (clf-qp)
+    per_tick = {name: _pad_rows(values, len(result.t))  # qp_outcome, qp_slack, clf_V, ...
+                for name, values in result.extra.get("per_tick", {}).items()}
     np.savez_compressed(out / "trajectory.npz", t=result.t, q=result.q, dq=result.dq, u=result.u,
                         stance_x=result.stance_x, impact_t=result.impact_t,
                         impact_q=result.impact_q, impact_dq=result.impact_dq, **per_tick)
@@ -132,27 +170,59 @@ def run_walk(scenario: str = "nominal", controller: str = "io-pd", steps: int = 
              out: Path | str | None = None, seed=None, gait: Gait | None = None,
              robot: Rabbit | None = None, q0=None, dq0=None, config: SimConfig | None = None,
              figures: bool = True, progress=None, min_step: float | None = None,
-             max_step: float | None = None, width: float | None = None, ctrl=None):
+             max_step: float | None = None, width: float | None = None, ctrl=None,
+             footholds: Footholds | None = None):
     """Simulate a walk; write its files into `out` (if given). Returns (WalkResult, summary).
 
     scenario: "nominal" or "footholds" (`steps` footholds from `seed`, centre spacing uniform
     in [min_step, max_step] m, `width` m wide; defaults `DEFAULT_TERRAIN`). q0, dq0: initial
     state (default: the gait's periodic post-impact state, stance foot at x = 0, in the middle
     of the starting foothold). ctrl: a ready controller instead of `controller`'s default.
+    footholds: a ready terrain for the footholds scenario instead of a seeded one.
     """
-    scen = make_scenario(scenario, steps, seed, min_step, max_step, width)
+    if footholds is not None:
+        if scenario != "footholds":
+            raise ValueError("footholds= is for scenario='footholds'")
+        scen = Scenario("footholds", footholds)
+    else:
+        scen = make_scenario(scenario, steps, seed, min_step, max_step, width)
     robot = robot or Rabbit()
     gait = gait or Gait.load()
     ctrl = ctrl or make_controller(controller, robot, gait, scen)
     sim = HybridSimulator(robot, config)
     q0 = gait.q_plus if q0 is None else q0
     dq0 = gait.dq_plus if dq0 is None else dq0
-    footholds = scen.footholds.limits if scen.footholds is not None else None
+    limits = scen.footholds.limits if scen.footholds is not None else None
     start = time.perf_counter()
-    result = sim.run(ctrl, q0, dq0, steps, footholds=footholds, progress=progress)
+    result = sim.run(ctrl, q0, dq0, steps, footholds=limits, progress=progress)
     wall = time.perf_counter() - start
     summary = summarize(result, scenario=scenario, controller=getattr(ctrl, "name", controller),
                         seed=seed, wall_time=wall, scenario_params=scen.params())
     if out is not None:
         write_outputs(result, summary, Path(out), robot, gait, figures, scen)
     return result, summary
+
+
+def foothold_runs(seeds, steps: int = 30, controller: str = "clf-cbf-qp", out=None,
+                  progress=None, **terrain) -> list[dict]:
+    """Paper Fig. 6: one foothold walk per seed; returns their summaries and, with `out`,
+    writes each walk's files into out/seed_<S>/ and the figure out/step_lengths_seeds.png."""
+    from rabbit_cbf import plotting
+
+    robot, gait = Rabbit(), Gait.load()
+    summaries = []
+    for seed in seeds:
+        run_out = Path(out) / f"seed_{seed}" if out is not None else None
+        _, summary = run_walk("footholds", controller, steps, out=run_out, seed=seed, gait=gait,
+                              robot=robot, figures=False, **terrain)
+        summaries.append(summary)
+        if progress:
+            progress(summary)
+    if out is not None:
+        runs = [(f"seed {s['seed']}", s["steps"]) for s in summaries]
+        p = summaries[0]["scenario_params"]
+        plotting.plot_step_lengths(
+            runs, Path(out) / "step_lengths_seeds.png",
+            title=f"{controller}: step length vs foothold, spacing [{p['min_step']}, "
+                  f"{p['max_step']}] m, width {p['width']} m")
+    return summaries

@@ -1,0 +1,216 @@
+"""CLF-CBF-QP over discrete footholds (paper Section 4.3): barriers, terrain, walks, command."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from rabbit_cbf import parameters as par
+from rabbit_cbf import state as st
+from rabbit_cbf.barriers import BarrierGains, BarrierParams
+from rabbit_cbf.controllers import ClfCbfQp
+from rabbit_cbf.gait import Gait
+from rabbit_cbf.simulator import HybridSimulator
+from rabbit_cbf.terrain import Footholds, check_foothold_parameters
+from rabbit_cbf.walk import run_walk
+
+U_MAX = par.TORQUE_LIMIT
+
+
+@pytest.fixture(scope="module")
+def gait():
+    return Gait.load()
+
+
+class CheckedClfCbfQp(ClfCbfQp):
+    """Checks the CBF condition dh/dt >= -gamma h^3 of every active barrier for the torque
+    actually applied, through the separately generated `barriers` function (not the QP rows).
+    """
+
+    def __init__(self, robot, gait, **kwargs):
+        super().__init__(robot, gait, **kwargs)
+        self._barriers = robot.lib.bind("barriers")
+        self._model_params = robot.model_params
+        self.worst = np.inf
+        self.checked = 0
+
+    def __call__(self, q, dq):
+        u = super().__call__(q, dq)
+        if self.outcome[-1] == 0:
+            g, dg, h, dh = self._barriers(q, dq, u, self.barriers.vector, self._model_params)
+            gamma = np.array([self.barriers[n] for n in
+                              ("far_gamma", "near_gamma", "ceiling_gamma", "obstacle_gamma")])
+            margin = (dh + gamma * h**3) / np.maximum(1.0, np.abs(gamma * h**3) + np.abs(dh))
+            active = np.isfinite(self._on)
+            if active.any():
+                self.worst = min(self.worst, float(margin[active].min()))
+                self.checked += 1
+        return u
+
+
+@pytest.fixture(scope="module")
+def regular_walk(robot, gait):
+    """30 steps over 4 cm footholds spaced exactly like the gait (0.45 m)."""
+    footholds = Footholds.from_centres(0.45 * np.arange(1, 31), 0.04)
+    ctrl = CheckedClfCbfQp(robot, gait, footholds=footholds)
+    result, summary = run_walk("footholds", steps=30, robot=robot, gait=gait, figures=False,
+                               ctrl=ctrl, footholds=footholds)
+    return result, summary, ctrl
+
+
+# --- barriers -------------------------------------------------------------------------------
+def test_barrier_derivatives_match_finite_differences(robot, gait):
+    """dg and dh/dt of the generated `barriers` against central differences along the flow."""
+    params = BarrierParams()
+    params.set_foothold(0.25, 0.29)
+    params.set_ceiling(1.2)
+    params.set_obstacle(0.1, 1.3, 0.2)
+    barriers = robot.lib.bind("barriers")
+    rk4 = robot.lib.bind("rk4_step")
+    q, dq, u = gait.q_plus + 0.05, gait.dq_plus, np.array([10.0, -5.0, 3.0, 8.0])
+    g, dg, h, dh = (x.copy() for x in barriers(q, dq, u, params.vector, robot.model_params))
+    step = 1e-6
+    ends = []
+    for sign in (1, -1):
+        q1, dq1 = (x.copy() for x in rk4(q, dq, u, np.array([sign * step]), robot.model_params))
+        ends.append([x.copy() for x in barriers(q1, dq1, u, params.vector, robot.model_params)])
+    (g_p, _, h_p, _), (g_m, _, h_m, _) = ends
+    assert np.allclose(dg, (g_p - g_m) / (2 * step), rtol=1e-6, atol=1e-8)
+    assert np.allclose(dh, (h_p - h_m) / (2 * step), rtol=1e-6, atol=1e-6)
+
+
+def test_far_circle_tilt_is_the_gaits_touchdown_direction(robot, gait):
+    _, v, _ = robot.swing_foot(gait.q_minus, gait.dq_minus)
+    assert BarrierGains().far_tilt == pytest.approx(np.arctan2(v[0], -v[1]), abs=0.01)
+
+
+def test_barrier_parameters_are_checked():
+    params = BarrierParams()
+    with pytest.raises(ValueError, match="0 < l_min < l_max"):
+        params.set_foothold(0.3, 0.2)
+    with pytest.raises(ValueError, match="ceiling height"):
+        params.set_ceiling(-1.0)
+    with pytest.raises(ValueError, match="far_gamma_b"):
+        BarrierGains(far_gamma_b=0.0)
+    assert params["foothold_on"] == 0.0  # every barrier starts switched off
+
+
+def test_reanchoring_changes_nothing_on_the_orbit(robot, gait):
+    ctrl = ClfCbfQp(robot, gait)
+    assert ctrl.reanchor_outputs(gait.q_plus, gait.dq_plus)
+    assert np.abs(ctrl._alpha - gait.alpha.ravel(order="F")).max() < 1e-9
+    assert np.abs(ctrl._theta_bounds - gait.theta_bounds).max() < 1e-12
+
+
+# --- terrain --------------------------------------------------------------------------------
+def test_terrain_from_a_seed():
+    a = Footholds.random(30, seed=4, min_step=0.25, max_step=0.60, width=0.04)
+    assert np.array_equal(a.intervals, Footholds.random(30, 4, 0.25, 0.60, 0.04).intervals)
+    assert not np.array_equal(a.intervals, Footholds.random(30, 5, 0.25, 0.60, 0.04).intervals)
+    centres = np.r_[0.0, a.intervals.mean(axis=1)]
+    assert np.all((np.diff(centres) >= 0.25) & (np.diff(centres) <= 0.60))
+    assert np.allclose(np.diff(a.intervals, axis=1), 0.04)
+    assert a.limits(0, 0.0) == pytest.approx(tuple(a.intervals[0]))
+
+
+@pytest.mark.parametrize("args, message", [
+    ((0.6, 0.25, 0.04), "larger than the maximum"), ((0.25, 0.6, 0.0), "width must be > 0"),
+    ((0.25, 0.6, -0.1), "width must be > 0"), ((0.03, 0.6, 0.04), "would overlap"),
+    ((float("nan"), 0.6, 0.04), "finite")])
+def test_impossible_terrain_is_refused(args, message):
+    with pytest.raises(ValueError, match=message):
+        check_foothold_parameters(*args)
+
+
+# --- walks ----------------------------------------------------------------------------------
+def test_thirty_steps_on_regular_footholds(regular_walk):
+    """Every step inside its 4 cm foothold, every torque within 150 N m, no failed QP tick,
+    every impact valid, and the barriers never negative."""
+    result, summary, _ = regular_walk
+    assert summary["completed"], summary["failure"]
+    assert len(summary["steps"]) == 30
+    assert all(s["in_range"] and s["valid"] for s in summary["steps"])
+    assert np.abs(result.u).max() <= U_MAX
+    assert summary["qp"]["failures"] == 0
+    assert summary["barriers"]["first_violation"] is None
+    for step in summary["steps"]:
+        assert step["l_max"] - step["l_min"] == pytest.approx(0.04, abs=1e-12)
+
+
+def test_cbf_condition_holds_for_the_applied_torque(regular_walk):
+    """On every solved tick with the foothold barriers on, dh/dt + gamma h^3 >= 0 for the
+    applied torque, to 1e-7 of the terms' size (the QP's rows are met to its tolerance)."""
+    _, summary, ctrl = regular_walk
+    assert ctrl.checked == summary["qp"]["ticks"] > 20_000
+    assert ctrl.worst >= -1e-7, ctrl.worst
+
+
+def test_scenario_params_record_the_footholds(robot, gait, tmp_path):
+    result, summary = run_walk("footholds", "clf-cbf-qp", steps=3, seed=7, robot=robot,
+                               gait=gait, out=tmp_path)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    params = on_disk["scenario_params"]
+    assert params["seed"] == 7 and on_disk["seed"] == 7 and params["width"] == 0.04
+    terrain = Footholds.random(3, 7, 0.25, 0.60, 0.04)
+    assert np.allclose(params["footholds"], terrain.intervals)
+    lengths = [s["step_length"] for s in on_disk["steps"]]
+    for k, step in enumerate(on_disk["steps"]):
+        stance_x = sum(lengths[:k])  # step k starts where the previous steps put its foot
+        assert step["l_min"] == pytest.approx(params["footholds"][k][0] - stance_x, abs=1e-9)
+    for png in ("stick_figure.png", "step_lengths.png", "footholds_5_steps.png",
+                "barriers.png", "joints_torques.png", "phase_portrait.png"):
+        assert (tmp_path / png).stat().st_size > 10_000, png
+    assert (tmp_path / "walk.gif").stat().st_size > 50_000
+    traj = np.load(tmp_path / "trajectory.npz")
+    assert traj["barrier_h"].shape == (traj["t"].shape[0], 4)
+
+
+def test_unreachable_foothold_ends_the_run_with_a_reason(robot, gait, tmp_path):
+    """A foothold 0.95 m past the first: not an exception, a reason in summary.json."""
+    footholds = Footholds.from_centres(np.array([0.45, 1.40, 1.85]), 0.04)
+    ctrl = ClfCbfQp(robot, gait, footholds=footholds)
+    run_walk("footholds", steps=3, robot=robot, gait=gait, ctrl=ctrl, footholds=footholds,
+             out=tmp_path, figures=False)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert not on_disk["completed"]
+    assert on_disk["failure"]
+    assert on_disk["steps"][0]["in_range"] is True
+    assert len(on_disk["steps"]) <= 2
+
+
+def test_without_barriers_the_footholds_are_missed(robot, gait):
+    """clf-qp on seed 0's terrain: the gait's own 0.45 m steps miss a foothold early."""
+    _, summary = run_walk("footholds", "clf-qp", steps=30, seed=0, robot=robot, gait=gait,
+                          figures=False)
+    assert not summary["completed"]
+    assert summary["failure"].startswith("missed foothold")
+    assert len(summary["steps"]) <= 5
+
+
+# --- command line ---------------------------------------------------------------------------
+@pytest.mark.parametrize("extra, message", [
+    (["--min-step", "0.6", "--max-step", "0.3"], "larger than the maximum"),
+    (["--width", "0"], "width must be > 0"), (["--width", "-0.02"], "width must be > 0")])
+def test_cli_refuses_impossible_terrain(tmp_path, capsys, extra, message):
+    from rabbit_cbf.cli import main
+
+    code = main(["walk", "--scenario", "footholds", "--steps", "2", "--out", str(tmp_path),
+                 *extra])
+    assert code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "summary.json").exists()
+
+
+def test_cli_refuses_terrain_options_without_footholds(tmp_path, capsys):
+    from rabbit_cbf.cli import main
+
+    assert main(["walk", "--width", "0.04", "--out", str(tmp_path)]) == 2
+    assert "--scenario footholds" in capsys.readouterr().err
+
+
+def test_state_layout_of_the_cbf_qp(robot, gait):
+    ctrl = ClfCbfQp(robot, gait)
+    assert ctrl.n_rows == len(st.CLF_CBF_QP_ROWS) == 16
+    assert HybridSimulator(robot)  # the simulator accepts the controller's begin_step
