@@ -34,6 +34,10 @@ Geometry (stance foot at the origin, x forward, z up; `state.BARRIER_PARAM_NAMES
 - ceiling (eq. 35): the head H (torso top) below z = ceiling_height.
 - obstacle (eq. 37-38): H outside the circle of radius R centred (obstacle_x, obstacle_z + R),
   i.e. above the obstacle's lowest point (obstacle_x, obstacle_z).
+- swing_clearance (ours): the swing foot above the ground, g = h_f >= 0, only while it is
+  behind the stance foot (l_f < 0; in front of it the near foothold circle takes over). At
+  lift-off g = 0 and h = dg/dt > 0 (the impact map's trailing foot rises), and the barrier
+  keeps the trailing foot from falling back onto the ground.
 """
 
 from __future__ import annotations
@@ -51,7 +55,7 @@ def _param(barrier_params, name):
 
 
 def position_constraints(q, barrier_params) -> list[tuple]:
-    """[(g(q), on flag, gamma_b, gamma)] in `state.BARRIERS` order."""
+    """[(g(q), on flag (> 0.5: on), gamma_b, gamma)] in `state.BARRIERS` order."""
     p = lambda name: _param(barrier_params, name)  # noqa: E731
     points = kinematics(q).points
     l_f, h_f = points[0, SWING_FOOT], points[1, SWING_FOOT]
@@ -70,6 +74,7 @@ def position_constraints(q, barrier_params) -> list[tuple]:
         (g_near, on, p("near_gamma_b"), p("near_gamma")),
         (g_ceiling, p("ceiling_on"), p("ceiling_gamma_b"), p("ceiling_gamma")),
         (g_obstacle, p("obstacle_on"), p("obstacle_gamma_b"), p("obstacle_gamma")),
+        (h_f, p("clearance_on") * (l_f < 0), p("clearance_gamma_b"), p("clearance_gamma")),
     ]
 
 

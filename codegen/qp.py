@@ -124,7 +124,8 @@ def qp_functions(mass_matrix: ca.Function, bias: ca.Function, friction: ca.Funct
                                          LgLf_inv, barrier_params, stance_force)
     contact = [(mu, 0, rhs) for mu, rhs in zip(contact_mu, contact_b)]
     clf_cbf_qp = _qp_outputs(clf + cbf + contact + torque)
-    h = ca.vertcat(*[t["h"] for t in bterms])
+    # h of a barrier that is switched off is reported as +inf ("infinitely safe").
+    h = ca.vertcat(*[ca.if_else(t["on"] > 0.5, t["h"], ca.inf) for t in bterms])
 
     in_names = [*sym, "P_eps", "qp_params"]
     inputs = [*sym.values(), P_eps, qp_params]

@@ -39,6 +39,8 @@ class BarrierGains:
     ceiling_gamma: float = 1.0
     obstacle_gamma_b: float = 10.0
     obstacle_gamma: float = 1.0
+    clearance_gamma_b: float = 10.0
+    clearance_gamma: float = 100.0
 
     def __post_init__(self):
         for name, value in asdict(self).items():
@@ -93,6 +95,10 @@ class BarrierParams:
 
     def clear_obstacle(self) -> None:
         self._set(obstacle_on=0.0)
+
+    def set_clearance(self, on: bool = True) -> None:
+        """Switch the swing-foot clearance barrier (behind the stance foot) on or off."""
+        self._set(clearance_on=1.0 if on else 0.0)
 
     def set_contact(self, friction_coefficient: float, min_normal_force: float) -> None:
         """Keep the stance foot's reaction inside the friction cone |F_t| <= mu F_n with

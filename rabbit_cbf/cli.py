@@ -31,7 +31,8 @@ def _positive_int(text: str) -> int:
     return value
 
 
-DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp"}
+DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": "clf-cbf-qp",
+                      "obstacle": "clf-cbf-qp"}
 
 
 def _cmd_walk(args) -> int:
@@ -47,9 +48,9 @@ def _cmd_walk(args) -> int:
         except ValueError as exc:
             print(f"rabbit-cbf walk: error: {exc}", file=sys.stderr)
             return EXIT_BAD_ARGS
-    elif any(v is not None for v in terrain.values()):
-        print("rabbit-cbf walk: error: --min-step, --max-step and --width describe footholds; "
-              "use them with --scenario footholds", file=sys.stderr)
+    elif any(v is not None for v in terrain.values()) or args.with_obstacle:
+        print("rabbit-cbf walk: error: --min-step, --max-step, --width and --with-obstacle "
+              "describe a foothold walk; use them with --scenario footholds", file=sys.stderr)
         return EXIT_BAD_ARGS
 
     def progress(step):
@@ -63,7 +64,8 @@ def _cmd_walk(args) -> int:
     print(f"walk: {args.scenario} scenario, {controller} controller, {args.steps} steps",
           flush=True)
     _, summary = run_walk(scenario=args.scenario, controller=controller, steps=args.steps,
-                          out=args.out, seed=args.seed, progress=progress, **terrain)
+                          out=args.out, seed=args.seed, progress=progress,
+                          with_obstacle=args.with_obstacle, **terrain)
     status = "completed" if summary["completed"] else f"ended early: {summary['failure']}"
     print(f"walk: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time factor "
           f"{summary['real_time_factor']:.1f}; wrote {args.out}")
@@ -192,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("walk", help="simulate a walk and write its files")
     p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default=None,
-                   help="default: io-pd for nominal, clf-cbf-qp for footholds")
+                   help="default: io-pd for nominal, clf-cbf-qp for the other scenarios")
     p.add_argument("--steps", type=_positive_int, default=10, help="number of steps (default 10)")
     p.add_argument("--seed", type=int, default=0,
                    help="random seed of the terrain (echoed in summary.json; default 0)")
@@ -201,6 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-step", type=float, default=None, dest="max_step",
                    help="footholds: largest centre spacing, m (default 0.60)")
     p.add_argument("--width", type=float, default=None, help="footholds: width, m (default 0.04)")
+    p.add_argument("--with-obstacle", action="store_true", dest="with_obstacle",
+                   help="footholds: add an overhead obstacle above the third foothold")
     p.add_argument("--out", required=True, type=Path, help="output directory (created)")
     p.set_defaults(run=_cmd_walk)
     p = sub.add_parser("step-lengths", help="foothold walks for several seeds (paper Fig. 6)")

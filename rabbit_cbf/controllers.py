@@ -88,6 +88,8 @@ class ClfQp:
         normalised, so d1 is in the row's unit-norm scale).
     relaxed: True (default) relaxes the CLF row by d1 (eq. 17); False enforces the hard CLF
         condition (eq. 16), which torque limits can make infeasible.
+    output_weights: W (4,) of the cost mu^T W mu (default I, the paper's); a small weight
+        makes that output the one the QP prefers to move.
     reanchor: at the start of every step, re-anchor the outputs on the actual initial state
         (`reanchor_outputs`), so an off-orbit impact leaves no output error to correct.
     torque_limit: u_max = -u_min, N m.
@@ -109,7 +111,7 @@ class ClfQp:
     def __init__(self, robot: Rabbit, gait: Gait, clf: ResClf | None = None,
                  slack_penalty: float = 1e6, relaxed: bool = True,
                  torque_limit: float = par.TORQUE_LIMIT, settings=None,
-                 reanchor: bool = False):
+                 reanchor: bool = False, output_weights=None):
         if not (np.isfinite(torque_limit) and torque_limit > 0):
             raise ValueError(f"torque_limit must be a finite number > 0 N m, got {torque_limit}")
         self.clf = clf or ResClf()
@@ -135,7 +137,7 @@ class ClfQp:
         self.n_rows = self._b.size
         # The solver is built on a first problem with finite data: the gait's own start state.
         self._evaluate(gait.q_plus, gait.dq_plus)
-        self.qp = qpmod.ReusedQp(qpmod.cost_matrix(slack_penalty), self.n_rows,
+        self.qp = qpmod.ReusedQp(qpmod.cost_matrix(slack_penalty, output_weights), self.n_rows,
                                  self._A.copy(), self._b.copy(), settings)
         self._fallback_gain = self.clf.feedback_gain
         self.reset_records()
@@ -278,20 +280,27 @@ class ClfCbfQp(ClfQp):
     friction_coefficient, min_normal_force: the contact rows (`state.CONTACT_ROWS`) keep the
         stance foot's reaction in a friction cone narrower than the ground's 0.6 and pressed
         down with at least this force (N). None switches them off (the paper's QP).
-    ceiling, obstacle: the head barriers (issue 6; None: off).
+    ceiling: a `rabbit_cbf.terrain.Ceiling` (or None): the ceiling barrier is on during its
+        steps. obstacle: a `rabbit_cbf.terrain.Obstacle` (or None), on in every step, placed
+        relative to each step's stance foot.
     gains: `rabbit_cbf.barriers.BarrierGains`.
     Other arguments and the failure rule as `ClfQp`. The barrier values h (4,) of every tick
-    are recorded (`report()["per_tick"]["barrier_h"]`, NaN where a barrier is off).
+    are recorded (`report()["per_tick"]["barrier_h"]` (N, 5), NaN where a barrier is off).
     """
 
     name = "clf-cbf-qp"
     qp_function = "clf_cbf_qp_data"
 
-    def __init__(self, robot: Rabbit, gait: Gait, footholds=None, gains=None,
+    def __init__(self, robot: Rabbit, gait: Gait, footholds=None, ceiling=None, obstacle=None,
+                 gains=None,
                  friction_coefficient: float | None = CONTACT_FRICTION,
                  min_normal_force: float = CONTACT_MIN_NORMAL_FORCE, reanchor: bool = True,
+                 swing_clearance: bool = True,
                  **kwargs):
         self.footholds = footholds
+        self.swing_clearance = bool(swing_clearance)
+        self.ceiling = ceiling
+        self.obstacle = obstacle
         self.gains = gains
         self.contact = (None if friction_coefficient is None
                         else (friction_coefficient, min_normal_force))
@@ -306,12 +315,12 @@ class ClfCbfQp(ClfQp):
         self.gains = self.barriers.gains
         if self.contact is not None:
             self.barriers.set_contact(*self.contact)
+        self.barriers.set_clearance(self.swing_clearance)
 
     def reset_records(self) -> None:
         super().reset_records()
         self.soft_fallbacks = 0
         self.h: list[tuple] = []
-        self._on = np.ones(len(st.BARRIERS))
 
     def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
         """Set step `index`'s barrier geometry relative to the stance foot at `stance_x` m
@@ -321,13 +330,17 @@ class ClfCbfQp(ClfQp):
             self.barriers.set_foothold(*self.footholds.limits(index, stance_x))
         else:
             self.barriers.clear_foothold()
-        on = [self.barriers["foothold_on"]] * 2 + [self.barriers["ceiling_on"],
-                                                    self.barriers["obstacle_on"]]
-        self._on = np.where(np.array(on) > 0.5, 1.0, np.nan)
+        if self.ceiling is not None and index in self.ceiling.steps:
+            self.barriers.set_ceiling(self.ceiling.height)
+        else:
+            self.barriers.clear_ceiling()
+        if self.obstacle is not None:
+            self.barriers.set_obstacle(self.obstacle.x - stance_x, self.obstacle.z,
+                                       self.obstacle.radius)
 
     def __call__(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         u = super().__call__(q, dq)
-        self.h.append(tuple(self._h * self._on))
+        self.h.append(tuple(self._h))
         return u
 
     def fallback_torque(self) -> np.ndarray:
@@ -371,6 +384,8 @@ class ClfCbfQp(ClfQp):
 
     def report(self) -> dict:
         report = super().report()
-        report["per_tick"]["barrier_h"] = np.array(self.h, dtype=float).reshape(-1, 4)
+        h = np.array(self.h, dtype=float).reshape(-1, len(st.BARRIERS))
+        h[np.isinf(h)] = np.nan  # the generated h is +inf where a barrier is off
+        report["per_tick"]["barrier_h"] = h
         report["soft_fallbacks"] = self.soft_fallbacks
         return report

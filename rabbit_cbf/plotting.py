@@ -121,8 +121,25 @@ def _draw_footholds(ax, footholds, depth: float = 0.08) -> None:
         ax.add_patch(plt.Rectangle((x0, -depth), x1 - x0, depth, color="k", zorder=3))
 
 
+def _draw_head_constraints(ax, robot, result, ceiling=None, obstacle=None) -> None:
+    """The ceiling (a yellow slab over the x-span the head covers in the ceiling steps) and
+    the obstacle (a yellow disc resting on its lowest point), as in the paper's Fig. 5."""
+    if ceiling is not None:
+        step = np.searchsorted(result.impact_t, result.t, side="right")
+        under = np.isin(step, ceiling.steps)
+        if under.any():
+            head_x = np.array([robot.points(q)["torso_top"][0] for q in result.q[under]])
+            head_x += result.stance_x[under]
+            ax.add_patch(plt.Rectangle((head_x.min() - 0.05, ceiling.height),
+                                       head_x.max() - head_x.min() + 0.1, 0.12,
+                                       color="gold", alpha=0.8, zorder=0))
+    if obstacle is not None:
+        ax.add_patch(plt.Circle(obstacle.center, obstacle.radius, color="gold", alpha=0.8,
+                                zorder=0))
+
+
 def plot_stick_walk(robot, result, path, every: float = 0.08, footholds=None,
-                    t_range=None, title=None) -> Path:
+                    t_range=None, title=None, ceiling=None, obstacle=None) -> Path:
     """Stick figures every `every` s along the walk (or within t_range (t0, t1) s), in world
     coordinates; footholds [(x_start, x_end)] are drawn as pillars."""
     fig, ax = plt.subplots(figsize=(12, 3.6))
@@ -131,6 +148,7 @@ def plot_stick_walk(robot, result, path, every: float = 0.08, footholds=None,
         _draw_footholds(ax, footholds)
     else:
         ax.axhline(0.0, color="saddlebrown", lw=1.2)
+    _draw_head_constraints(ax, robot, result, ceiling, obstacle)
     t0, t1 = t_range if t_range is not None else (result.t[0], result.t[-1])
     next_t = t0
     for t, q, x in zip(result.t, result.q, result.stance_x):
@@ -292,6 +310,21 @@ def walk_figures(robot, gait, result, out: Path, scenario=None) -> list[Path]:
         plot_joints_and_torques(result, out / "joints_torques.png", par.TORQUE_LIMIT),
         plot_phase_portrait(result, out / "phase_portrait.png", nominal_orbit(robot, gait)),
     ]
+    ceiling = getattr(scenario, "ceiling", None)
+    obstacle = getattr(scenario, "obstacle", None)
+    if ceiling is not None or obstacle is not None:
+        steps_shown = ceiling.steps if ceiling is not None else (2, 3, 4)
+        k0, k1 = max(0, min(steps_shown) - 1), max(steps_shown) + 1
+        t_start = result.impact_t[k0 - 1] if k0 >= 1 and len(result.impact_t) >= k0 else 0.0
+        t_end = (result.impact_t[k1] if len(result.impact_t) > k1 else result.t[-1])
+        written.append(plot_stick_walk(
+            robot, result, out / "head_constraint.png", every=0.06, footholds=intervals,
+            t_range=(t_start, t_end), ceiling=ceiling, obstacle=obstacle,
+            title="head below the ceiling / around the obstacle (yellow), as in the paper's "
+                  "Fig. 5"))
+    barrier_h = result.extra.get("per_tick", {}).get("barrier_h")
+    if barrier_h is not None and len(barrier_h) and footholds is None:
+        written.append(plot_barriers(result, barrier_h, out / "barriers.png"))
     if footholds is None:
         return written
     steps = [{"index": s.index, "l_min": s.l_min, "l_max": s.l_max,

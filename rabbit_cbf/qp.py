@@ -114,12 +114,17 @@ def robust_settings(max_iter: int = MAX_ITER) -> clarabel.DefaultSettings:
     return settings
 
 
-def cost_matrix(slack_penalty: float) -> sparse.csc_matrix:
-    """H of paper eq. 19 for the cost mu^T mu + p1 d1^2 = 1/2 x^T H x: diag(2, 2, 2, 2, 2 p1),
-    upper triangle in CSC as Clarabel wants it."""
+def cost_matrix(slack_penalty: float, output_weights=None) -> sparse.csc_matrix:
+    """H of paper eq. 19 for the cost mu^T W mu + p1 d1^2 = 1/2 x^T H x: diag(2 W, 2 p1),
+    upper triangle in CSC as Clarabel wants it. W = diag(output_weights) (4,), default I
+    (the paper's mu^T mu)."""
     if not (math.isfinite(slack_penalty) and slack_penalty > 0):
         raise ValueError(f"slack_penalty p1 must be a finite number > 0, got {slack_penalty}")
+    weights = np.ones(st.N_U) if output_weights is None else np.asarray(output_weights, float)
+    if weights.shape != (st.N_U,) or not np.all(np.isfinite(weights) & (weights > 0)):
+        raise ValueError(f"output_weights must be 4 finite numbers > 0, got {output_weights}")
     diagonal = np.full(st.N_QP_VARIABLES, 2.0)
+    diagonal[: st.N_U] = 2.0 * weights
     diagonal[st.SLACK] = 2.0 * slack_penalty
     return sparse.diags(diagonal).tocsc()
 

@@ -107,10 +107,11 @@ CLF_QP_PARAM_NAMES = ("clf_rate", "clf_slack_coefficient", "torque_limit")
 coefficient of d1 in the CLF row (-1: relaxed CLF, eq. 17; 0: hard CLF condition, eq. 16) and
 the symmetric torque limit u_max = -u_min (N m)."""
 
-BARRIERS = ("foothold_far", "foothold_near", "ceiling", "obstacle")
+BARRIERS = ("foothold_far", "foothold_near", "ceiling", "obstacle", "swing_clearance")
 """The barrier rows of the CLF-CBF-QP, in row order after the CLF row (paper eq. 35-45):
 swing foot inside the far circle (lands before l_max), outside the near circle (lands after
-l_min), head below the ceiling, head outside the circle above the obstacle."""
+l_min), head below the ceiling, head outside the circle above the obstacle; and (ours) the
+swing foot above the ground while it is behind the stance foot (no scuff after lift-off)."""
 BARRIER_PARAM_NAMES = (
     "foothold_on", "l_min", "l_max", "foothold_R1", "foothold_R2", "far_tilt",
     "far_gamma_b", "far_gamma", "near_gamma_b", "near_gamma",
@@ -118,6 +119,7 @@ BARRIER_PARAM_NAMES = (
     "obstacle_on", "obstacle_x", "obstacle_z", "obstacle_radius", "obstacle_gamma_b",
     "obstacle_gamma",
     "contact_on", "friction_coefficient", "min_normal_force",
+    "clearance_on", "clearance_gamma_b", "clearance_gamma",
 )
 """Runtime parameter vector of the barrier functions. Lengths in m relative to the stance
 foot, gamma_b in 1/s (eq. 34), gamma in 1/(s unit(h)^2) (eq. 30: dh/dt >= -gamma h^3). A row

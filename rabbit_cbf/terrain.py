@@ -81,3 +81,48 @@ def check_foothold_parameters(min_step: float, max_step: float, width: float) ->
     if width >= min_step:
         raise ValueError(f"the foothold width ({width} m) must be smaller than the minimum step "
                          f"({min_step} m), or neighbouring footholds would overlap")
+
+
+@dataclass(frozen=True)
+class Ceiling:
+    """A low ceiling (paper eq. 35-36): the head stays below `height` m during the steps in
+    `steps` (0-based step indices)."""
+
+    height: float
+    steps: tuple
+
+    def __post_init__(self):
+        if not (math.isfinite(self.height) and self.height > 0):
+            raise ValueError(f"the ceiling height must be a finite number > 0 m, got "
+                             f"{self.height}")
+        if not self.steps or any(int(k) != k or k < 0 for k in self.steps):
+            raise ValueError(f"ceiling steps must be step indices >= 0, got {self.steps}")
+
+    def record(self) -> dict:
+        return {"ceiling_height": self.height, "ceiling_steps": list(self.steps)}
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """An overhead obstacle (paper eq. 37-38, Fig. 2): its lowest point is at world
+    (x, z) m; the head stays outside the circle of `radius` m resting on that point from
+    above, centre (x, z + radius)."""
+
+    x: float
+    z: float
+    radius: float
+
+    def __post_init__(self):
+        if not (math.isfinite(self.x) and math.isfinite(self.z)):
+            raise ValueError(f"the obstacle's lowest point must be finite, got ({self.x}, "
+                             f"{self.z})")
+        if not (math.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"the obstacle radius must be > 0 m, got {self.radius}")
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return (self.x, self.z + self.radius)
+
+    def record(self) -> dict:
+        return {"obstacle_center": list(self.center), "obstacle_radius": self.radius,
+                "obstacle_lowest_point": [self.x, self.z]}

@@ -16,40 +16,101 @@ from pathlib import Path
 import numpy as np
 
 from rabbit_cbf import parameters as par
+from rabbit_cbf import state as st
 from rabbit_cbf.controllers import ClfCbfQp, ClfQp, IoPd
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.simulator import HybridSimulator, SimConfig, WalkResult
-from rabbit_cbf.terrain import Footholds
+from rabbit_cbf.terrain import Ceiling, Footholds, Obstacle
 
-SCENARIOS = ("nominal", "footholds")
+SCENARIOS = ("nominal", "footholds", "ceiling", "obstacle")
 CONTROLLERS = {"io-pd": IoPd, "clf-qp": ClfQp, "clf-cbf-qp": ClfCbfQp}
 DEFAULT_TERRAIN = {"min_step": 0.25, "max_step": 0.60, "width": 0.04}
 """The paper's foothold range (Section 5) and a 4 cm foothold."""
 
 
+DEFAULT_CEILING = Ceiling(height=1.39, steps=(2, 3, 4))
+"""A ceiling 3.2 cm below the nominal gait's highest head position (1.4215 m; the head is at
+1.380 m at touchdown), over steps 2-4, so the robot walks 5 more steps after it."""
+DEFAULT_OBSTACLE = Obstacle(x=1.39, z=1.40, radius=0.10)
+"""An overhead obstacle whose lowest point is 2.2 cm below the nominal head's peak, at the
+world x where the nominal head peaks in step 3 (3 x 0.4504 m + 0.037 m)."""
+OBSTACLE_HEIGHT = DEFAULT_OBSTACLE.z
+"""m: the lowest point of the obstacle added to a foothold walk (`with_obstacle`)."""
+
+
 @dataclass
 class Scenario:
-    """What a walk must respect: footholds (or None), and its record for summary.json."""
+    """What a walk must respect (footholds, ceiling, obstacle, each optional) and its record
+    for summary.json (`params`)."""
 
     name: str
     footholds: Footholds | None = None
+    ceiling: Ceiling | None = None
+    obstacle: Obstacle | None = None
 
     def params(self) -> dict:
-        return self.footholds.record() if self.footholds is not None else {}
+        record = {}
+        for part in (self.footholds, self.ceiling, self.obstacle):
+            if part is not None:
+                record.update(part.record())
+        return record
 
 
 def make_scenario(name: str, steps: int, seed=None, min_step: float | None = None,
-                  max_step: float | None = None, width: float | None = None) -> Scenario:
-    """The scenario's terrain. footholds: `steps` footholds from `seed` (default 0)."""
+                  max_step: float | None = None, width: float | None = None,
+                  with_obstacle: bool = False) -> Scenario:
+    """The scenario's terrain. footholds: `steps` footholds from `seed` (default 0), plus,
+    with_obstacle, an overhead obstacle above the stance foot of step 3 (foothold 2).
+    ceiling / obstacle: `DEFAULT_CEILING` / `DEFAULT_OBSTACLE`."""
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; choose from {list(SCENARIOS)}")
+    if with_obstacle and name != "footholds":
+        raise ValueError("with_obstacle adds an obstacle to the footholds scenario; the "
+                         "obstacle scenario has one already")
     if name == "footholds":
         terrain = {**DEFAULT_TERRAIN, **{k: v for k, v in
                    (("min_step", min_step), ("max_step", max_step), ("width", width))
                    if v is not None}}
-        return Scenario(name, Footholds.random(steps, 0 if seed is None else seed, **terrain))
+        footholds = Footholds.random(steps, 0 if seed is None else seed, **terrain)
+        obstacle = None
+        if with_obstacle:
+            if len(footholds) < 3:
+                raise ValueError("with_obstacle needs at least 3 steps (it sits over step 3)")
+            obstacle = Obstacle(float(footholds.intervals[2].mean()) + 0.04, OBSTACLE_HEIGHT,
+                                DEFAULT_OBSTACLE.radius)
+        return Scenario(name, footholds, obstacle=obstacle)
+    if name == "ceiling":
+        return Scenario(name, ceiling=DEFAULT_CEILING)
+    if name == "obstacle":
+        return Scenario(name, obstacle=DEFAULT_OBSTACLE)
     return Scenario(name)
+
+
+def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dict:
+    """Smallest head clearance over the run, m (negative: the head went through).
+
+    ceiling_min_m: min of (ceiling height - head z) over the ticks of the ceiling steps;
+    obstacle_min_m: min of (|head - obstacle centre| - radius) over every tick. None where the
+    scenario has no such thing or the run never reached it.
+    """
+    clearance = {"ceiling_min_m": None, "obstacle_min_m": None}
+    if not result.t.size or (scenario.ceiling is None and scenario.obstacle is None):
+        return clearance
+    head_index = st.POINT_NAMES.index("torso_top")
+    points = robot.lib.bind("points")
+    head = np.array([points(q)[:, head_index].copy() for q in result.q])  # views: copy
+    head[:, 0] += result.stance_x
+    if scenario.ceiling is not None:
+        step = np.searchsorted(result.impact_t, result.t, side="right")
+        under = np.isin(step, scenario.ceiling.steps)
+        if under.any():
+            clearance["ceiling_min_m"] = float((scenario.ceiling.height - head[under, 1]).min())
+    if scenario.obstacle is not None:
+        centre = np.array(scenario.obstacle.center)
+        clearance["obstacle_min_m"] = float(
+            (np.linalg.norm(head - centre, axis=1) - scenario.obstacle.radius).min())
+    return clearance
 
 
 def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | None = None):
@@ -57,7 +118,10 @@ def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | N
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
     if name == "clf-cbf-qp":
-        return ClfCbfQp(robot, gait, footholds=scenario.footholds if scenario else None)
+        if scenario is None:
+            return ClfCbfQp(robot, gait)
+        return ClfCbfQp(robot, gait, footholds=scenario.footholds, ceiling=scenario.ceiling,
+                        obstacle=scenario.obstacle)
     return CONTROLLERS[name](robot, gait)
 
 
@@ -87,7 +151,6 @@ def barrier_summary(result: WalkResult) -> dict | None:
     """For controllers with barriers: the smallest h of each barrier over the run and the
     first tick where one went negative (the step it happened in, or null if h >= 0 throughout).
     None for controllers without barriers."""
-    from rabbit_cbf import state as st
 
     h = result.extra.get("per_tick", {}).get("barrier_h")
     if h is None:
@@ -171,7 +234,7 @@ def run_walk(scenario: str = "nominal", controller: str = "io-pd", steps: int = 
              robot: Rabbit | None = None, q0=None, dq0=None, config: SimConfig | None = None,
              figures: bool = True, progress=None, min_step: float | None = None,
              max_step: float | None = None, width: float | None = None, ctrl=None,
-             footholds: Footholds | None = None):
+             footholds: Footholds | None = None, with_obstacle: bool = False):
     """Simulate a walk; write its files into `out` (if given). Returns (WalkResult, summary).
 
     scenario: "nominal" or "footholds" (`steps` footholds from `seed`, centre spacing uniform
@@ -179,13 +242,14 @@ def run_walk(scenario: str = "nominal", controller: str = "io-pd", steps: int = 
     state (default: the gait's periodic post-impact state, stance foot at x = 0, in the middle
     of the starting foothold). ctrl: a ready controller instead of `controller`'s default.
     footholds: a ready terrain for the footholds scenario instead of a seeded one.
+    with_obstacle: add an overhead obstacle to the footholds scenario (`make_scenario`).
     """
     if footholds is not None:
         if scenario != "footholds":
             raise ValueError("footholds= is for scenario='footholds'")
         scen = Scenario("footholds", footholds)
     else:
-        scen = make_scenario(scenario, steps, seed, min_step, max_step, width)
+        scen = make_scenario(scenario, steps, seed, min_step, max_step, width, with_obstacle)
     robot = robot or Rabbit()
     gait = gait or Gait.load()
     ctrl = ctrl or make_controller(controller, robot, gait, scen)
@@ -198,6 +262,7 @@ def run_walk(scenario: str = "nominal", controller: str = "io-pd", steps: int = 
     wall = time.perf_counter() - start
     summary = summarize(result, scenario=scenario, controller=getattr(ctrl, "name", controller),
                         seed=seed, wall_time=wall, scenario_params=scen.params())
+    summary["clearance"] = head_clearance(robot, result, scen)
     if out is not None:
         write_outputs(result, summary, Path(out), robot, gait, figures, scen)
     return result, summary

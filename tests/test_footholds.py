@@ -40,10 +40,10 @@ class CheckedClfCbfQp(ClfCbfQp):
         u = super().__call__(q, dq)
         if self.outcome[-1] == 0:
             g, dg, h, dh = self._barriers(q, dq, u, self.barriers.vector, self._model_params)
-            gamma = np.array([self.barriers[n] for n in
-                              ("far_gamma", "near_gamma", "ceiling_gamma", "obstacle_gamma")])
+            gamma = np.array([self.barriers[n] for n in ("far_gamma", "near_gamma",
+                              "ceiling_gamma", "obstacle_gamma", "clearance_gamma")])
             margin = (dh + gamma * h**3) / np.maximum(1.0, np.abs(gamma * h**3) + np.abs(dh))
-            active = np.isfinite(self._on)
+            active = np.isfinite(self._h)  # the QP data's h is +inf for a barrier that is off
             if active.any():
                 self.worst = min(self.worst, float(margin[active].min()))
                 self.checked += 1
@@ -164,7 +164,7 @@ def test_scenario_params_record_the_footholds(robot, gait, tmp_path):
         assert (tmp_path / png).stat().st_size > 10_000, png
     assert (tmp_path / "walk.gif").stat().st_size > 50_000
     traj = np.load(tmp_path / "trajectory.npz")
-    assert traj["barrier_h"].shape == (traj["t"].shape[0], 4)
+    assert traj["barrier_h"].shape == (traj["t"].shape[0], len(st.BARRIERS))
 
 
 def test_unreachable_foothold_ends_the_run_with_a_reason(robot, gait, tmp_path):
@@ -212,5 +212,5 @@ def test_cli_refuses_terrain_options_without_footholds(tmp_path, capsys):
 
 def test_state_layout_of_the_cbf_qp(robot, gait):
     ctrl = ClfCbfQp(robot, gait)
-    assert ctrl.n_rows == len(st.CLF_CBF_QP_ROWS) == 16
+    assert ctrl.n_rows == len(st.CLF_CBF_QP_ROWS) == 17
     assert HybridSimulator(robot)  # the simulator accepts the controller's begin_step

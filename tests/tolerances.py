@@ -13,10 +13,17 @@ DEFAULT_ATOL = 0.0
 
 
 def max_rel_error(actual, expected, floor: float = 1.0) -> float:
-    """max |actual - expected| / max(max |expected|, floor): a norm-wise relative error."""
+    """max |actual - expected| / max(max |finite expected|, floor): a norm-wise relative
+    error. Entries equal in both (including the same infinity) count as exact; any other
+    non-finite entry (NaN anywhere, an infinity on one side) gives inf, never a silent 0."""
     actual, expected = np.asarray(actual, float), np.asarray(expected, float)
-    scale = max(float(np.max(np.abs(expected), initial=0.0)), floor)
-    return float(np.max(np.abs(actual - expected), initial=0.0)) / scale
+    same = actual == expected
+    finite = np.isfinite(expected)
+    scale = max(float(np.max(np.abs(expected[finite]), initial=0.0)), floor)
+    with np.errstate(invalid="ignore"):  # inf - inf: those entries are "same" anyway
+        diff = np.where(same, 0.0, np.abs(actual - expected))
+    diff = np.where(np.isnan(diff), np.inf, diff)
+    return float(np.max(diff, initial=0.0)) / scale
 
 
 def assert_close(actual, expected, *, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
