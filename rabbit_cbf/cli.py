@@ -89,8 +89,8 @@ def _cmd_step_lengths(args) -> int:
         print(f"  seed {summary['seed']}: {landed}/{args.steps} steps on their footholds"
               f"{'' if summary['completed'] else '; ended: ' + summary['failure']}", flush=True)
 
-    print(f"step-lengths: {len(args.seeds)} foothold walks of {args.steps} steps ({args.controller})",
-          flush=True)
+    print(f"step-lengths: {len(args.seeds)} foothold walks of {args.steps} steps "
+          f"({args.controller})", flush=True)
     summaries = foothold_runs(args.seeds, args.steps, args.controller, args.out, progress,
                               **terrain)
     print(f"wrote {Path(args.out) / 'step_lengths_seeds.png'}")

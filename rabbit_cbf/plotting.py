@@ -212,12 +212,13 @@ def plot_phase_portrait(result, path, orbit=None) -> Path:
 def plot_step_lengths(runs, path, title=None) -> Path:
     """Paper Fig. 6: per run, each step's length (dot) against its [l_min, l_max] (bar).
 
-    runs: [(label, steps)] with steps the summary.json step records (dicts) of one walk.
-    A dot is green inside its range and red outside.
+    runs: [(label, steps, tried)] with steps the summary.json step records (dicts) of one
+    walk and tried the number of steps it was asked for (a run can end early). A dot is green
+    inside its range and red outside.
     """
     fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.4 * len(runs) + 0.6), sharex=True,
                              squeeze=False)
-    for ax, (label, steps) in zip(axes[:, 0], runs):
+    for ax, (label, steps, tried) in zip(axes[:, 0], runs):
         with_range = [s for s in steps if s["l_min"] is not None]
         k = np.array([s["index"] + 1 for s in with_range])
         lo = np.array([s["l_min"] for s in with_range])
@@ -231,8 +232,9 @@ def plot_step_lengths(runs, path, title=None) -> Path:
                     label="outside the foothold")
         ax.axhline(0.45, color="0.4", ls=":", lw=0.8)
         ax.set_ylabel("step length (m)")
-        ax.set_title(f"{label}: {int(inside.sum())}/{len(steps)} steps on their footholds",
+        ax.set_title(f"{label}: {int(inside.sum())}/{tried} steps on their footholds",
                      fontsize=9)
+        ax.set_xlim(0, tried + 1)
         ax.set_ylim(0.15, 0.7)
     axes[0, 0].legend(fontsize=7, loc="upper right", ncol=3)
     axes[-1, 0].set_xlabel("step")
@@ -264,9 +266,10 @@ def plot_barriers(result, barrier_h, path, names=st.BARRIERS) -> Path:
     return Path(path)
 
 
-def animate_walk(robot, result, path, footholds=None, fps: int = 25, speed: float = 1.0,
-                 max_frames: int = 600) -> Path:
-    """An animated GIF of the walk (world coordinates, camera following the hip)."""
+def animate_walk(robot, result, path, footholds=None, fps: int = 12, speed: float = 2.0,
+                 max_frames: int = 400, dpi: int = 60) -> Path:
+    """An animated GIF of the walk (world coordinates, camera following the hip), played
+    `speed` times faster than real time; small by default (about 1 MB for 30 steps)."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     dt = speed / fps
@@ -291,7 +294,7 @@ def animate_walk(robot, result, path, footholds=None, fps: int = 25, speed: floa
         ax.set_title(f"t = {result.t[k]:.2f} s", fontsize=9)
 
     anim = FuncAnimation(fig, draw, frames=len(frames))
-    anim.save(path, writer=PillowWriter(fps=fps))
+    anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
     plt.close(fig)
     return Path(path)
 
@@ -329,7 +332,8 @@ def walk_figures(robot, gait, result, out: Path, scenario=None) -> list[Path]:
         return written
     steps = [{"index": s.index, "l_min": s.l_min, "l_max": s.l_max,
               "step_length": s.step_length} for s in result.steps]
-    written.append(plot_step_lengths([("this walk", steps)], out / "step_lengths.png"))
+    tried = len(footholds)
+    written.append(plot_step_lengths([("this walk", steps, tried)], out / "step_lengths.png"))
     if len(result.impact_t) >= 1:
         t_end = result.impact_t[min(4, len(result.impact_t) - 1)]
         written.append(plot_stick_walk(robot, result, out / "footholds_5_steps.png",

@@ -9,8 +9,9 @@
 A run ends early, with a reason, on: a fall (hip below `MIN_HIP_HEIGHT` or a knee or the head
 below the ground), a scuff (the swing foot reaches the ground less than `MIN_STEP_LENGTH` in
 front of the stance foot), an invalid impact (normal impulse <= 0, |t/n| > 0.6, or the trailing
-foot not lifting off), a missed foothold (when footholds are given), the stance foot lifting off or slipping, theta not progressing (a step
-longer than `max_step_duration`), or a non-finite state or torque.
+foot not lifting off), a missed foothold (when footholds are given), the stance foot lifting
+off or slipping, theta not progressing (a step longer than `max_step_duration`), or a
+non-finite state or torque.
 """
 
 from __future__ import annotations

@@ -284,7 +284,8 @@ def foothold_runs(seeds, steps: int = 30, controller: str = "clf-cbf-qp", out=No
         if progress:
             progress(summary)
     if out is not None:
-        runs = [(f"seed {s['seed']}", s["steps"]) for s in summaries]
+        runs = [(f"seed {s['seed']}" + ("" if s["completed"] else f" (ended: "
+                 f"{s['failure'].split(':')[0]})"), s["steps"], steps) for s in summaries]
         p = summaries[0]["scenario_params"]
         plotting.plot_step_lengths(
             runs, Path(out) / "step_lengths_seeds.png",
