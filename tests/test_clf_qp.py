@@ -139,6 +139,12 @@ def test_reused_qp_refuses_what_clarabel_would_mishandle(robot, gait):
     assert ctrl.qp.update(bad, b) is False  # non-finite data never reaches the solver
     with pytest.raises(ValueError, match="slack_penalty"):
         qpmod.cost_matrix(0.0)
+    with pytest.raises(ValueError, match="output_weights"):
+        qpmod.cost_matrix(1e6, [1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="output_weights"):
+        qpmod.cost_matrix(1e6, [1.0, 0.0, 1.0, 1.0])
+    assert np.array_equal(qpmod.cost_matrix(1e6, [1.0, 2.0, 3.0, 4.0]).diagonal(),
+                          [2.0, 4.0, 6.0, 8.0, 2e6])
 
 
 # --- acceptance -----------------------------------------------------------------------------
