@@ -32,8 +32,8 @@ from codegen.outputs import virtual_constraint_symbols, virtual_constraint_terms
 from rabbit_cbf import state as st
 
 ROW_NORM_FLOOR = 1e-12
-"""A row whose norm is below this is left unscaled (only reachable for a zero CLF gradient at
-eta = 0, where the CLF row reads 0 <= 0 + d1 and any scaling is harmless)."""
+"""A row whose norm is below this is left unscaled: a switched-off row (0 <= 1), or the CLF row
+at eta = 0 when it is not relaxed (0 <= 0); any scaling of those is harmless."""
 
 
 def transverse_dynamics():

@@ -23,6 +23,9 @@ class BarrierGains:
 
     gamma_b (1/s): h = gamma_b g + dg/dt; the larger, the later the barrier bites (g may
         approach zero at rate gamma_b). gamma: dh/dt >= -gamma h^3 (eq. 30 with B = 1/h).
+    far_tilt (rad, in [0, pi/2)): how far below the ground the far circle's centre sits
+        (codegen/barriers.py); 0 is the paper's circle, the default 1.14 the gait's touchdown
+        direction atan2(1.03, 0.47).
     foothold_R1, foothold_R2 (m): radii offsets of the two foothold circles (eq. 42). A large
         R1 makes the far circle a near-vertical wall at l_max; R2 sets how high the near circle's
         dome rises between the stance foot and l_min (height ~ (l_min/2)^2 / (2 R2)).
@@ -44,7 +47,11 @@ class BarrierGains:
 
     def __post_init__(self):
         for name, value in asdict(self).items():
-            if not (math.isfinite(value) and value > 0):
+            if name == "far_tilt":
+                if not (math.isfinite(value) and 0 <= value < math.pi / 2):
+                    raise ValueError(f"far_tilt must be in [0, pi/2) rad (0: the paper's far "
+                                     f"circle), got {value}")
+            elif not (math.isfinite(value) and value > 0):
                 raise ValueError(f"barrier gain {name} must be a finite number > 0, got {value}")
 
 

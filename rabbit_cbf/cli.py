@@ -35,6 +35,16 @@ DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": 
                       "obstacle": "clf-cbf-qp"}
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
 def _cmd_walk(args) -> int:
     from rabbit_cbf.terrain import check_foothold_parameters
     from rabbit_cbf.walk import DEFAULT_TERRAIN, run_walk
@@ -47,6 +57,10 @@ def _cmd_walk(args) -> int:
                                          for k, v in terrain.items()})
         except ValueError as exc:
             print(f"rabbit-cbf walk: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_ARGS
+        if args.with_obstacle and args.steps < 3:
+            print("rabbit-cbf walk: error: --with-obstacle puts the obstacle over step 3; "
+                  "use --steps 3 or more", file=sys.stderr)
             return EXIT_BAD_ARGS
     elif any(v is not None for v in terrain.values()) or args.with_obstacle:
         print("rabbit-cbf walk: error: --min-step, --max-step, --width and --with-obstacle "
@@ -196,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default=None,
                    help="default: io-pd for nominal, clf-cbf-qp for the other scenarios")
     p.add_argument("--steps", type=_positive_int, default=10, help="number of steps (default 10)")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=_non_negative_int, default=0,
                    help="random seed of the terrain (echoed in summary.json; default 0)")
     p.add_argument("--min-step", type=float, default=None, dest="min_step",
                    help="footholds: smallest centre spacing, m (default 0.25)")
@@ -208,7 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path, help="output directory (created)")
     p.set_defaults(run=_cmd_walk)
     p = sub.add_parser("step-lengths", help="foothold walks for several seeds (paper Fig. 6)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=_non_negative_int, nargs="+", default=[0, 1, 2])
     p.add_argument("--steps", type=_positive_int, default=30)
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default="clf-cbf-qp")
     p.add_argument("--min-step", type=float, default=None, dest="min_step")

@@ -66,7 +66,9 @@ class IoPd:
         self.ticks = 0
 
     def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
-        """Called at the start of each step (nothing to do for io-pd)."""
+        """Called at the start of each step; step 0 restarts the tick count."""
+        if index == 0:
+            self.ticks = 0
 
     def __call__(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         out = self.vc.evaluate(q, dq)
@@ -84,8 +86,8 @@ class ClfQp:
 
     clf: the RES-CLF (epsilon, Q, lambda; `rabbit_cbf.clf.ResClf`).
     slack_penalty: p1 of eq. 17, the weight of d1^2 against mu^T mu. Large, so the CLF
-        condition is only relaxed where the torque limits leave no other choice (the row is
-        normalised, so d1 is in the row's unit-norm scale).
+        condition is only relaxed where the torque limits leave no other choice (d1 has the
+        units of dV/dt; normalising the row does not rescale the variable).
     relaxed: True (default) relaxes the CLF row by d1 (eq. 17); False enforces the hard CLF
         condition (eq. 16), which torque limits can make infeasible.
     output_weights: W (4,) of the cost mu^T W mu (default I, the paper's); a small weight
@@ -160,7 +162,10 @@ class ClfQp:
         self.tick_s: list[float] = []
 
     def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
-        """Called with each step's initial state; re-anchors the outputs if asked."""
+        """Called with each step's initial state; re-anchors the outputs if asked. Step 0
+        starts a new run: the per-tick records restart, so they line up with its trajectory."""
+        if index == 0:
+            self.reset_records()
         if self.reanchor and q is not None:
             self.reanchor_outputs(q, dq)
 
@@ -284,7 +289,7 @@ class ClfCbfQp(ClfQp):
         steps. obstacle: a `rabbit_cbf.terrain.Obstacle` (or None), on in every step, placed
         relative to each step's stance foot.
     gains: `rabbit_cbf.barriers.BarrierGains`.
-    Other arguments and the failure rule as `ClfQp`. The barrier values h (4,) of every tick
+    Other arguments and the failure rule as `ClfQp`. The barrier values h (5,) of every tick
     are recorded (`report()["per_tick"]["barrier_h"]` (N, 5), NaN where a barrier is off).
     """
 
@@ -302,6 +307,12 @@ class ClfCbfQp(ClfQp):
         self.ceiling = ceiling
         self.obstacle = obstacle
         self.gains = gains
+        if friction_coefficient is not None and not (
+                0 < friction_coefficient <= par.GROUND_FRICTION and min_normal_force is not None
+                and np.isfinite(min_normal_force) and min_normal_force >= 0):
+            raise ValueError(f"the contact rows need 0 < friction_coefficient <= the ground's "
+                             f"{par.GROUND_FRICTION} and a min_normal_force >= 0 N, got "
+                             f"({friction_coefficient}, {min_normal_force})")
         self.contact = (None if friction_coefficient is None
                         else (friction_coefficient, min_normal_force))
         kwargs.setdefault("clf", ResClf(epsilon=CBF_CLF_EPSILON))
@@ -320,7 +331,7 @@ class ClfCbfQp(ClfQp):
     def reset_records(self) -> None:
         super().reset_records()
         self.soft_fallbacks = 0
-        self.h: list[tuple] = []
+        self.h: list[list] = []
 
     def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
         """Set step `index`'s barrier geometry relative to the stance foot at `stance_x` m
@@ -340,7 +351,7 @@ class ClfCbfQp(ClfQp):
 
     def __call__(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         u = super().__call__(q, dq)
-        self.h.append(tuple(self._h))
+        self.h.append(self._h.tolist())
         return u
 
     def fallback_torque(self) -> np.ndarray:

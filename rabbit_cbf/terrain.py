@@ -56,6 +56,9 @@ class Footholds:
 
     def limits(self, k: int, stance_x: float) -> tuple[float, float]:
         """(l_min, l_max): foothold k relative to a stance foot at world x `stance_x`, m."""
+        if not 0 <= k < len(self.intervals):
+            raise ValueError(f"step {k} has no foothold: the terrain has {len(self)} "
+                             f"(steps 0..{len(self) - 1})")
         x_start, x_end = self.intervals[k]
         return float(x_start - stance_x), float(x_end - stance_x)
 
@@ -95,8 +98,12 @@ class Ceiling:
         if not (math.isfinite(self.height) and self.height > 0):
             raise ValueError(f"the ceiling height must be a finite number > 0 m, got "
                              f"{self.height}")
-        if not self.steps or any(int(k) != k or k < 0 for k in self.steps):
-            raise ValueError(f"ceiling steps must be step indices >= 0, got {self.steps}")
+        steps = self.steps
+        if (not isinstance(steps, tuple) or not steps
+                or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0
+                           for k in steps)):
+            raise ValueError(f"ceiling steps must be a non-empty tuple of step indices >= 0 "
+                             f"(ints), got {steps!r}")
 
     def record(self) -> dict:
         return {"ceiling_height": self.height, "ceiling_steps": list(self.steps)}

@@ -247,9 +247,17 @@ def run_walk(scenario: str = "nominal", controller: str = "io-pd", steps: int = 
     if footholds is not None:
         if scenario != "footholds":
             raise ValueError("footholds= is for scenario='footholds'")
+        ignored = [name for name, value in (("seed", seed), ("min_step", min_step),
+                   ("max_step", max_step), ("width", width)) if value is not None]
+        if ignored or with_obstacle:
+            raise ValueError(f"footholds= gives the terrain; do not also pass "
+                             f"{', '.join(ignored + ['with_obstacle'] * with_obstacle)}")
         scen = Scenario("footholds", footholds)
     else:
         scen = make_scenario(scenario, steps, seed, min_step, max_step, width, with_obstacle)
+    if scen.footholds is not None and len(scen.footholds) < steps:
+        raise ValueError(f"{steps} steps need {steps} footholds, the terrain has "
+                         f"{len(scen.footholds)}")
     robot = robot or Rabbit()
     gait = gait or Gait.load()
     ctrl = ctrl or make_controller(controller, robot, gait, scen)

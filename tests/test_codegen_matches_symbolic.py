@@ -34,7 +34,7 @@ def _random_barrier_params(rng):
     p.update(l_min=rng.uniform(0.2, 0.4), l_max=rng.uniform(0.45, 0.65),
              ceiling_height=rng.uniform(0.9, 1.5), obstacle_x=rng.uniform(-0.3, 0.3),
              obstacle_z=rng.uniform(1.2, 1.6), obstacle_radius=rng.uniform(0.05, 0.5))
-    for flag in ("foothold_on", "ceiling_on", "obstacle_on"):
+    for flag in ("foothold_on", "ceiling_on", "obstacle_on", "contact_on", "clearance_on"):
         p[flag] = float(rng.choice([0.0, 1.0]))
     return np.array([p[name] for name in st.BARRIER_PARAM_NAMES])
 

@@ -94,6 +94,9 @@ def test_barrier_parameters_are_checked():
         params.set_ceiling(-1.0)
     with pytest.raises(ValueError, match="far_gamma_b"):
         BarrierGains(far_gamma_b=0.0)
+    with pytest.raises(ValueError, match="far_tilt"):
+        BarrierGains(far_tilt=2.0)
+    assert BarrierGains(far_tilt=0.0).far_tilt == 0.0  # the paper's circle
     assert params["foothold_on"] == 0.0  # every barrier starts switched off
 
 
@@ -168,16 +171,19 @@ def test_scenario_params_record_the_footholds(robot, gait, tmp_path):
 
 
 def test_unreachable_foothold_ends_the_run_with_a_reason(robot, gait, tmp_path):
-    """A foothold 0.95 m past the first: not an exception, a reason in summary.json."""
+    """A foothold 0.95 m past the first: not an exception, a reason in summary.json. (Today
+    the robot falls reaching for it, "stance foot slips"; a miss would be as good.)"""
     footholds = Footholds.from_centres(np.array([0.45, 1.40, 1.85]), 0.04)
     ctrl = ClfCbfQp(robot, gait, footholds=footholds)
     run_walk("footholds", steps=3, robot=robot, gait=gait, ctrl=ctrl, footholds=footholds,
              out=tmp_path, figures=False)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert not on_disk["completed"]
-    assert on_disk["failure"]
+    reasons = ("missed foothold", "stance foot slips", "stance foot lifts off", "fall",
+               "invalid impact", "scuff")
+    assert on_disk["failure"].startswith(reasons), on_disk["failure"]
     assert on_disk["steps"][0]["in_range"] is True
-    assert len(on_disk["steps"]) <= 2
+    assert not any(s["in_range"] for s in on_disk["steps"][1:])
 
 
 def test_without_barriers_the_footholds_are_missed(robot, gait):
@@ -192,7 +198,8 @@ def test_without_barriers_the_footholds_are_missed(robot, gait):
 # --- command line ---------------------------------------------------------------------------
 @pytest.mark.parametrize("extra, message", [
     (["--min-step", "0.6", "--max-step", "0.3"], "larger than the maximum"),
-    (["--width", "0"], "width must be > 0"), (["--width", "-0.02"], "width must be > 0")])
+    (["--width", "0"], "width must be > 0"), (["--width", "-0.02"], "width must be > 0"),
+    (["--with-obstacle"], "--steps 3 or more")])
 def test_cli_refuses_impossible_terrain(tmp_path, capsys, extra, message):
     from rabbit_cbf.cli import main
 
@@ -203,6 +210,15 @@ def test_cli_refuses_impossible_terrain(tmp_path, capsys, extra, message):
     assert not (tmp_path / "summary.json").exists()
 
 
+def test_cli_refuses_a_negative_seed(tmp_path, capsys):
+    from rabbit_cbf.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["walk", "--scenario", "footholds", "--seed", "-1", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert "integer >= 0" in capsys.readouterr().err
+
+
 def test_cli_refuses_terrain_options_without_footholds(tmp_path, capsys):
     from rabbit_cbf.cli import main
 
@@ -210,7 +226,74 @@ def test_cli_refuses_terrain_options_without_footholds(tmp_path, capsys):
     assert "--scenario footholds" in capsys.readouterr().err
 
 
-def test_state_layout_of_the_cbf_qp(robot, gait):
+def test_generated_cbf_qp_rows_equal_the_formulas(robot, gait):
+    """At 20 states: every row of the CLF-CBF-QP rebuilt from other generated functions
+    (`barriers` for dh/dt, `stance_dynamics` + `stance_force` for the contact force, both
+    affine in u, so their response to each column of LgLf_y^-1 is exact), normalised like the
+    generated rows; switched-off rows must read exactly 0 <= 1."""
     ctrl = ClfCbfQp(robot, gait)
     assert ctrl.n_rows == len(st.CLF_CBF_QP_ROWS) == 17
-    assert HybridSimulator(robot)  # the simulator accepts the controller's begin_step
+    ctrl.barriers.set_foothold(0.40, 0.46)
+    ctrl.barriers.set_ceiling(1.45)
+    ctrl.barriers.set_obstacle(0.2, 1.45, 0.1)
+    barriers = robot.lib.bind("barriers")
+    force = robot.lib.bind("stance_force")
+    params, mp = ctrl.barriers.vector, robot.model_params
+    gamma = np.array([ctrl.barriers[n] for n in ("far_gamma", "near_gamma", "ceiling_gamma",
+                                                 "obstacle_gamma", "clearance_gamma")])
+    mu_f, f_min = ctrl.contact
+    rng = np.random.default_rng(1)
+    switched_off = 0
+    for trial in range(20):
+        base_q, base_dq = (gait.q_minus, gait.dq_minus) if trial % 2 else (gait.q_plus,
+                                                                           gait.dq_plus)
+        q, dq = base_q + rng.uniform(-0.03, 0.03, 5), base_dq + rng.uniform(-0.3, 0.3, 5)
+        ctrl._evaluate(q, dq)
+        A, b = ctrl.qp.A_matrix(ctrl._A).toarray(), ctrl._b.copy()
+        u_star, L_inv = ctrl._u_star.copy(), ctrl._LgLf_inv.copy()
+
+        def dh(u):
+            return barriers(q, dq, u, params, mp)[3].copy()
+
+        def grf(u):
+            return force(q, dq, robot.stance_dynamics(q, dq, u)).copy()
+
+        h = barriers(q, dq, u_star, params, mp)[2].copy()
+        dh0, F0 = dh(u_star), grf(u_star)
+        J = np.column_stack([dh(u_star + L_inv[:, i]) - dh0 for i in range(4)])
+        Fm = np.column_stack([grf(u_star + L_inv[:, i]) - F0 for i in range(4)])
+        rows = [(-J[k], dh0[k] + gamma[k] * h[k] ** 3) for k in range(5)]
+        rows += [(-Fm[1], F0[1] - f_min), (Fm[0] - mu_f * Fm[1], mu_f * F0[1] - F0[0]),
+                 (-Fm[0] - mu_f * Fm[1], mu_f * F0[1] + F0[0])]
+        rows += [(L_inv[k], 150 - u_star[k]) for k in range(4)]
+        rows += [(-L_inv[k], 150 + u_star[k]) for k in range(4)]
+        for i, (a, rhs) in enumerate(rows, start=1):
+            if i <= 5 and not np.isfinite(ctrl._h[i - 1]):  # barrier off (clearance: l_f >= 0)
+                assert np.all(A[i] == 0) and b[i] == 1
+                switched_off += 1
+                continue
+            n = np.linalg.norm(a)
+            assert np.allclose(A[i, :4], a / n, rtol=1e-6, atol=1e-8), (trial, i)
+            assert b[i] == pytest.approx(rhs / n, rel=1e-6, abs=1e-8), (trial, i)
+        assert np.all(A[1:, 4] == 0)
+    assert switched_off > 0
+
+
+def test_a_reused_controller_starts_every_run_afresh(robot, gait):
+    ctrl = ClfCbfQp(robot, gait)
+    sim = HybridSimulator(robot)
+    for _ in range(2):
+        result = sim.run(ctrl, gait.q_plus, gait.dq_plus, 1)
+        assert ctrl.report()["ticks"] == len(result.t)
+
+
+def test_run_walk_refuses_inconsistent_terrain(robot, gait):
+    footholds = Footholds.from_centres(np.array([0.45, 0.9]), 0.04)
+    with pytest.raises(ValueError, match="3 steps need 3 footholds"):
+        run_walk("footholds", "clf-cbf-qp", steps=3, footholds=footholds, robot=robot,
+                 gait=gait)
+    with pytest.raises(ValueError, match="do not also pass seed"):
+        run_walk("footholds", "clf-cbf-qp", steps=2, footholds=footholds, seed=3, robot=robot,
+                 gait=gait)
+    with pytest.raises(ValueError, match="has no foothold"):
+        footholds.limits(2, 0.0)

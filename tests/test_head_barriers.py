@@ -29,13 +29,16 @@ def test_without_barriers_the_head_hits(robot, gait, scenario, key):
     assert summary["clearance"][key] < -0.01, summary["clearance"]
 
 
-def test_head_clearance_is_measured_from_the_trajectory(robot, gait):
-    """The summary's clearance equals one computed here from trajectory.npz."""
-    result, summary = run_walk("ceiling", "clf-qp", steps=6, robot=robot, gait=gait,
-                               figures=False)
-    head_z = np.array([robot.points(q)["torso_top"][1] for q in result.q])
-    step = np.searchsorted(result.impact_t, result.t, side="right")
-    under = np.isin(step, DEFAULT_CEILING.steps)
+def test_head_clearance_is_measured_from_the_trajectory(robot, gait, tmp_path):
+    """The summary's clearance equals one computed here from trajectory.npz: steps 2-4 run
+    from the 2nd impact to the 5th (step k ends with impact k, counting from 0)."""
+    _, summary = run_walk("ceiling", "clf-qp", steps=6, robot=robot, gait=gait,
+                          figures=False, out=tmp_path)
+    traj = np.load(tmp_path / "trajectory.npz")
+    head_z = np.array([robot.points(q)["torso_top"][1] for q in traj["q"]])
+    t, impacts = traj["t"], traj["impact_t"]
+    under = (t >= impacts[1]) & (t < impacts[4])
+    assert DEFAULT_CEILING.steps == (2, 3, 4)
     expected = DEFAULT_CEILING.height - head_z[under].max()
     assert summary["clearance"]["ceiling_min_m"] == pytest.approx(expected, abs=1e-12)
 
@@ -59,14 +62,15 @@ def test_footholds_with_an_obstacle(robot, gait):
     assert len(params["footholds"]) == 3
     foothold = np.mean(params["footholds"][2])
     assert params["obstacle_center"][0] == pytest.approx(foothold + 0.04)
-    assert summary["clearance"]["obstacle_min_m"] is not None
+    assert np.isfinite(summary["clearance"]["obstacle_min_m"])
 
 
 def test_head_barrier_parameters_are_checked():
     with pytest.raises(ValueError, match="ceiling height"):
         Ceiling(0.0, (1,))
-    with pytest.raises(ValueError, match="ceiling steps"):
-        Ceiling(1.3, ())
+    for steps in ((), 5, (True,), (1.5,), np.array([2, 3])):
+        with pytest.raises(ValueError, match="ceiling steps"):
+            Ceiling(1.3, steps)
     with pytest.raises(ValueError, match="radius"):
         Obstacle(1.0, 1.4, 0.0)
     with pytest.raises(ValueError, match="obstacle needs"):
