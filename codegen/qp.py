@@ -99,6 +99,27 @@ def _qp_outputs(rows):
 QP_OUTPUTS = ("A_data", "b", "data_sum", "u_star", "LgLf_inv", "eta", "V")
 
 
+def answer_function(name: str, n_rows: int) -> ca.Function:
+    """`<name>`: what a tick does with the solver's answer x (5,), in one C call: the torque
+    u = clip(u* + LgLf_y^-1 mu, +-u_max) (4,) and the independent feasibility check
+    max(A x - b) (1,), from the QP data of the same tick (A's nonzeros in `state.qp_sparsity`
+    order). The clip only removes solver round-off on an active torque row."""
+    indptr, indices = st.qp_sparsity(n_rows)
+    x = ca.SX.sym("x", st.N_QP_VARIABLES)
+    A_data = ca.SX.sym("A_data", len(indices))
+    b = ca.SX.sym("b", n_rows)
+    u_star = ca.SX.sym("u_star", st.N_U)
+    LgLf_inv = ca.SX.sym("LgLf_inv", st.N_U, st.N_U)
+    u_max = ca.SX.sym("u_max")
+    A = ca.SX(ca.Sparsity(n_rows, st.N_QP_VARIABLES, list(indptr), list(indices)), A_data)
+    violation = ca.mmax(A @ x - b)
+    u = u_star + LgLf_inv @ x[: st.N_U]
+    u = ca.fmin(ca.fmax(u, -u_max), u_max)
+    return ca.Function(name, [x, A_data, b, u_star, LgLf_inv, u_max],
+                       [ca.densify(u), ca.densify(violation)],
+                       ["x", "A_data", "b", "u_star", "LgLf_inv", "u_max"], ["u", "violation"])
+
+
 def qp_functions(mass_matrix: ca.Function, bias: ca.Function, friction: ca.Function,
                  stance_force: ca.Function) -> list[ca.Function]:
     """The generated `clf_qp_data` and `clf_cbf_qp_data` (all QP data of one tick) and
@@ -137,6 +158,8 @@ def qp_functions(mass_matrix: ca.Function, bias: ca.Function, friction: ca.Funct
         ca.Function("clf_cbf_qp_data", [*inputs, barrier_params],
                     [d(x) for x in (*clf_cbf_qp, *common, h)], [*in_names, "barrier_params"],
                     [*QP_OUTPUTS, "h"]),
+        answer_function("clf_qp_answer", len(st.CLF_QP_ROWS)),
+        answer_function("clf_cbf_qp_answer", len(st.CLF_CBF_QP_ROWS)),
         ca.Function("barriers", [q, dq, u, barrier_params, model_params],
                     [stack("g"), stack("dg"), stack("h"), d(dh)],
                     ["q", "dq", "u", "barrier_params", "model_params"],

@@ -74,10 +74,11 @@ def time_model_functions(robot: Rabbit | None = None, n_calls: int = 10_000,
         name = spec["name"]
         fn = robot.lib.functions[name]
         for buf, input_name in zip(fn.inputs, fn.input_names):
-            buf[:] = by_name[input_name]
+            # QP-answer inputs (x, A_data, b, ...) have function-specific sizes: random data.
+            buf[:] = by_name[input_name] if input_name in by_name else rng.uniform(-1, 1, buf.size)
         api = API_CALLS.get(name)
         if api is None:
-            args = [by_name[n] for n in fn.input_names]
+            args = [buf.copy() for buf in fn.inputs]
             api_fn = lambda fn=fn, args=args: fn(*args)  # noqa: E731
         else:
             api_fn = lambda api=api: api(robot, q, dq, u)  # noqa: E731

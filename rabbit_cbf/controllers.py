@@ -141,8 +141,29 @@ class ClfQp:
         self._evaluate(gait.q_plus, gait.dq_plus)
         self.qp = qpmod.ReusedQp(qpmod.cost_matrix(slack_penalty, output_weights), self.n_rows,
                                  self._A.copy(), self._b.copy(), settings)
+        self._bind_answer(robot)
         self._fallback_gain = self.clf.feedback_gain
         self.reset_records()
+
+    def _bind_answer(self, robot: Rabbit) -> None:
+        """The generated `<qp>_answer` reads A, b, u*, LgLf_y^-1 straight from this tick's QP
+        data buffers; given x it returns the clipped torque and max(A x - b) in one C call."""
+        answer = robot.lib.bind(self.qp_function.replace("_data", "_answer"))
+        out = dict(zip(self.fn.output_names, self.fn.outputs))
+        for i, name in enumerate(answer.input_names):
+            if name in out:
+                answer.share_input(i, out[name])
+        answer.inputs[answer.input_names.index("u_max")][:] = self.torque_limit
+        self._answer = answer
+        self._x_in = answer.inputs[answer.input_names.index("x")]
+        self._u_out, violation = answer.outputs
+
+        def checker(x: list) -> float:
+            self._x_in[:] = x
+            answer.call()
+            return violation[0]
+
+        self.qp.checker = checker
 
     def _preload(self, inputs: dict) -> None:
         """Hook for subclasses with more runtime inputs (before the first evaluation)."""
@@ -216,12 +237,11 @@ class ClfQp:
             self.fresh_solves += 1
             outcome = qp.solve_fresh()
         if outcome == qpmod.SOLVED:
-            x = qp.x
-            u = self._u_star + self._LgLf_inv @ x[:st.N_U]
-            # The QP's torque rows hold to the solver tolerance (an active row can land 1e-7 N m
-            # past the limit); clipping removes only that round-off, so |u| <= u_max exactly.
-            u.clip(-self.torque_limit, self.torque_limit, out=u)
-            slack = x[st.SLACK]
+            # u = clip(u* + LgLf_y^-1 mu), computed by the answer check's C call (which has
+            # just run on this x): the QP's torque rows hold to the solver's tolerance (an
+            # active row can land 1e-7 N m past the limit); the clip removes only that.
+            u = self._u_out.copy()
+            slack = qp.x_list[st.SLACK]
         else:
             u = self.fallback_torque()
             slack = float("nan")

@@ -114,7 +114,8 @@ class CompiledFunction:
         args = (ctypes.c_void_p * max(sz_arg, 1))(*[b.ctypes.data for b in self.inputs])
         res = (ctypes.c_void_p * max(sz_res, 1))(*[b.ctypes.data for b in flat_outputs])
         # Keep the pointer arrays alive for as long as this object; bind the call once.
-        self._keepalive = (args, res, flat_outputs)
+        self._args = args
+        self._keepalive = [args, res, flat_outputs]
         self._call_args = (
             ctypes.cast(args, ctypes.c_void_p),
             ctypes.cast(res, ctypes.c_void_p),
@@ -123,6 +124,21 @@ class CompiledFunction:
             0,
         )
         self._fn = fn
+
+    def share_input(self, index: int, array: np.ndarray) -> None:
+        """Read input `index` straight from `array` from now on (no copy per call), e.g. another
+        function's output buffer. `array` must be float64 and hold the input's entries in
+        CasADi's column-major order in one block of memory (a flat buffer, or a Fortran-order
+        view of one)."""
+        flat = array.reshape(-1, order="F")
+        size = int(np.prod(self.input_shapes[index]))
+        if (array.dtype != np.float64 or flat.size != size or not np.shares_memory(flat, array)
+                or not flat.flags.c_contiguous):
+            raise ValueError(f"{self.name}: input {self.input_names[index]!r} needs a float64 "
+                             f"block of {size} values in column-major order")
+        self.inputs[index] = flat
+        self._args[index] = flat.ctypes.data
+        self._keepalive.append(array)
 
     def call(self) -> None:
         """Evaluate on whatever is in `self.inputs` (the hot path: no copies, no checks)."""

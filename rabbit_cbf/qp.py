@@ -134,8 +134,8 @@ class ReusedQp:
 
     H: (5, 5) CSC cost; n_rows: constraint rows; A_data (nnz,) and b (n_rows,) of a first
     problem (finite; any walking state will do).
-    After `solve`/`solve_fresh`, `x` (5,) holds the last accepted answer, `solution` Clarabel's
-    raw result and `z` (n_rows,) its multipliers.
+    After `solve`/`solve_fresh`, `x` (5,) holds the last accepted answer (`x_list` as a list),
+    `solution` Clarabel's raw result and `z` (n_rows,) its multipliers.
     """
 
     def __init__(self, H: sparse.csc_matrix, n_rows: int, A_data: np.ndarray, b: np.ndarray,
@@ -162,7 +162,10 @@ class ReusedQp:
         if not self.solver.is_data_update_allowed():
             raise RuntimeError("Clarabel refuses data updates with these settings; keep "
                                "presolve_enable and input_sparse_dropzeros False")
-        self.x = np.zeros(st.N_QP_VARIABLES)
+        self.x_list = [0.0] * st.N_QP_VARIABLES
+        self.checker = None
+        """Optional callable(x as a list) -> max(A x - b) for the current data, replacing the
+        numpy `violation` (the controllers pass a generated C function)."""
         self.solution = None
         self.iterations = 0
 
@@ -215,12 +218,17 @@ class ReusedQp:
         code = _CODE[solution.status]
         if code != SOLVED:
             return code
-        x = np.array(solution.x)
-        violation = self.violation(x)
+        x = solution.x  # a list of 5 floats
+        violation = self.checker(x) if self.checker is not None else self.violation(np.array(x))
         if not violation <= FEASIBILITY_TOL:  # also rejects NaN, which fails every comparison
             return NON_FINITE_ANSWER if math.isnan(violation) else INFEASIBLE_ANSWER
-        self.x = x
+        self.x_list = x
         return SOLVED
+
+    @property
+    def x(self) -> np.ndarray:
+        """The last accepted answer (5,) = (mu, d1)."""
+        return np.array(self.x_list)
 
     @property
     def z(self) -> np.ndarray:

@@ -305,3 +305,17 @@ def test_cli_bench_writes_bench_json(tmp_path):
     assert bench["max_torque_difference_fast_vs_baseline"] < 1e-4
     assert bench["baseline_failures"] == 0 and bench["fast_outcomes"] == {
         "solved": bench["n_ticks"]}
+
+
+def test_answer_function_reads_the_qp_data_in_place(robot, gait, lib):
+    """The answer function shares the QP data buffers (no copies); a wrong buffer is refused."""
+    ctrl = ClfQp(robot, gait)
+    ctrl(gait.q_plus, gait.dq_plus)
+    names = ctrl._answer.input_names
+    assert np.shares_memory(ctrl._answer.inputs[names.index("A_data")], ctrl._A)
+    assert np.shares_memory(ctrl._answer.inputs[names.index("LgLf_inv")], ctrl._LgLf_inv)
+    answer = lib.bind("clf_qp_answer")
+    with pytest.raises(ValueError, match="column-major"):
+        answer.share_input(names.index("b"), np.zeros(5))
+    with pytest.raises(ValueError, match="column-major"):
+        answer.share_input(names.index("LgLf_inv"), np.zeros((4, 4)))  # C order, not F

@@ -25,7 +25,11 @@ def _inputs_for(f: ca.Function, q, dq, u, params, rng):
                "P_eps": _random_spd(rng, 8),
                "qp_params": np.array([rng.uniform(1, 10), rng.choice([-1.0, 0.0]), 150.0]),
                "barrier_params": _random_barrier_params(rng)}
-    return [by_name[f.name_in(i)] for i in range(f.n_in())]
+    # The answer functions' inputs (x, A_data, b, u_star, LgLf_inv, u_max) are QP data of
+    # function-specific sizes: random values of the declared shape (u_max positive).
+    return [by_name[f.name_in(i)] if f.name_in(i) in by_name
+            else rng.uniform(0.5 if f.name_in(i) == "u_max" else -2.0, 2.0, f.size_in(i))
+            for i in range(f.n_in())]
 
 
 def _random_barrier_params(rng):
