@@ -61,7 +61,7 @@ test: codegen
 	$(PY) -m pytest
 
 ## bench: time the clf-qp control tick (>= 10,000 ticks of a real walk) against a naive
-##        baseline; writes $(OUT)/bench/bench.json (about 10 s).
+##        baseline, and the clf-cbf-qp tick; writes $(OUT)/bench/bench.json (about 20 s).
 bench: codegen
 	$(VENV)/bin/rabbit-cbf bench --out $(OUT)/bench
 

@@ -193,6 +193,10 @@ def _cmd_bench(args) -> int:
           f"{'met' if met['tick_median_us'] else 'NOT met'}, p99 <= "
           f"{result['targets']['tick_p99_us']:.0f} us {'met' if met['tick_p99_us'] else 'NOT met'}"
           f", >= {result['targets']['ratio_min']:.0f}x {'met' if met['ratio_min'] else 'NOT met'}")
+    cbf = result["clf_cbf_qp"]
+    print(f"clf-cbf-qp ({cbf['rows']} rows): tick median {cbf['tick_us']['median']:.1f} us, "
+          f"p99 {cbf['tick_us']['p99']:.1f} us (in the walk {cbf['in_walk_tick_us']['median']:.1f}"
+          f" us)")
     print(f"fast vs baseline torque: max difference "
           f"{result['max_torque_difference_fast_vs_baseline']:.1e} N m")
     print(f"wrote {out / 'bench.json'}")

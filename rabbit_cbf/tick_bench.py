@@ -13,6 +13,9 @@
 
 Both paths run back to back on the same states, so their ratio compares like with like; the
 in-walk figure shows what the simulator's work between ticks costs the fast path (caches).
+
+4. The clf-cbf-qp tick, for the record (`clf_cbf_qp` in bench.json): a walk over regular
+   footholds, timed the same way (`bench_barrier_tick`).
 """
 
 from __future__ import annotations
@@ -123,6 +126,38 @@ class NaiveClfQp:
         return u
 
 
+def bench_barrier_tick(n_ticks: int, robot: Rabbit, gait: Gait, progress=print) -> dict:
+    """The clf-cbf-qp tick (17 rows: CLF, 5 barriers, 3 contact, 8 torque) on a real walk over
+    regularly spaced 4 cm footholds (0.45 m, the gait's own step), timed in the walk and
+    replayed on its recorded states like the fast path above (no naive baseline)."""
+    from rabbit_cbf.controllers import ClfCbfQp
+    from rabbit_cbf.terrain import Footholds
+
+    n_steps = _steps_for(n_ticks, gait, HybridSimulator(robot).config.control_dt)
+    footholds = Footholds.from_centres(0.45 * np.arange(1, n_steps + 1), 0.04)
+    progress(f"bench: walking clf-cbf-qp over {n_steps} regular footholds ...")
+    walker = ClfCbfQp(robot, gait, footholds=footholds)
+    walk = HybridSimulator(robot).run(walker, gait.q_plus, gait.dq_plus, n_steps,
+                                      footholds=footholds.limits)
+    if not walk.completed:
+        raise RuntimeError(f"the clf-cbf-qp benchmark walk failed: {walk.failure}")
+    n = walker.report()["ticks"]
+    progress(f"bench: clf-cbf-qp fast path on the {n} recorded states ...")
+    fast = ClfCbfQp(robot, gait, footholds=footholds)
+    step_of_tick = np.searchsorted(walk.impact_t, walk.t[:n], side="right")
+    for k in range(n):
+        if k == 0 or step_of_tick[k] != step_of_tick[k - 1]:
+            fast.begin_step(int(step_of_tick[k]), float(walk.stance_x[k]), walk.q[k],
+                            walk.dq[k])
+        fast(walk.q[k], walk.dq[k])
+    report = fast.report()
+    return {"n_ticks": n, "rows": fast.n_rows, "steps": len(walk.steps),
+            "all_steps_on_their_footholds": all(s.in_range for s in walk.steps),
+            "tick_us": percentiles_us(fast.tick_s), "eval_us": percentiles_us(fast.eval_s),
+            "update_us": percentiles_us(fast.update_s), "solve_us": percentiles_us(fast.solve_s),
+            "in_walk_tick_us": walker.report()["tick_us"], "failures": report["failures"]}
+
+
 def _steps_for(n_ticks: int, gait: Gait, control_dt: float) -> int:
     return math.ceil(1.25 * n_ticks * control_dt / gait.period) + 1
 
@@ -182,6 +217,7 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
         "fast_outcomes": outcome,
         "fast_fresh_solves": report["fresh_solves"],
         "baseline_failures": naive.failures,
+        "clf_cbf_qp": bench_barrier_tick(n_ticks, robot, gait, progress),
         "targets": TARGETS,
         "targets_met": {
             "tick_median_us": tick["median"] <= TARGETS["tick_median_us"],

@@ -305,6 +305,9 @@ def test_cli_bench_writes_bench_json(tmp_path):
     assert bench["max_torque_difference_fast_vs_baseline"] < 1e-4
     assert bench["baseline_failures"] == 0 and bench["fast_outcomes"] == {
         "solved": bench["n_ticks"]}
+    cbf = bench["clf_cbf_qp"]
+    assert cbf["rows"] == 17 and cbf["all_steps_on_their_footholds"] and cbf["failures"] == 0
+    assert 0 < cbf["tick_us"]["median"] <= cbf["tick_us"]["p99"]
 
 
 def test_answer_function_reads_the_qp_data_in_place(robot, gait, lib):
