@@ -45,18 +45,28 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
-def _cmd_walk(args) -> int:
+def _terrain_error(args, command: str) -> str | None:
+    """The message for impossible --min-step/--max-step/--width (defaults filled in), or None;
+    printed as `rabbit-cbf <command>: error: ...`."""
     from rabbit_cbf.terrain import check_foothold_parameters
+    from rabbit_cbf.walk import DEFAULT_TERRAIN
+
+    try:
+        check_foothold_parameters(**{k: DEFAULT_TERRAIN[k] if getattr(args, k) is None
+                                     else getattr(args, k) for k in DEFAULT_TERRAIN})
+    except ValueError as exc:
+        print(f"rabbit-cbf {command}: error: {exc}", file=sys.stderr)
+        return str(exc)
+    return None
+
+
+def _cmd_walk(args) -> int:
     from rabbit_cbf.walk import DEFAULT_TERRAIN, run_walk
 
     controller = args.controller or DEFAULT_CONTROLLER[args.scenario]
     terrain = {k: getattr(args, k) for k in DEFAULT_TERRAIN}
     if args.scenario == "footholds":
-        try:
-            check_foothold_parameters(**{k: DEFAULT_TERRAIN[k] if v is None else v
-                                         for k, v in terrain.items()})
-        except ValueError as exc:
-            print(f"rabbit-cbf walk: error: {exc}", file=sys.stderr)
+        if _terrain_error(args, "walk"):
             return EXIT_BAD_ARGS
         if args.with_obstacle and args.steps < 3:
             print("rabbit-cbf walk: error: --with-obstacle puts the obstacle over step 3; "
@@ -87,16 +97,12 @@ def _cmd_walk(args) -> int:
 
 
 def _cmd_step_lengths(args) -> int:
-    from rabbit_cbf.terrain import check_foothold_parameters
     from rabbit_cbf.walk import DEFAULT_TERRAIN, foothold_runs
 
+    if _terrain_error(args, "step-lengths"):
+        return EXIT_BAD_ARGS
     terrain = {k: DEFAULT_TERRAIN[k] if getattr(args, k) is None else getattr(args, k)
                for k in DEFAULT_TERRAIN}
-    try:
-        check_foothold_parameters(**terrain)
-    except ValueError as exc:
-        print(f"rabbit-cbf step-lengths: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_ARGS
 
     def progress(summary):
         landed = sum(1 for s in summary["steps"] if s["in_range"])

@@ -125,8 +125,7 @@ def _draw_head_constraints(ax, robot, result, ceiling=None, obstacle=None) -> No
     """The ceiling (a yellow slab over the x-span the head covers in the ceiling steps) and
     the obstacle (a yellow disc resting on its lowest point), as in the paper's Fig. 5."""
     if ceiling is not None:
-        step = np.searchsorted(result.impact_t, result.t, side="right")
-        under = np.isin(step, ceiling.steps)
+        under = np.isin(result.step_of_tick(), ceiling.steps)
         if under.any():
             head_x = np.array([robot.points(q)["torso_top"][0] for q in result.q[under]])
             head_x += result.stance_x[under]
@@ -326,7 +325,7 @@ def walk_figures(robot, gait, result, out: Path, scenario=None) -> list[Path]:
             title="head below the ceiling / around the obstacle (yellow), as in the paper's "
                   "Fig. 5"))
     barrier_h = result.extra.get("per_tick", {}).get("barrier_h")
-    if barrier_h is not None and len(barrier_h) and footholds is None:
+    if barrier_h is not None and len(barrier_h):
         written.append(plot_barriers(result, barrier_h, out / "barriers.png"))
     if footholds is None:
         return written
@@ -340,8 +339,5 @@ def walk_figures(robot, gait, result, out: Path, scenario=None) -> list[Path]:
                                        every=0.05, footholds=intervals,
                                        t_range=(result.t[0], t_end),
                                        title="the first 5 steps over their footholds"))
-    barrier_h = result.extra.get("per_tick", {}).get("barrier_h")
-    if barrier_h is not None and len(barrier_h):
-        written.append(plot_barriers(result, barrier_h, out / "barriers.png"))
     written.append(animate_walk(robot, result, out / "walk.gif", footholds=intervals))
     return written

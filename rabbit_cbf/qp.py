@@ -193,9 +193,7 @@ class ReusedQp:
         if A_data is not self.A_data:
             self._A_mu = A_data[: st.N_U * self.n_rows].reshape(st.N_U, self.n_rows)
         self.A_data, self.b = A_data, b
-        if data_sum is None:
-            data_sum = float(A_data.sum()) + float(b.sum())
-        if not math.isfinite(data_sum):
+        if not (self.data_finite(A_data, b) if data_sum is None else math.isfinite(data_sum)):
             return False
         # Python lists cross into Clarabel about twice as fast as numpy arrays (measured
         # 2.3 us against 4.6 us for this problem's 37 + 9 numbers).

@@ -95,6 +95,11 @@ class WalkResult:
     failure: str | None
     extra: dict = field(default_factory=dict)
 
+    def step_of_tick(self, t=None) -> np.ndarray:
+        """Step index (from 0) of each time in `t` (default: every recorded tick): step k
+        runs from impact k-1 (or the start) up to, not including, impact k."""
+        return np.searchsorted(self.impact_t, self.t if t is None else t, side="right")
+
 
 class _Recorder:
     def __init__(self):

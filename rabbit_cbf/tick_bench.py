@@ -29,7 +29,6 @@ import clarabel
 import numpy as np
 from scipy import sparse
 
-from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
 from rabbit_cbf.clf import transverse_dynamics
 from rabbit_cbf.controllers import ClfQp
@@ -37,6 +36,7 @@ from rabbit_cbf.gait import Gait
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.simulator import HybridSimulator
 from rabbit_cbf.timing import percentiles_us
+from rabbit_cbf.walk import ticks_at_limit
 
 MIN_TICKS = 10_000
 """DESIGN.md: the benchmark covers at least this many ticks of a real walk."""
@@ -144,7 +144,7 @@ def bench_barrier_tick(n_ticks: int, robot: Rabbit, gait: Gait, progress=print) 
     n = walker.report()["ticks"]
     progress(f"bench: clf-cbf-qp fast path on the {n} recorded states ...")
     fast = ClfCbfQp(robot, gait, footholds=footholds)
-    step_of_tick = np.searchsorted(walk.impact_t, walk.t[:n], side="right")
+    step_of_tick = walk.step_of_tick(walk.t[:n])
     for k in range(n):
         if k == 0 or step_of_tick[k] != step_of_tick[k - 1]:
             fast.begin_step(int(step_of_tick[k]), float(walk.stance_x[k]), walk.q[k],
@@ -200,8 +200,7 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
                  "start": f"gait post-impact state, torso +{TORSO_TILT} rad, velocities "
                           f"x{VELOCITY_SCALE}",
                  "max_abs_torque": float(np.abs(walk.u).max()),
-                 "ticks_at_torque_limit": int((np.abs(walk.u) >= par.TORQUE_LIMIT - 1e-3)
-                                              .any(axis=1).sum())},
+                 "ticks_at_torque_limit": ticks_at_limit(walk.u)},
         "unit": "microseconds per tick",
         "tick_us": tick,
         "eval_us": percentiles_us(fast.eval_s),

@@ -102,8 +102,7 @@ def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dic
     head = np.array([points(q)[:, head_index].copy() for q in result.q])  # views: copy
     head[:, 0] += result.stance_x
     if scenario.ceiling is not None:
-        step = np.searchsorted(result.impact_t, result.t, side="right")
-        under = np.isin(step, scenario.ceiling.steps)
+        under = np.isin(result.step_of_tick(), scenario.ceiling.steps)
         if under.any():
             clearance["ceiling_min_m"] = float((scenario.ceiling.height - head[under, 1]).min())
     if scenario.obstacle is not None:
@@ -131,13 +130,18 @@ to the solver's tolerance, about 1e-7 N m)."""
 NO_TIMING = {"median": None, "p99": None, "max": None}
 
 
+def ticks_at_limit(u: np.ndarray, u_max: float = par.TORQUE_LIMIT) -> int:
+    """Ticks (rows of u (N, 4)) with some |u_i| at the limit, within `AT_LIMIT_TOL`."""
+    return int((np.abs(u) >= u_max - AT_LIMIT_TOL).any(axis=1).sum()) if u.size else 0
+
+
 def qp_summary(report: dict, u: np.ndarray, u_max: float = par.TORQUE_LIMIT) -> dict:
     """summary.json's `qp` record from a controller's report (io-pd has no QP: zero failures,
     null timings). failures: ticks that used the fallback torque; fresh_solves: ticks the
     reused solver could not answer and a freshly built one was asked; outcomes: ticks per
     outcome (`rabbit_cbf.qp.OUTCOMES`); saturated_ticks: ticks with some |u_i| at the limit
     (within `AT_LIMIT_TOL`), whether the QP put it there or io-pd clipped it."""
-    at_limit = int((np.abs(u) >= u_max - AT_LIMIT_TOL).any(axis=1).sum()) if u.size else 0
+    at_limit = ticks_at_limit(u, u_max)
     return {"ticks": int(report.get("ticks", 0)), "failures": int(report.get("failures", 0)),
             "fresh_solves": int(report.get("fresh_solves", 0)),
             "outcomes": dict(report.get("outcomes", {})),
@@ -163,7 +167,7 @@ def barrier_summary(result: WalkResult) -> dict | None:
     if negative.size:
         tick, which = negative[0]
         t = float(result.t[:n][tick])
-        step = int(np.searchsorted(result.impact_t, t, side="right"))
+        step = int(result.step_of_tick(t))
         first = {"barrier": st.BARRIERS[which], "step": step, "t": t, "h": float(h[tick, which])}
     return {"min_h": min_h, "first_violation": first,
             "soft_fallbacks": int(result.extra.get("soft_fallbacks", 0))}
