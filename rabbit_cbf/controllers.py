@@ -38,7 +38,13 @@ class VirtualConstraints:
         tb_buf[:] = gait.theta_bounds
         params_buf[:] = robot.model_params
         self._q, self._dq = q_buf, dq_buf
+        self._alpha, self._theta_bounds = alpha_buf, tb_buf
         self.out = dict(zip(self.fn.output_names, self.fn.outputs))
+
+    def set_gait(self, gait: Gait) -> None:
+        """Track `gait` from the next evaluation on (its alpha and theta bounds)."""
+        self._alpha[:] = gait.alpha.ravel(order="F")
+        self._theta_bounds[:] = gait.theta_bounds
 
     def evaluate(self, q: np.ndarray, dq: np.ndarray) -> dict:
         self._q[:] = q
@@ -64,6 +70,10 @@ class IoPd:
         self.kp, self.kd = 1.0 / epsilon**2, 2.0 / epsilon
         self.torque_limit = torque_limit
         self.ticks = 0
+
+    def set_gait(self, gait: Gait) -> None:
+        """Track `gait` from now on (a step planner calls this at the start of each step)."""
+        self.vc.set_gait(gait)
 
     def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
         """Called at the start of each step; step 0 restarts the tick count."""
@@ -181,6 +191,14 @@ class ClfQp:
         self.update_s: list[float] = []
         self.solve_s: list[float] = []
         self.tick_s: list[float] = []
+
+    def set_gait(self, gait: Gait) -> None:
+        """Track `gait` from now on: its Bezier coefficients and theta bounds go into the QP
+        data function's input buffers (a step planner calls this before `begin_step`, whose
+        re-anchoring then starts from this gait)."""
+        self.gait = gait
+        self._alpha[:] = gait.alpha.ravel(order="F")
+        self._theta_bounds[:] = gait.theta_bounds
 
     def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
         """Called with each step's initial state; re-anchors the outputs if asked. Step 0

@@ -210,15 +210,31 @@ class HybridSimulator:
                     f"{vz_trailing:.3f} m/s)")
         return None
 
+    @staticmethod
+    def _start_step(controller, planner, k, stance_x, q, dq, previous_length, limits):
+        """Step k begins at (q, dq): the planner (if any) chooses its gait, then the
+        controller sets up the step (barrier geometry, output re-anchoring)."""
+        if planner is not None:
+            from rabbit_cbf.planner import StepContext
+
+            target = None if limits[0] is None else (float(limits[0]), float(limits[1]))
+            context = StepContext(k, q.copy(), dq.copy(), float(stance_x),
+                                  None if previous_length is None else float(previous_length),
+                                  target)
+            controller.set_gait(planner.plan(context))
+        controller.begin_step(k, stance_x, q, dq)
+
     # --- the run -----------------------------------------------------------------------------
     def run(self, controller, q0, dq0, n_steps: int, *, footholds=None, t0: float = 0.0,
-            stance_x0: float = 0.0, progress=None) -> WalkResult:
+            stance_x0: float = 0.0, progress=None, planner=None) -> WalkResult:
         """Walk n_steps steps from (q0, dq0) (typically a post-impact state).
 
         footholds: optional callable (k, stance_x) -> (l_min, l_max), step k's foothold
         relative to its stance foot at world x stance_x; recorded on each step, and a step that
         lands outside it ends the run ("missed foothold"). progress: optional
-        callable(step_record) after each impact.
+        callable(step_record) after each impact. planner: optional step planner
+        (`rabbit_cbf.planner`): at the start of every step its `plan(StepContext)` gives the
+        gait handed to `controller.set_gait` before `controller.begin_step`.
         """
         q = as_vector(q0, "q0", st.N_Q).copy()
         dq = as_vector(dq0, "dq0", st.N_Q).copy()
@@ -232,7 +248,7 @@ class HybridSimulator:
         failure = None
         k = 0
         limits = footholds(0, stance_x) if footholds else (None, None)
-        controller.begin_step(0, stance_x, q, dq)
+        self._start_step(controller, planner, 0, stance_x, q, dq, None, limits)
         while k < n_steps and failure is None:
             if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
                 failure = "non-finite state"
@@ -280,7 +296,7 @@ class HybridSimulator:
                     impacted = True
                     if k < n_steps and failure is None:
                         limits = footholds(k, stance_x) if footholds else (None, None)
-                        controller.begin_step(k, stance_x, q, dq)
+                        self._start_step(controller, planner, k, stance_x, q, dq, x_sw, limits)
                     break
                 q, dq, z0 = q1, dq1, z1  # the next substep starts where this one ended
                 t += h

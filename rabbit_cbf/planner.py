@@ -1,0 +1,68 @@
+"""Step planners: at the start of every step, decide the gait the controller tracks.
+
+The simulator calls `planner.plan(context)` with the step's initial (post-impact) state, the
+step just taken and the next foothold, and hands the returned `Gait` to the controller
+(`controller.set_gait(gait)`) before `controller.begin_step(...)`. A controller therefore no
+longer owns one gait for its life.
+
+    NominalPlanner   the paper's method: the same periodic gait for every step, bent by the
+                     barriers (`--gaits nominal`).
+    LibraryPlanner   a step-to-step gait library with one-step preview (`--gaits library`,
+                     `rabbit_cbf.gait_library`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rabbit_cbf.gait import Gait
+
+GAIT_CHOICES = ("library", "nominal")
+
+
+@dataclass(frozen=True)
+class StepContext:
+    """What a planner knows at the start of step `index` (one-step preview).
+
+    q, dq: (5,) the step's initial state (post-impact, relabelled), rad, rad/s.
+    stance_x: world x of the stance foot, m.
+    previous_step_length: m, the measured length of the step just taken (None for step 0).
+    target: (l_min, l_max) m, this step's foothold relative to the stance foot, or None.
+    """
+
+    index: int
+    q: np.ndarray
+    dq: np.ndarray
+    stance_x: float
+    previous_step_length: float | None
+    target: tuple[float, float] | None
+
+
+class NominalPlanner:
+    """One gait for every step (the paper's single-gait method)."""
+
+    name = "nominal"
+
+    def __init__(self, gait: Gait):
+        self.gait = gait
+
+    def plan(self, context: StepContext) -> Gait:
+        return self.gait
+
+    def record(self) -> list[dict]:
+        """Per-step plan records for summary.json (nothing to record: always the same gait)."""
+        return []
+
+
+def make_planner(gaits: str, robot=None, gait: Gait | None = None, scenario=None):
+    """The planner for `--gaits`: "nominal" (the paper's single gait, `gait` or the shipped
+    0.45 m one) or "library" (the shipped gait library, `rabbit_cbf.gait_library`)."""
+    if gaits not in GAIT_CHOICES:
+        raise ValueError(f"unknown gaits {gaits!r}; choose from {list(GAIT_CHOICES)}")
+    if gaits == "nominal":
+        return NominalPlanner(gait or Gait.load())
+    from rabbit_cbf.gait_library import GaitLibrary, LibraryPlanner
+
+    return LibraryPlanner(GaitLibrary.load())
