@@ -2,6 +2,7 @@
 
 Commands available now:
   walk         simulate a walk, write summary.json, trajectory.npz and figures
+  campaign     one foothold walk per seed in worker processes, write campaign.json and .png
   model        print the compiled model's key numbers and draw the angle convention (the demo)
   step-lengths foothold walks for several seeds and their step lengths (paper Fig. 6)
   convention   draw the angle-convention figure
@@ -13,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shlex
 import sys
 from pathlib import Path
 
@@ -31,10 +34,6 @@ def _positive_int(text: str) -> int:
     return value
 
 
-DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": "clf-cbf-qp",
-                      "obstacle": "clf-cbf-qp"}
-
-
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -45,64 +44,111 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
-def _terrain_error(args, command: str) -> str | None:
-    """The message for impossible --min-step/--max-step/--width (defaults filled in), or None;
-    printed as `rabbit-cbf <command>: error: ...`."""
-    from rabbit_cbf.terrain import check_foothold_parameters
-    from rabbit_cbf.walk import DEFAULT_TERRAIN
+def _spacings(text: str) -> tuple[float, ...]:
+    """--spacings: comma-separated centre spacings in m ("0.30,0.58,0.45"); the values are
+    checked by `TerrainSpec` (finite, each larger than the width)."""
+    items = [item.strip() for item in text.split(",")]
+    try:
+        return tuple(float(item) for item in items)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated centre spacings in m, e.g. 0.30,0.58,0.45; got "
+            f"{text!r}") from None
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    from rabbit_cbf.campaign import parse_seeds
 
     try:
-        check_foothold_parameters(**{k: DEFAULT_TERRAIN[k] if getattr(args, k) is None
-                                     else getattr(args, k) for k in DEFAULT_TERRAIN})
+        return parse_seeds(text)
     except ValueError as exc:
-        print(f"rabbit-cbf {command}: error: {exc}", file=sys.stderr)
-        return str(exc)
-    return None
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+class _JoinSeeds(argparse.Action):
+    """--seeds A-B C D,E: every token parsed by `_seeds`, joined, each seed once."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from rabbit_cbf.campaign import check_unique
+
+        try:
+            seeds = check_unique([seed for token in values for seed in token])
+        except ValueError as exc:
+            parser.error(f"argument --seeds: {exc}")
+        setattr(namespace, self.dest, seeds)
+
+
+def _bad_input(command: str, exc: ValueError) -> int:
+    print(f"rabbit-cbf {command}: error: {exc}", file=sys.stderr)
+    return EXIT_BAD_ARGS
 
 
 def _cmd_walk(args) -> int:
-    from rabbit_cbf.walk import DEFAULT_TERRAIN, run_walk
+    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
 
-    controller = args.controller or DEFAULT_CONTROLLER[args.scenario]
-    terrain = {k: getattr(args, k) for k in DEFAULT_TERRAIN}
-    if args.scenario == "footholds":
-        if _terrain_error(args, "walk"):
-            return EXIT_BAD_ARGS
-        if args.with_obstacle and args.steps < 3:
-            print("rabbit-cbf walk: error: --with-obstacle puts the obstacle over step 3; "
-                  "use --steps 3 or more", file=sys.stderr)
-            return EXIT_BAD_ARGS
-    elif any(v is not None for v in terrain.values()) or args.with_obstacle:
-        print("rabbit-cbf walk: error: --min-step, --max-step, --width and --with-obstacle "
-              "describe a foothold walk; use them with --scenario footholds", file=sys.stderr)
-        return EXIT_BAD_ARGS
+    try:
+        terrain = TerrainSpec(args.scenario, seed=args.seed, min_step=args.min_step,
+                              max_step=args.max_step, width=args.width, spacings=args.spacings,
+                              with_obstacle=args.with_obstacle)
+        controller = ControllerSpec(args.controller, args.gaits).resolve(args.scenario)
+        steps = terrain.default_steps if args.steps is None else args.steps
+        terrain.build(steps)  # refuses too few spacings before anything runs
+    except ValueError as exc:
+        return _bad_input("walk", exc)
 
     def progress(step):
         foothold = ("" if step.l_min is None else
                     f", foothold [{step.l_min:.3f}, {step.l_max:.3f}] m "
                     f"{'hit' if step.in_range else 'MISSED'}")
-        print(f"  step {step.index + 1:3d}/{args.steps}: length {step.step_length:.4f} m"
+        print(f"  step {step.index + 1:3d}/{steps}: length {step.step_length:.4f} m"
               f"{foothold}, duration {step.duration:.3f} s, impulse (t, n) = "
               f"({step.impulse[0]:+.2f}, {step.impulse[1]:+.2f}) N s", flush=True)
 
-    print(f"walk: {args.scenario} scenario, {controller} controller, {args.steps} steps",
-          flush=True)
-    _, summary = run_walk(scenario=args.scenario, controller=controller, steps=args.steps,
-                          out=args.out, seed=args.seed, progress=progress,
-                          with_obstacle=args.with_obstacle, **terrain)
+    print(f"walk: {args.scenario} scenario, {controller.name} controller, {controller.gaits} "
+          f"gaits, {steps} steps", flush=True)
+    _, summary = run_walk(terrain, controller, steps, out=args.out, progress=progress)
     status = "completed" if summary["completed"] else f"ended early: {summary['failure']}"
     print(f"walk: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time factor "
           f"{summary['real_time_factor']:.1f}; wrote {args.out}")
     return EXIT_OK if summary["completed"] else EXIT_FAILED
 
 
-def _cmd_step_lengths(args) -> int:
-    from rabbit_cbf.walk import DEFAULT_TERRAIN, foothold_runs
+def _cmd_campaign(args) -> int:
+    from rabbit_cbf.campaign import CampaignSpec, run_campaign
+    from rabbit_cbf.walk import ControllerSpec
 
-    if _terrain_error(args, "step-lengths"):
-        return EXIT_BAD_ARGS
-    terrain = {k: DEFAULT_TERRAIN[k] if getattr(args, k) is None else getattr(args, k)
-               for k in DEFAULT_TERRAIN}
+    try:
+        spec = CampaignSpec(args.seeds, args.steps, args.min_step, args.max_step, args.width,
+                            args.with_obstacle, ControllerSpec(args.controller, args.gaits),
+                            args.scenario)
+    except ValueError as exc:
+        return _bad_input("campaign", exc)
+    jobs = min(args.jobs, len(spec.seeds))
+    print(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
+          f"{spec.controller.name} controller, {spec.controller.gaits} gaits, spacing "
+          f"[{spec.min_step}, {spec.max_step}] m, width {spec.width} m; {jobs} "
+          f"{'process' if jobs == 1 else 'worker processes'}", flush=True)
+    record = run_campaign(spec, args.out, jobs=jobs, keep_runs=args.keep_runs,
+                          command=args.command_line, progress=lambda line: print(line,
+                                                                                 flush=True))
+    t = record["totals"]
+    print(f"campaign: {t['steps_landed']}/{t['runs'] * spec.steps} steps landed "
+          f"({100 * t['step_success_rate']:.1f}%; {t['steps_landed']}/{t['steps_tried']} of "
+          f"the steps tried), {t['runs_completed']}/{t['runs']} runs completed; failures: "
+          f"{t['failures_by_reason'] or 'none'}; wrote {Path(args.out) / 'campaign.json'}, "
+          f"{Path(args.out) / 'campaign.png'}")
+    return EXIT_OK if t["runs_completed"] == t["runs"] else EXIT_FAILED
+
+
+def _cmd_step_lengths(args) -> int:
+    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, foothold_runs
+
+    terrain = {k: getattr(args, k) for k in ("min_step", "max_step", "width")}
+    try:
+        TerrainSpec("footholds", **terrain).build(args.steps)
+        ControllerSpec(args.controller, args.gaits)
+    except ValueError as exc:
+        return _bad_input("step-lengths", exc)
 
     def progress(summary):
         landed = sum(1 for s in summary["steps"] if s["in_range"])
@@ -112,7 +158,7 @@ def _cmd_step_lengths(args) -> int:
     print(f"step-lengths: {len(args.seeds)} foothold walks of {args.steps} steps "
           f"({args.controller})", flush=True)
     summaries = foothold_runs(args.seeds, args.steps, args.controller, args.out, progress,
-                              **terrain)
+                              gaits=args.gaits, **terrain)
     print(f"wrote {Path(args.out) / 'step_lengths_seeds.png'}")
     return EXIT_OK if all(s["completed"] for s in summaries) else EXIT_FAILED
 
@@ -213,31 +259,69 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rabbit-cbf", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    from rabbit_cbf.walk import CONTROLLERS, SCENARIOS
+    from rabbit_cbf.planner import GAIT_CHOICES
+    from rabbit_cbf.walk import CONTROLLERS, DEFAULT_STEPS, SCENARIOS
+
+    def terrain_options(p, with_seed: bool = True):
+        if with_seed:
+            p.add_argument("--seed", type=_non_negative_int, default=None,
+                           help="footholds: random seed of the terrain (default 0; echoed in "
+                                "summary.json)")
+        p.add_argument("--min-step", type=float, default=None, dest="min_step",
+                       help="footholds: smallest centre spacing, m (default 0.25)")
+        p.add_argument("--max-step", type=float, default=None, dest="max_step",
+                       help="footholds: largest centre spacing, m (default 0.60)")
+        p.add_argument("--width", type=float, default=None,
+                       help="footholds: width, m (default 0.04)")
+
+    def controller_options(p):
+        p.add_argument("--controller", choices=sorted(CONTROLLERS), default=None,
+                       help="default: io-pd for nominal, clf-cbf-qp for the other scenarios")
+        p.add_argument("--gaits", choices=GAIT_CHOICES, default=None,
+                       help="the gait of each step: 'library' (the gait library, one-step "
+                            "preview of the next foothold) or 'nominal' (the paper's one gait "
+                            "for every step); default: library for footholds, else nominal")
 
     p = sub.add_parser("walk", help="simulate a walk and write its files")
     p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
-    p.add_argument("--controller", choices=sorted(CONTROLLERS), default=None,
-                   help="default: io-pd for nominal, clf-cbf-qp for the other scenarios")
-    p.add_argument("--steps", type=_positive_int, default=10, help="number of steps (default 10)")
-    p.add_argument("--seed", type=_non_negative_int, default=0,
-                   help="random seed of the terrain (echoed in summary.json; default 0)")
-    p.add_argument("--min-step", type=float, default=None, dest="min_step",
-                   help="footholds: smallest centre spacing, m (default 0.25)")
-    p.add_argument("--max-step", type=float, default=None, dest="max_step",
-                   help="footholds: largest centre spacing, m (default 0.60)")
-    p.add_argument("--width", type=float, default=None, help="footholds: width, m (default 0.04)")
+    controller_options(p)
+    p.add_argument("--steps", type=_positive_int, default=None,
+                   help=f"number of steps (default {DEFAULT_STEPS}, or one per --spacings "
+                        f"entry)")
+    terrain_options(p)
+    p.add_argument("--spacings", type=_spacings, default=None,
+                   help="footholds: explicit centre spacings in m, one per step, "
+                        "comma-separated (e.g. 0.30,0.58,0.45), instead of --seed/--min-step/"
+                        "--max-step; at least --steps of them")
     p.add_argument("--with-obstacle", action="store_true", dest="with_obstacle",
                    help="footholds: add an overhead obstacle above the third foothold")
     p.add_argument("--out", required=True, type=Path, help="output directory (created)")
     p.set_defaults(run=_cmd_walk)
+    p = sub.add_parser("campaign", help="one foothold walk per seed, in worker processes")
+    p.add_argument("--scenario", choices=("footholds",), default="footholds")
+    p.add_argument("--seeds", type=_seeds, nargs="+", required=True, action=_JoinSeeds,
+                   help="seeds: ranges and single seeds, e.g. 0-49, '0 1 2' or 0,3,7")
+    p.add_argument("--steps", type=_positive_int, default=30,
+                   help="steps per walk (default 30)")
+    terrain_options(p, with_seed=False)
+    p.add_argument("--with-obstacle", action="store_true", dest="with_obstacle",
+                   help="add an overhead obstacle above the third foothold")
+    controller_options(p)
+    p.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
+                   help=f"worker processes (default: the CPU count, {os.cpu_count()})")
+    p.add_argument("--keep-runs", action="store_true", dest="keep_runs",
+                   help="also write each walk's summary.json and trajectory.npz into "
+                        "OUT/runs/seed_<S>/")
+    p.add_argument("--out", required=True, type=Path,
+                   help="output directory (campaign.json, campaign.png)")
+    p.set_defaults(run=_cmd_campaign)
     p = sub.add_parser("step-lengths", help="foothold walks for several seeds (paper Fig. 6)")
     p.add_argument("--seeds", type=_non_negative_int, nargs="+", default=[0, 1, 2])
     p.add_argument("--steps", type=_positive_int, default=30)
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default="clf-cbf-qp")
-    p.add_argument("--min-step", type=float, default=None, dest="min_step")
-    p.add_argument("--max-step", type=float, default=None, dest="max_step")
-    p.add_argument("--width", type=float, default=None)
+    p.add_argument("--gaits", choices=GAIT_CHOICES, default=None,
+                   help="as walk's (default library)")
+    terrain_options(p, with_seed=False)
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(run=_cmd_step_lengths)
     p = sub.add_parser("model", help="print the model's key numbers, draw the convention")
@@ -261,7 +345,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)  # exits with status 2 on bad arguments
+    args.command_line = shlex.join(["rabbit-cbf", *argv])  # recorded by campaign
     from rabbit_cbf.errors import GeneratedCodeError
 
     try:

@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rabbit_cbf import state as st  # noqa: E402
@@ -298,18 +299,16 @@ def animate_walk(robot, result, path, footholds=None, fps: int = 12, speed: floa
     return Path(path)
 
 
-def walk_figures(robot, gait, result, out: Path, scenario=None) -> list[Path]:
-    """The PNGs of a walk: stick figure, joints and torques, phase portrait; with footholds
-    also the step lengths against their footholds, a 5-step close-up (paper Fig. 7), the
-    barrier values and an animated GIF."""
-    from rabbit_cbf import parameters as par
-
+def walk_figures(robot, gait, result, out: Path, scenario=None, *, u_max: float) -> list[Path]:
+    """The PNGs of a walk: stick figure, joints and torques (with the controller's torque
+    limit u_max, N m), phase portrait; with footholds also the step lengths against their
+    footholds, a 5-step close-up (paper Fig. 7), the barrier values and an animated GIF."""
     out = Path(out)
     footholds = scenario.footholds if scenario is not None else None
     intervals = [footholds.start.tolist()] + footholds.intervals.tolist() if footholds else None
     written = [
         plot_stick_walk(robot, result, out / "stick_figure.png", footholds=intervals),
-        plot_joints_and_torques(result, out / "joints_torques.png", par.TORQUE_LIMIT),
+        plot_joints_and_torques(result, out / "joints_torques.png", u_max),
         plot_phase_portrait(result, out / "phase_portrait.png", nominal_orbit(robot, gait)),
     ]
     ceiling = getattr(scenario, "ceiling", None)
@@ -341,3 +340,64 @@ def walk_figures(robot, gait, result, out: Path, scenario=None) -> list[Path]:
                                        title="the first 5 steps over their footholds"))
     written.append(animate_walk(robot, result, out / "walk.gif", footholds=intervals))
     return written
+
+
+def plot_campaign(campaign: dict, path) -> Path:
+    """campaign.png from a campaign.json record (`rabbit_cbf.campaign`), two panels.
+
+    Top: steps landed per seed (bar; green: the run completed, red: it ended early), the
+    campaign's steps per run dashed. Bottom: for every run that ended early, the length of the
+    step before the failing step (m) against the target spacing of the failing step (m),
+    coloured by failure reason; the diagonal is "the same step again".
+    """
+    runs, spec = campaign["runs"], campaign["spec"]
+    steps = spec["steps"]
+    fig, (ax_bar, ax_fail) = plt.subplots(2, 1, figsize=(10, 7.5),
+                                          gridspec_kw={"height_ratios": [1, 1.3]})
+    position = np.arange(len(runs))
+    ax_bar.bar(position, [r["steps_landed"] for r in runs], width=0.8,
+               color=["tab:green" if r["completed"] else "tab:red" for r in runs])
+    ax_bar.axhline(steps, color="0.4", ls="--", lw=0.8)
+    tick_every = max(1, len(runs) // 25)  # at most ~25 seed labels stay readable
+    ax_bar.set_xticks(position[::tick_every], [str(r["seed"]) for r in runs][::tick_every],
+                      fontsize=7)
+    ax_bar.set_xlim(-0.6, len(runs) - 0.4)
+    ax_bar.set_ylim(0, steps * 1.08)
+    ax_bar.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax_bar.set_xlabel("seed")
+    ax_bar.set_ylabel("steps landed")
+    t = campaign["totals"]
+    rate = "-" if t["step_success_rate"] is None else f"{100 * t['step_success_rate']:.1f}%"
+    ax_bar.set_title(f"{spec['controller']} ({spec['gaits']} gaits), spacing "
+                     f"[{spec['min_step']}, {spec['max_step']}] m, width {spec['width']} m: "
+                     f"{t['steps_landed']}/{t['runs'] * steps} steps landed ({rate}), "
+                     f"{t['runs_completed']}/{t['runs']} runs completed", fontsize=9)
+    failed = [r for r in runs if r["failing_step"] is not None
+              and r["failing_step"]["target_spacing"] is not None]
+    reasons = sorted({r["failure_reason"] for r in failed})
+    colours = plt.get_cmap("tab10")
+    for i, reason in enumerate(reasons):
+        mine = [r["failing_step"] for r in failed if r["failure_reason"] == reason]
+        ax_fail.plot([f["previous_step_length"] for f in mine],
+                     [f["target_spacing"] for f in mine], "o", color=colours(i % 10), ms=5,
+                     alpha=0.8, label=f"{reason} ({len(mine)})")
+    lo, hi = spec["min_step"], spec["max_step"]
+    shown = [lo, hi] + [v for r in failed for v in (r["failing_step"]["previous_step_length"],
+                                                    r["failing_step"]["target_spacing"])]
+    limits = (min(shown) - 0.03, max(shown) + 0.03)
+    ax_fail.plot(limits, limits, color="0.7", lw=0.8, ls=":", label="same step again")
+    ax_fail.axhspan(lo, hi, color="0.93", zorder=0)
+    ax_fail.set_xlim(*limits)
+    ax_fail.set_ylim(*limits)
+    ax_fail.set_xlabel("length of the step before the failing step (m)")
+    ax_fail.set_ylabel("target spacing of the failing step (m)")
+    if failed:
+        ax_fail.legend(fontsize=8, loc="upper left")
+    else:
+        ax_fail.text(0.5, 0.5, "no run ended early", transform=ax_fail.transAxes, ha="center")
+    ax_fail.set_title("where runs ended (grey band: the spacing range)", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -3,7 +3,8 @@
 Foothold k is where step k must land, an interval [x_start, x_end] of world x (m). The robot
 starts with its stance foot at x = 0 in the middle of a starting foothold; the centres of
 successive footholds are `spacing` apart, each spacing drawn uniformly from
-[min_step, max_step] with numpy's default generator seeded by `seed`.
+[min_step, max_step] with numpy's default generator seeded by `seed` (`Footholds.random`), or
+given one per step (`Footholds.from_spacings`).
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ import numpy as np
 @dataclass(frozen=True)
 class Footholds:
     """intervals (n, 2): world x of foothold k (step k's target), m. start (2,): the starting
-    foothold. Generation parameters are kept for the record (summary.json)."""
+    foothold. Generation parameters are kept for the record (summary.json): seed (None unless
+    drawn at random), the smallest and largest centre spacing (m), width (m), and spacings
+    (the centre spacings, m, when they were given explicitly; else None)."""
 
     intervals: np.ndarray
     start: np.ndarray
@@ -25,6 +28,7 @@ class Footholds:
     min_step: float
     max_step: float
     width: float
+    spacings: tuple | None = None
 
     @classmethod
     def random(cls, n_steps: int, seed: int, min_step: float = 0.25, max_step: float = 0.60,
@@ -38,9 +42,23 @@ class Footholds:
         return cls.from_centres(centres, width, seed=seed, min_step=min_step, max_step=max_step)
 
     @classmethod
+    def from_spacings(cls, spacings, width: float = 0.04) -> Footholds:
+        """One foothold per step, `width` m wide, the centre of foothold k at
+        spacings[0] + ... + spacings[k] m (world x; the start foothold is centred at 0).
+
+        spacings: (n,) centre-to-centre distances, m, each finite and larger than `width`
+        (narrower and the neighbouring footholds would overlap).
+        """
+        spacings = check_spacings(spacings, width)
+        return cls.from_centres(np.cumsum(spacings), width, min_step=min(spacings),
+                                max_step=max(spacings), spacings=spacings)
+
+    @classmethod
     def from_centres(cls, centres, width: float, seed=None, min_step=None,
-                     max_step=None) -> Footholds:
-        """Footholds of `width` m centred at `centres` (world x, m, increasing)."""
+                     max_step=None, spacings=None) -> Footholds:
+        """Footholds of `width` m centred at `centres` (world x, m, increasing). seed,
+        min_step, max_step, spacings: recorded as given (min_step / max_step default to the
+        smallest / largest centre spacing)."""
         centres = np.asarray(centres, dtype=float)
         if centres.ndim != 1 or not np.all(np.diff(np.r_[0.0, centres]) > width):
             raise ValueError("foothold centres must increase, each more than the width beyond "
@@ -49,7 +67,7 @@ class Footholds:
         intervals = np.column_stack([centres - width / 2, centres + width / 2])
         return cls(intervals, np.array([-width / 2, width / 2]), seed,
                    float(spacing.min()) if min_step is None else min_step,
-                   float(spacing.max()) if max_step is None else max_step, width)
+                   float(spacing.max()) if max_step is None else max_step, width, spacings)
 
     def __len__(self) -> int:
         return len(self.intervals)
@@ -64,9 +82,18 @@ class Footholds:
 
     def record(self) -> dict:
         """scenario_params of summary.json (world coordinates)."""
-        return {"footholds": self.intervals.tolist(), "start_foothold": self.start.tolist(),
-                "seed": self.seed, "min_step": self.min_step, "max_step": self.max_step,
-                "width": self.width}
+        record = {"footholds": self.intervals.tolist(), "start_foothold": self.start.tolist(),
+                  "seed": self.seed, "min_step": self.min_step, "max_step": self.max_step,
+                  "width": self.width}
+        if self.spacings is not None:
+            record["spacings"] = list(self.spacings)
+        return record
+
+    def centre_spacings(self) -> np.ndarray:
+        """(n,) m: the distance from each foothold's centre to the previous one's (foothold 0:
+        to the start foothold's), i.e. the step each foothold asks for on the ground."""
+        centres = np.r_[self.start.mean(), self.intervals.mean(axis=1)]
+        return np.diff(centres)
 
 
 def check_foothold_parameters(min_step: float, max_step: float, width: float) -> None:
@@ -84,6 +111,29 @@ def check_foothold_parameters(min_step: float, max_step: float, width: float) ->
     if width >= min_step:
         raise ValueError(f"the foothold width ({width} m) must be smaller than the minimum step "
                          f"({min_step} m), or neighbouring footholds would overlap")
+
+
+def check_spacings(spacings, width: float) -> tuple[float, ...]:
+    """Explicit centre spacings (m, one per step) as a tuple of floats, or a ValueError saying
+    which entry is wrong: each must be finite and larger than the foothold width `width` m."""
+    if not (isinstance(width, (int, float)) and math.isfinite(width) and width > 0):
+        raise ValueError(f"the foothold width must be a finite number > 0 m, got {width!r}")
+    try:
+        values = np.asarray(spacings, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"spacings must be a list of numbers (m), got {spacings!r}") from None
+    if values.ndim != 1 or values.size == 0:
+        raise ValueError(f"spacings must be a non-empty list of centre spacings (m), one per "
+                         f"step, got {spacings!r}")
+    for k, value in enumerate(values):
+        if not math.isfinite(value):
+            raise ValueError(f"spacing {k} (step {k}) must be a finite number of metres, got "
+                             f"{value}")
+        if value <= width:
+            raise ValueError(f"spacing {k} (step {k}) is {value} m, not more than the foothold "
+                             f"width {width} m: neighbouring footholds would overlap; make it "
+                             f"larger or the footholds narrower")
+    return tuple(float(v) for v in values)
 
 
 @dataclass(frozen=True)

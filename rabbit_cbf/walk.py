@@ -1,14 +1,20 @@
 """Run a walk and write what `rabbit-cbf walk` writes (DESIGN.md): summary.json,
 trajectory.npz and the scenario's PNG figures.
 
-    from rabbit_cbf.walk import run_walk
-    result, summary = run_walk(scenario="footholds", controller="clf-cbf-qp", steps=30, seed=0,
+A walk is a function of its specs: the terrain (`TerrainSpec`), the controller and its gaits
+(`ControllerSpec`), the number of steps and the simulator options (`SimConfig`).
+
+    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+    result, summary = run_walk(TerrainSpec("footholds", seed=0),
+                               ControllerSpec("clf-cbf-qp", gaits="nominal"), steps=30,
                                out="out/footholds")
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,14 +25,28 @@ from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
 from rabbit_cbf.controllers import ClfCbfQp, ClfQp, IoPd
 from rabbit_cbf.gait import Gait
+from rabbit_cbf.planner import GAIT_CHOICES, make_planner
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.simulator import HybridSimulator, SimConfig, WalkResult
-from rabbit_cbf.terrain import Ceiling, Footholds, Obstacle
+from rabbit_cbf.terrain import (Ceiling, Footholds, Obstacle, check_foothold_parameters,
+                                check_spacings)
 
 SCENARIOS = ("nominal", "footholds", "ceiling", "obstacle")
 CONTROLLERS = {"io-pd": IoPd, "clf-qp": ClfQp, "clf-cbf-qp": ClfCbfQp}
 DEFAULT_TERRAIN = {"min_step": 0.25, "max_step": 0.60, "width": 0.04}
 """The paper's foothold range (Section 5) and a 4 cm foothold."""
+DEFAULT_SEED = 0
+"""The terrain seed of a random foothold walk when none is given."""
+DEFAULT_STEPS = 10
+"""Steps of a walk when none are given (a walk over explicit spacings: one per spacing)."""
+DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": "clf-cbf-qp",
+                      "obstacle": "clf-cbf-qp"}
+"""The controller of each scenario when none is given: the nominal gait needs no barriers."""
+DEFAULT_GAITS = {"nominal": "nominal", "footholds": "library", "ceiling": "nominal",
+                 "obstacle": "nominal"}
+"""The step planner of each scenario when none is given (`rabbit_cbf.planner`): footholds ask
+for a different step length every step, which the gait library plans for; the other scenarios
+walk the nominal gait's 0.45 m steps."""
 
 
 DEFAULT_CEILING = Ceiling(height=1.39, steps=(2, 3, 4))
@@ -57,34 +77,166 @@ class Scenario:
         return record
 
 
-def make_scenario(name: str, steps: int, seed=None, min_step: float | None = None,
-                  max_step: float | None = None, width: float | None = None,
-                  with_obstacle: bool = False) -> Scenario:
-    """The scenario's terrain. footholds: `steps` footholds from `seed` (default 0), plus,
-    with_obstacle, an overhead obstacle above the stance foot of step 3 (foothold 2).
-    ceiling / obstacle: `DEFAULT_CEILING` / `DEFAULT_OBSTACLE`."""
-    if name not in SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r}; choose from {list(SCENARIOS)}")
-    if with_obstacle and name != "footholds":
-        raise ValueError("with_obstacle adds an obstacle to the footholds scenario; the "
-                         "obstacle scenario has one already")
-    if name == "footholds":
-        terrain = {**DEFAULT_TERRAIN, **{k: v for k, v in
-                   (("min_step", min_step), ("max_step", max_step), ("width", width))
-                   if v is not None}}
-        footholds = Footholds.random(steps, 0 if seed is None else seed, **terrain)
+_CLI_FLAG = {"seed": "--seed", "min_step": "--min-step", "max_step": "--max-step",
+             "width": "--width", "spacings": "--spacings", "with_obstacle": "--with-obstacle"}
+
+
+def _named(names) -> str:
+    """'seed (--seed), min_step (--min-step)': a spec field with its command-line flag."""
+    return ", ".join(f"{n} ({_CLI_FLAG[n]})" for n in names)
+
+
+@dataclass(frozen=True)
+class TerrainSpec:
+    """What the robot walks on; the one owner of every terrain option. Defaults are filled in
+    and everything is checked once, on construction (a ValueError says what to change);
+    options the scenario would ignore are refused.
+
+    scenario: one of `SCENARIOS`.
+    seed: footholds drawn at random: the generator's seed, an int >= 0 (default
+        `DEFAULT_SEED`). Other scenarios echo it in summary.json.
+    min_step, max_step: m, the range of the random centre spacings (default `DEFAULT_TERRAIN`).
+    width: m, the foothold width (default 0.04).
+    spacings: m, explicit centre spacings, one per step, instead of seed / min_step / max_step
+        (a tuple of floats, each finite and larger than `width`). Foothold k is centred at
+        spacings[0] + ... + spacings[k].
+    with_obstacle: footholds only: an overhead obstacle over foothold 2 (step 3).
+    """
+
+    scenario: str = "nominal"
+    seed: int | None = None
+    min_step: float | None = None
+    max_step: float | None = None
+    width: float | None = None
+    spacings: tuple | None = None
+    with_obstacle: bool = False
+
+    def __post_init__(self):
+        fill = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen)
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {self.scenario!r}; choose from "
+                             f"{list(SCENARIOS)}")
+        if not isinstance(self.with_obstacle, bool):
+            raise ValueError(f"with_obstacle must be True or False, got {self.with_obstacle!r}")
+        if self.seed is not None and (isinstance(self.seed, bool) or not isinstance(
+                self.seed, (int, np.integer)) or self.seed < 0):
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.seed is not None:
+            fill("seed", int(self.seed))
+        if self.scenario != "footholds":
+            given = [n for n in ("min_step", "max_step", "width", "spacings")
+                     if getattr(self, n) is not None] + ["with_obstacle"] * self.with_obstacle
+            if given:
+                raise ValueError(f"{_named(given)} describe a foothold walk; use them with "
+                                 f"scenario 'footholds' (--scenario footholds), not "
+                                 f"{self.scenario!r}")
+            return
+        width = DEFAULT_TERRAIN["width"] if self.width is None else self.width
+        if not isinstance(width, (int, float, np.floating)) or isinstance(width, bool):
+            raise ValueError(f"width must be a number of metres, got {width!r}")
+        fill("width", float(width))
+        if self.spacings is not None:
+            given = [n for n in ("seed", "min_step", "max_step") if getattr(self, n) is not None]
+            if given:
+                raise ValueError(f"explicit spacings (--spacings) give the whole terrain; do "
+                                 f"not also give {_named(given)}")
+            fill("spacings", check_spacings(self.spacings, self.width))
+            return
+        for name in ("min_step", "max_step"):
+            value = DEFAULT_TERRAIN[name] if getattr(self, name) is None else getattr(self, name)
+            if not isinstance(value, (int, float, np.floating)) or isinstance(value, bool):
+                raise ValueError(f"{name} must be a number of metres, got {value!r}")
+            fill(name, float(value))
+        check_foothold_parameters(self.min_step, self.max_step, self.width)
+        if self.seed is None:
+            fill("seed", DEFAULT_SEED)
+
+    @property
+    def default_steps(self) -> int:
+        """Steps of a walk that does not say: one per explicit spacing, else `DEFAULT_STEPS`."""
+        return len(self.spacings) if self.spacings is not None else DEFAULT_STEPS
+
+    def build(self, steps: int) -> Scenario:
+        """The scenario for a walk of `steps` steps. footholds: `steps` random footholds (or
+        one per explicit spacing, at least `steps` of them), plus, with_obstacle, an overhead
+        obstacle 4 cm past the centre of foothold 2. ceiling / obstacle: `DEFAULT_CEILING` /
+        `DEFAULT_OBSTACLE`."""
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+            raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+        if self.scenario == "ceiling":
+            return Scenario(self.scenario, ceiling=DEFAULT_CEILING)
+        if self.scenario == "obstacle":
+            return Scenario(self.scenario, obstacle=DEFAULT_OBSTACLE)
+        if self.scenario != "footholds":
+            return Scenario(self.scenario)
+        if self.spacings is not None:
+            if len(self.spacings) < steps:
+                raise ValueError(f"{steps} steps need {steps} footholds; the spacings give "
+                                 f"{len(self.spacings)}: give more spacings or fewer steps")
+            footholds = Footholds.from_spacings(self.spacings, self.width)
+        else:
+            footholds = Footholds.random(steps, self.seed, self.min_step, self.max_step,
+                                         self.width)
         obstacle = None
-        if with_obstacle:
-            if len(footholds) < 3:
-                raise ValueError("with_obstacle needs at least 3 steps (it sits over step 3)")
+        if self.with_obstacle:
+            if steps < 3:
+                raise ValueError("with_obstacle (--with-obstacle) puts the obstacle over step 3; "
+                                 "walk 3 steps or more (--steps 3 or more)")
             obstacle = Obstacle(float(footholds.intervals[2].mean()) + 0.04, OBSTACLE_HEIGHT,
                                 DEFAULT_OBSTACLE.radius)
-        return Scenario(name, footholds, obstacle=obstacle)
-    if name == "ceiling":
-        return Scenario(name, ceiling=DEFAULT_CEILING)
-    if name == "obstacle":
-        return Scenario(name, obstacle=DEFAULT_OBSTACLE)
-    return Scenario(name)
+        return Scenario(self.scenario, footholds, obstacle=obstacle)
+
+    def record(self) -> dict:
+        """The spec's fields for a record (campaign.json); spacings as a list."""
+        record = dataclasses.asdict(self)
+        if record["spacings"] is not None:
+            record["spacings"] = list(record["spacings"])
+        return record
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """The controller of a walk and the gaits it tracks; checked on construction.
+
+    name: one of `CONTROLLERS`, or None: the scenario's `DEFAULT_CONTROLLER`.
+    gaits: the step planner, one of `rabbit_cbf.planner.GAIT_CHOICES` ("library": the gait
+        library with one-step preview; "nominal": the paper's single gait for every step), or
+        None: the scenario's `DEFAULT_GAITS`.
+    torque_limit: N m, the controller's symmetric torque limit, or None: the controller's own
+        default. summary.json's u_max is read back from the built controller.
+    `resolve(scenario)` fills the scenario's defaults in.
+    """
+
+    name: str | None = None
+    gaits: str | None = None
+    torque_limit: float | None = None
+
+    def __post_init__(self):
+        if self.name is not None and self.name not in CONTROLLERS:
+            raise ValueError(f"unknown controller {self.name!r}; choose from "
+                             f"{sorted(CONTROLLERS)}")
+        if self.gaits is not None and self.gaits not in GAIT_CHOICES:
+            raise ValueError(f"unknown gaits {self.gaits!r}; choose from {list(GAIT_CHOICES)}")
+        if self.torque_limit is not None:
+            limit = self.torque_limit
+            if (isinstance(limit, bool) or not isinstance(limit, (int, float, np.floating))
+                    or not (math.isfinite(limit) and limit > 0)):
+                raise ValueError(f"torque_limit must be a finite number > 0 N m, got {limit!r}")
+            object.__setattr__(self, "torque_limit", float(limit))
+
+    def resolve(self, scenario: str) -> ControllerSpec:
+        """This spec with `scenario`'s default controller and gaits filled in."""
+        if scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {scenario!r}; choose from {list(SCENARIOS)}")
+        return dataclasses.replace(self, name=self.name or DEFAULT_CONTROLLER[scenario],
+                                   gaits=self.gaits or DEFAULT_GAITS[scenario])
+
+    def build(self, robot: Rabbit, gait: Gait, scenario: Scenario | None = None):
+        """The controller (name must be resolved), with the scenario's barriers."""
+        if self.name is None:
+            raise ValueError("ControllerSpec.build needs a controller name; call "
+                             "resolve(scenario) first")
+        return make_controller(self.name, robot, gait, scenario, self.torque_limit)
 
 
 def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dict:
@@ -112,16 +264,17 @@ def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dic
     return clearance
 
 
-def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | None = None):
-    """The named controller; clf-cbf-qp gets the scenario's barriers."""
+def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | None = None,
+                    torque_limit: float | None = None):
+    """The named controller; clf-cbf-qp gets the scenario's barriers. torque_limit: N m, or
+    None for the controller's default."""
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
-    if name == "clf-cbf-qp":
-        if scenario is None:
-            return ClfCbfQp(robot, gait)
-        return ClfCbfQp(robot, gait, footholds=scenario.footholds, ceiling=scenario.ceiling,
-                        obstacle=scenario.obstacle)
-    return CONTROLLERS[name](robot, gait)
+    options = {} if torque_limit is None else {"torque_limit": torque_limit}
+    if name == "clf-cbf-qp" and scenario is not None:
+        options.update(footholds=scenario.footholds, ceiling=scenario.ceiling,
+                       obstacle=scenario.obstacle)
+    return CONTROLLERS[name](robot, gait, **options)
 
 
 AT_LIMIT_TOL = 1e-3
@@ -131,24 +284,61 @@ NO_TIMING = {"median": None, "p99": None, "max": None}
 
 
 def ticks_at_limit(u: np.ndarray, u_max: float = par.TORQUE_LIMIT) -> int:
-    """Ticks (rows of u (N, 4)) with some |u_i| at the limit, within `AT_LIMIT_TOL`."""
+    """Ticks (rows of u (N, 4), N m) with some |u_i| at the limit u_max N m, within
+    `AT_LIMIT_TOL`. Walks pass their controller's `torque_limit`; the default is every
+    controller's default limit (for `tick_bench`, whose ClfQp keeps it)."""
     return int((np.abs(u) >= u_max - AT_LIMIT_TOL).any(axis=1).sum()) if u.size else 0
 
 
-def qp_summary(report: dict, u: np.ndarray, u_max: float = par.TORQUE_LIMIT) -> dict:
+def qp_summary(report: dict, u: np.ndarray, u_max: float | None) -> dict:
     """summary.json's `qp` record from a controller's report (io-pd has no QP: zero failures,
     null timings). failures: ticks that used the fallback torque; fresh_solves: ticks the
     reused solver could not answer and a freshly built one was asked; outcomes: ticks per
-    outcome (`rabbit_cbf.qp.OUTCOMES`); saturated_ticks: ticks with some |u_i| at the limit
-    (within `AT_LIMIT_TOL`), whether the QP put it there or io-pd clipped it."""
-    at_limit = ticks_at_limit(u, u_max)
+    outcome (`rabbit_cbf.qp.OUTCOMES`); saturated_ticks: ticks with some |u_i| at the
+    controller's limit u_max N m (within `AT_LIMIT_TOL`), whether the QP put it there or io-pd
+    clipped it (null if u_max is not known)."""
     return {"ticks": int(report.get("ticks", 0)), "failures": int(report.get("failures", 0)),
             "fresh_solves": int(report.get("fresh_solves", 0)),
             "outcomes": dict(report.get("outcomes", {})),
             "solve_us": report.get("solve_us", NO_TIMING),
             "tick_us": report.get("tick_us", NO_TIMING),
             "max_slack": report.get("max_slack"),
-            "saturated_ticks": at_limit}
+            "saturated_ticks": None if u_max is None else ticks_at_limit(u, u_max)}
+
+
+def contact_summary(robot: Rabbit, result: WalkResult) -> dict:
+    """The stance foot's ground reaction over the recorded ticks, from the generated
+    `stance_dynamics` (ddq for the applied torque) and `stance_force` (the reaction (F_t, F_n)
+    that holds the stance foot still, N).
+
+    min_normal_force_N: the smallest F_n (<= 0 means the foot would lift off; the simulator
+    ends the run there). max_friction_ratio: the largest |F_t| / F_n over the ticks with
+    F_n > 0 (above the ground's 0.6 the foot slips). Both null for a run without ticks.
+    """
+    if not result.t.size:
+        return {"min_normal_force_N": None, "max_friction_ratio": None}
+    ddq_fn = robot.lib.bind("stance_dynamics")  # private buffers: model params stay preloaded
+    ddq_fn.inputs[3][:] = robot.model_params
+    force_fn = robot.lib.bind("stance_force")
+    force_fn.share_input(2, ddq_fn.outputs[0])  # F from this tick's ddq, no copy
+    q_in, dq_in, u_in = ddq_fn.inputs[:3]
+    fq_in, fdq_in = force_fn.inputs[:2]
+    force = force_fn.outputs[0]
+    reaction = np.empty((len(result.t), 2))
+    for i, (q, dq, u) in enumerate(zip(result.q, result.dq, result.u)):
+        q_in[:] = q
+        dq_in[:] = dq
+        u_in[:] = u
+        ddq_fn.call()
+        fq_in[:] = q
+        fdq_in[:] = dq
+        force_fn.call()
+        reaction[i] = force
+    tangential, normal = reaction[:, 0], reaction[:, 1]
+    pressed = normal > 0
+    return {"min_normal_force_N": float(normal.min()),
+            "max_friction_ratio": (float((np.abs(tangential[pressed]) / normal[pressed]).max())
+                                   if pressed.any() else None)}
 
 
 def barrier_summary(result: WalkResult) -> dict | None:
@@ -174,8 +364,9 @@ def barrier_summary(result: WalkResult) -> dict | None:
 
 
 def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_time: float,
-              scenario_params: dict | None = None) -> dict:
-    """The summary.json record of DESIGN.md (plus timing)."""
+              scenario_params: dict | None = None, u_max: float | None = None) -> dict:
+    """The summary.json record of DESIGN.md (plus timing). u_max: N m, the controller's
+    `torque_limit` (`run_walk` passes it); None records null and no saturated-tick count."""
     max_abs = float(np.abs(result.u).max()) if result.u.size else 0.0
     extra = result.extra
     simulated = float(result.t[-1] - result.t[0]) if result.t.size else 0.0
@@ -185,7 +376,7 @@ def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_
         "seed": seed,
         "completed": bool(result.completed),
         "failure": result.failure,
-        "u_max": par.TORQUE_LIMIT,
+        "u_max": u_max,
         "max_abs_torque": max_abs,
         "max_abs_torque_per_joint": np.abs(result.u).max(axis=0).tolist() if result.u.size
         else [0.0] * 4,
@@ -193,7 +384,7 @@ def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_
                    "step_length": s.step_length, "in_range": s.in_range,
                    "duration": s.duration, "impulse": list(s.impulse), "valid": s.valid}
                   for s in result.steps],
-        "qp": qp_summary(extra, result.u),
+        "qp": qp_summary(extra, result.u, u_max),
         "barriers": barrier_summary(result),
         "scenario_params": scenario_params or {},
         "simulated_time_s": simulated,
@@ -216,7 +407,10 @@ def _pad_rows(values: np.ndarray, n: int) -> np.ndarray:
 
 
 def write_outputs(result: WalkResult, summary: dict, out: Path, robot: Rabbit, gait: Gait,
-                  figures: bool = True, scenario: Scenario | None = None) -> list[Path]:
+                  figures: bool = True, scenario: Scenario | None = None, *,
+                  u_max: float) -> list[Path]:
+    """Write summary.json, trajectory.npz and (figures) the PNGs into `out` (created).
+    u_max: N m, the controller's torque limit, drawn on the torque plot."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -229,69 +423,138 @@ def write_outputs(result: WalkResult, summary: dict, out: Path, robot: Rabbit, g
     if figures and result.t.size:
         from rabbit_cbf import plotting
 
-        written += plotting.walk_figures(robot, gait, result, out, scenario)
+        written += plotting.walk_figures(robot, gait, result, out, scenario, u_max=u_max)
     return written
 
 
-def run_walk(scenario: str = "nominal", controller: str = "io-pd", steps: int = 10,
-             out: Path | str | None = None, seed=None, gait: Gait | None = None,
-             robot: Rabbit | None = None, q0=None, dq0=None, config: SimConfig | None = None,
-             figures: bool = True, progress=None, min_step: float | None = None,
-             max_step: float | None = None, width: float | None = None, ctrl=None,
-             footholds: Footholds | None = None, with_obstacle: bool = False):
+TERRAIN_KEYWORDS = tuple(f.name for f in dataclasses.fields(TerrainSpec))
+CONTROLLER_KEYWORDS = ("gaits", "torque_limit")
+
+
+def walk_specs(terrain=None, controller=None, **keywords) -> tuple[TerrainSpec, ControllerSpec]:
+    """The (TerrainSpec, ControllerSpec) of `run_walk`'s arguments. terrain: a TerrainSpec,
+    a scenario name or None ("nominal", or `scenario=`); controller: a ControllerSpec, a
+    controller name or None. keywords: the specs' fields (`TERRAIN_KEYWORDS`, "scenario",
+    `CONTROLLER_KEYWORDS`), the older keyword form; refused next to a ready spec."""
+    unknown = sorted(set(keywords) - set(TERRAIN_KEYWORDS) - set(CONTROLLER_KEYWORDS))
+    if unknown:
+        raise TypeError(f"run_walk got unexpected keyword arguments {unknown}")
+    terrain_kw = {k: v for k, v in keywords.items() if k in TERRAIN_KEYWORDS}
+    controller_kw = {k: v for k, v in keywords.items() if k in CONTROLLER_KEYWORDS}
+    if isinstance(terrain, TerrainSpec):
+        if terrain_kw:
+            raise ValueError(f"the TerrainSpec gives the terrain; do not also pass "
+                             f"{sorted(terrain_kw)} to run_walk")
+    else:
+        if terrain is not None:
+            if "scenario" in terrain_kw and terrain_kw["scenario"] != terrain:
+                raise ValueError(f"two scenarios given: {terrain!r} and "
+                                 f"scenario={terrain_kw['scenario']!r}")
+            terrain_kw["scenario"] = terrain
+        terrain = TerrainSpec(**terrain_kw)
+    if isinstance(controller, ControllerSpec):
+        if controller_kw:
+            raise ValueError(f"the ControllerSpec gives the controller; do not also pass "
+                             f"{sorted(controller_kw)} to run_walk")
+    else:
+        controller = ControllerSpec(controller, **controller_kw)
+    return terrain, controller
+
+
+def run_walk(terrain: TerrainSpec | str | None = None,
+             controller: ControllerSpec | str | None = None, steps: int | None = None,
+             out: Path | str | None = None, *, config: SimConfig | None = None,
+             gait: Gait | None = None, robot: Rabbit | None = None, q0=None, dq0=None,
+             figures: bool = True, progress=None, ctrl=None,
+             footholds: Footholds | None = None, **keywords):
     """Simulate a walk; write its files into `out` (if given). Returns (WalkResult, summary).
 
-    scenario: "nominal" or "footholds" (`steps` footholds from `seed`, centre spacing uniform
-    in [min_step, max_step] m, `width` m wide; defaults `DEFAULT_TERRAIN`). q0, dq0: initial
-    state (default: the gait's periodic post-impact state, stance foot at x = 0, in the middle
-    of the starting foothold). ctrl: a ready controller instead of `controller`'s default.
-    footholds: a ready terrain for the footholds scenario instead of a seeded one.
-    with_obstacle: add an overhead obstacle to the footholds scenario (`make_scenario`).
+    terrain: a `TerrainSpec` (or, the older form, a scenario name plus the spec's fields as
+        keywords: seed=, min_step=, max_step=, width=, spacings=, with_obstacle=).
+    controller: a `ControllerSpec` (or a controller name plus gaits=, torque_limit=).
+        Defaults: the scenario's `DEFAULT_CONTROLLER` and `DEFAULT_GAITS`.
+    steps: the number of steps (default: `terrain.default_steps`).
+    config: the simulator's options (`SimConfig`, default 1 ms ticks, RK4 x 4).
+    gait: the nominal gait the controller is built with and the nominal planner plans
+        (default the shipped one). robot: the model (default `Rabbit()`; reuse one across
+        walks to save loading). q0, dq0: (5,) initial state, rad, rad/s (default: the gait's
+        periodic post-impact state, stance foot at x = 0, in the middle of the starting
+        foothold). figures: draw the PNGs into `out`. progress: callable(StepRecord) after
+        each impact. ctrl: a ready controller instead of the spec's (the spec may then only
+        give gaits, or the same name and torque limit). footholds: a ready `Footholds` for
+        the footholds scenario instead of the spec's (no other terrain option then).
+
+    The planner of `controller.gaits` (`rabbit_cbf.planner.make_planner`) hands the
+    controller its gait at the start of every step. summary.json adds to DESIGN.md's record:
+    gaits, planner (the planner's per-step record), contact (`contact_summary`), clearance
+    (`head_clearance`), barriers, and the qp record's saturated_ticks.
     """
     if footholds is not None:
+        ignored = [k for k in keywords if k in TERRAIN_KEYWORDS and k != "scenario"]
+        if ignored or isinstance(terrain, TerrainSpec):
+            given = ", ".join(ignored) if ignored else "a TerrainSpec"
+            raise ValueError(f"footholds= gives the terrain; do not also pass {given}")
+        scenario = keywords.pop("scenario", None) or terrain or "footholds"
         if scenario != "footholds":
-            raise ValueError("footholds= is for scenario='footholds'")
-        ignored = [name for name, value in (("seed", seed), ("min_step", min_step),
-                   ("max_step", max_step), ("width", width)) if value is not None]
-        if ignored or with_obstacle:
-            raise ValueError(f"footholds= gives the terrain; do not also pass "
-                             f"{', '.join(ignored + ['with_obstacle'] * with_obstacle)}")
+            raise ValueError(f"footholds= is for scenario='footholds', got {scenario!r}")
+        terrain = "footholds"
+    terrain, controller = walk_specs(terrain, controller, **keywords)
+    controller = controller.resolve(terrain.scenario)
+    steps = terrain.default_steps if steps is None else steps
+    if footholds is not None:
         scen = Scenario("footholds", footholds)
+        if len(footholds) < steps:
+            raise ValueError(f"{steps} steps need {steps} footholds, the terrain has "
+                             f"{len(footholds)}")
+        seed = footholds.seed
     else:
-        scen = make_scenario(scenario, steps, seed, min_step, max_step, width, with_obstacle)
-    if scen.footholds is not None and len(scen.footholds) < steps:
-        raise ValueError(f"{steps} steps need {steps} footholds, the terrain has "
-                         f"{len(scen.footholds)}")
+        scen = terrain.build(steps)
+        seed = terrain.seed
     robot = robot or Rabbit()
     gait = gait or Gait.load()
-    ctrl = ctrl or make_controller(controller, robot, gait, scen)
+    if ctrl is None:
+        ctrl = controller.build(robot, gait, scen)
+    elif controller.name != ctrl.name or controller.torque_limit not in (None,
+                                                                         ctrl.torque_limit):
+        raise ValueError(f"ctrl= is a ready {ctrl.name} controller (torque limit "
+                         f"{ctrl.torque_limit} N m); the controller spec asks for "
+                         f"{controller.name} with limit {controller.torque_limit}: give one")
+    planner = make_planner(controller.gaits, robot, gait, scen)
     sim = HybridSimulator(robot, config)
     q0 = gait.q_plus if q0 is None else q0
     dq0 = gait.dq_plus if dq0 is None else dq0
     limits = scen.footholds.limits if scen.footholds is not None else None
     start = time.perf_counter()
-    result = sim.run(ctrl, q0, dq0, steps, footholds=limits, progress=progress)
+    result = sim.run(ctrl, q0, dq0, steps, footholds=limits, progress=progress,
+                     planner=planner)
     wall = time.perf_counter() - start
-    summary = summarize(result, scenario=scenario, controller=getattr(ctrl, "name", controller),
-                        seed=seed, wall_time=wall, scenario_params=scen.params())
+    summary = summarize(result, scenario=terrain.scenario, controller=ctrl.name, seed=seed,
+                        wall_time=wall, scenario_params=scen.params(),
+                        u_max=float(ctrl.torque_limit))
+    summary["gaits"] = controller.gaits
+    summary["planner"] = planner.record()
+    summary["contact"] = contact_summary(robot, result)
     summary["clearance"] = head_clearance(robot, result, scen)
     if out is not None:
-        write_outputs(result, summary, Path(out), robot, gait, figures, scen)
+        write_outputs(result, summary, Path(out), robot, gait, figures, scen,
+                      u_max=float(ctrl.torque_limit))
     return result, summary
 
 
 def foothold_runs(seeds, steps: int = 30, controller: str = "clf-cbf-qp", out=None,
-                  progress=None, **terrain) -> list[dict]:
-    """Paper Fig. 6: one foothold walk per seed; returns their summaries and, with `out`,
-    writes each walk's files into out/seed_<S>/ and the figure out/step_lengths_seeds.png."""
+                  progress=None, gaits: str | None = None, **terrain) -> list[dict]:
+    """Paper Fig. 6: one foothold walk per seed (terrain: min_step, max_step, width; gaits:
+    as `ControllerSpec`); returns their summaries and, with `out`, writes each walk's files
+    into out/seed_<S>/ and the figure out/step_lengths_seeds.png."""
     from rabbit_cbf import plotting
 
     robot, gait = Rabbit(), Gait.load()
+    spec = ControllerSpec(controller, gaits)
     summaries = []
     for seed in seeds:
         run_out = Path(out) / f"seed_{seed}" if out is not None else None
-        _, summary = run_walk("footholds", controller, steps, out=run_out, seed=seed, gait=gait,
-                              robot=robot, figures=False, **terrain)
+        _, summary = run_walk(TerrainSpec("footholds", seed=seed, **terrain), spec, steps,
+                              out=run_out, gait=gait, robot=robot, figures=False)
         summaries.append(summary)
         if progress:
             progress(summary)
@@ -301,6 +564,6 @@ def foothold_runs(seeds, steps: int = 30, controller: str = "clf-cbf-qp", out=No
         p = summaries[0]["scenario_params"]
         plotting.plot_step_lengths(
             runs, Path(out) / "step_lengths_seeds.png",
-            title=f"{controller}: step length vs foothold, spacing [{p['min_step']}, "
-                  f"{p['max_step']}] m, width {p['width']} m")
+            title=f"{controller} ({summaries[0]['gaits']} gaits): step length vs foothold, "
+                  f"spacing [{p['min_step']}, {p['max_step']}] m, width {p['width']} m")
     return summaries

@@ -56,7 +56,7 @@ def regular_walk(robot, gait):
     footholds = Footholds.from_centres(0.45 * np.arange(1, 31), 0.04)
     ctrl = CheckedClfCbfQp(robot, gait, footholds=footholds)
     result, summary = run_walk("footholds", steps=30, robot=robot, gait=gait, figures=False,
-                               ctrl=ctrl, footholds=footholds)
+                               ctrl=ctrl, footholds=footholds, gaits="nominal")
     return result, summary, ctrl
 
 
@@ -152,7 +152,7 @@ def test_cbf_condition_holds_for_the_applied_torque(regular_walk):
 
 def test_scenario_params_record_the_footholds(robot, gait, tmp_path):
     result, summary = run_walk("footholds", "clf-cbf-qp", steps=3, seed=7, robot=robot,
-                               gait=gait, out=tmp_path)
+                               gait=gait, out=tmp_path, gaits="nominal")
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     params = on_disk["scenario_params"]
     assert params["seed"] == 7 and on_disk["seed"] == 7 and params["width"] == 0.04
@@ -176,7 +176,7 @@ def test_unreachable_foothold_ends_the_run_with_a_reason(robot, gait, tmp_path):
     footholds = Footholds.from_centres(np.array([0.45, 1.40, 1.85]), 0.04)
     ctrl = ClfCbfQp(robot, gait, footholds=footholds)
     run_walk("footholds", steps=3, robot=robot, gait=gait, ctrl=ctrl, footholds=footholds,
-             out=tmp_path, figures=False)
+             out=tmp_path, figures=False, gaits="nominal")
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert not on_disk["completed"]
     reasons = ("missed foothold", "stance foot slips", "stance foot lifts off", "fall",
@@ -189,7 +189,7 @@ def test_unreachable_foothold_ends_the_run_with_a_reason(robot, gait, tmp_path):
 def test_without_barriers_the_footholds_are_missed(robot, gait):
     """clf-qp on seed 0's terrain: the gait's own 0.45 m steps miss a foothold early."""
     _, summary = run_walk("footholds", "clf-qp", steps=30, seed=0, robot=robot, gait=gait,
-                          figures=False)
+                          figures=False, gaits="nominal")
     assert not summary["completed"]
     assert summary["failure"].startswith("missed foothold")
     assert len(summary["steps"]) <= 5

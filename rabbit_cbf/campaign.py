@@ -1,0 +1,308 @@
+"""Campaigns: one foothold walk per seed, in worker processes (`rabbit-cbf campaign`).
+
+Each run is exactly `rabbit-cbf walk --scenario footholds --seed S` with the campaign's terrain
+and controller options: the same `run_walk` call with the same specs, figures off. A run is a
+pure function of its spec, so a campaign's record does not depend on how many workers ran it or
+in which order they finished.
+
+Writes into the output directory:
+  campaign.json  the spec, one record per seed (sorted by seed) and the totals; rewritten
+                 atomically after every finished run, so an interrupted campaign keeps its
+                 finished runs (`status`: "running", "done", "interrupted", or "error" if a run
+                 raised)
+  campaign.png   landed steps per seed, and for every failure the length of the step before
+                 it against the target spacing of the failing step
+  runs/seed_<S>/ each walk's summary.json and trajectory.npz, only with keep_runs
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+
+CAMPAIGN_SCENARIOS = ("footholds",)
+"""A campaign counts the steps that land on their footholds, so it needs footholds."""
+TIMING_FIELDS = ("wall_time_s",)
+"""The fields of campaign.json (top level and per run) that are not a function of the spec."""
+_SEED_ITEM = re.compile(r"^(\d+)(?:-(\d+))?$")
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """Seeds from text: ranges "A-B" (A to B inclusive) and single seeds "S", separated by
+    commas or spaces: "0-49", "0 1 2", "0,3,7", "0-9,20". Seeds are integers >= 0, each listed
+    once; the order is kept. A ValueError says what is wrong."""
+    items = [item for item in re.split(r"[,\s]+", text.strip()) if item]
+    if not items:
+        raise ValueError(f"no seeds in {text!r}; give e.g. 0-49, '0 1 2' or 0,3,7")
+    seeds: list[int] = []
+    for item in items:
+        match = _SEED_ITEM.match(item)
+        if match is None:
+            raise ValueError(f"{item!r} is not a seed (an integer >= 0) or a range A-B of "
+                             f"them; give e.g. 0-49, '0 1 2' or 0,3,7")
+        first = int(match.group(1))
+        last = first if match.group(2) is None else int(match.group(2))
+        if last < first:
+            raise ValueError(f"the seed range {item!r} runs backwards; write {last}-{first}")
+        seeds.extend(range(first, last + 1))
+    return check_unique(seeds)
+
+
+def check_unique(seeds) -> tuple[int, ...]:
+    """The seeds as a tuple, or a ValueError naming a seed listed twice (it would run the
+    same walk twice and count it twice in the totals)."""
+    seen = set()
+    for seed in seeds:
+        if seed in seen:
+            raise ValueError(f"seed {seed} is listed twice; list each seed once")
+        seen.add(seed)
+    return tuple(seeds)
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """What a campaign runs: a foothold walk of `steps` steps for every seed in `seeds`, over
+    terrain drawn with min_step, max_step, width (m; None: `DEFAULT_TERRAIN`) and
+    with_obstacle, under `controller` (resolved for the footholds scenario on construction).
+    Checked on construction, with the same checks as `walk`."""
+
+    seeds: tuple
+    steps: int = 30
+    min_step: float | None = None
+    max_step: float | None = None
+    width: float | None = None
+    with_obstacle: bool = False
+    controller: ControllerSpec = ControllerSpec()
+    scenario: str = "footholds"
+
+    def __post_init__(self):
+        if self.scenario not in CAMPAIGN_SCENARIOS:
+            raise ValueError(f"a campaign counts landed footholds: scenario must be one of "
+                             f"{list(CAMPAIGN_SCENARIOS)}, got {self.scenario!r}")
+        seeds = check_unique(self.seeds)
+        if not seeds:
+            raise ValueError("a campaign needs at least one seed")
+        object.__setattr__(self, "seeds", seeds)
+        if not isinstance(self.controller, ControllerSpec):
+            raise ValueError(f"controller must be a ControllerSpec, got {self.controller!r}")
+        object.__setattr__(self, "controller", self.controller.resolve(self.scenario))
+        # Every seed's terrain is checked now, not in a worker halfway through the campaign.
+        template = self.terrain(seeds[0])
+        template.build(self.steps)
+        for name in ("min_step", "max_step", "width"):
+            object.__setattr__(self, name, getattr(template, name))
+        for seed in seeds[1:]:
+            self.terrain(seed)
+
+    def terrain(self, seed: int) -> TerrainSpec:
+        """The terrain of seed `seed`: the one `walk --seed <seed>` with these options walks."""
+        return TerrainSpec(self.scenario, seed=seed, min_step=self.min_step,
+                           max_step=self.max_step, width=self.width,
+                           with_obstacle=self.with_obstacle)
+
+    def record(self) -> dict:
+        """campaign.json's `spec`: every terrain and controller option, defaults filled in."""
+        return {"scenario": self.scenario, "seeds": list(self.seeds), "steps": self.steps,
+                "min_step": self.min_step, "max_step": self.max_step, "width": self.width,
+                "with_obstacle": self.with_obstacle, "controller": self.controller.name,
+                "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit}
+
+
+# --- one run ---------------------------------------------------------------------------------
+_MODELS: dict = {}
+"""Per process: the Rabbit model and the nominal gait, built once and reused by every run."""
+
+
+def _models():
+    if not _MODELS:
+        from rabbit_cbf.gait import Gait
+        from rabbit_cbf.robot import Rabbit
+
+        _MODELS["robot"], _MODELS["gait"] = Rabbit(), Gait.load()
+    return _MODELS["robot"], _MODELS["gait"]
+
+
+def failure_reason(failure: str | None) -> str | None:
+    """The short category of a failure message: the text before its first ':' ("missed
+    foothold", "fall", "stance foot slips", ...); None for a completed run."""
+    return None if failure is None else failure.split(":", 1)[0].strip()
+
+
+def run_record(summary: dict, steps: int, start_step_length: float,
+               wall_time: float) -> dict:
+    """One run's record in campaign.json, from its summary.json record.
+
+    steps_landed: steps with in_range and valid true (a run ends at the first step that is
+    not). steps_tried: `steps` for a completed run, else steps_landed + 1 (the step that
+    failed). step_lengths (m) and targets ([l_min, l_max] relative to the stance foot, m) of
+    every step taken; target_spacings: the centre spacing (m) each foothold asks for.
+    failing_step (null for a completed run): its index, the length of the step before it (for
+    step 0, `start_step_length`: the start state's distance between the feet) and its target
+    spacing.
+    """
+    taken = summary["steps"]
+    landed = sum(1 for s in taken if s["in_range"] and s["valid"])
+    completed = bool(summary["completed"])
+    footholds = summary["scenario_params"]["footholds"]
+    start = summary["scenario_params"]["start_foothold"]
+    centres = [0.5 * (start[0] + start[1])] + [0.5 * (a + b) for a, b in footholds]
+    spacings = [b - a for a, b in zip(centres[:-1], centres[1:])]
+    lengths = [s["step_length"] for s in taken]
+    failing = None
+    if not completed:
+        failing = {"index": landed,
+                   "previous_step_length": lengths[landed - 1] if landed else start_step_length,
+                   "target_spacing": spacings[landed] if landed < len(spacings) else None}
+    contact = summary["contact"]
+    return {"seed": summary["seed"], "steps_landed": landed,
+            "steps_tried": steps if completed else min(steps, landed + 1),
+            "completed": completed, "failure": summary["failure"],
+            "failure_reason": failure_reason(summary["failure"]),
+            "u_max": summary["u_max"], "max_abs_torque": summary["max_abs_torque"],
+            "min_normal_force_N": contact["min_normal_force_N"],
+            "max_friction_ratio": contact["max_friction_ratio"],
+            "failed_qp_ticks": summary["qp"]["failures"],
+            "sim_time_s": summary["simulated_time_s"], "wall_time_s": wall_time,
+            "step_lengths": lengths, "targets": [[s["l_min"], s["l_max"]] for s in taken],
+            "target_spacings": spacings, "failing_step": failing}
+
+
+def run_seed(spec: CampaignSpec, seed: int, keep_dir: Path | None = None) -> dict:
+    """Walk seed `seed` of the campaign (in this process, with its reused model) and return
+    its `run_record`. keep_dir: also write the walk's summary.json and trajectory.npz into
+    keep_dir/seed_<seed>/."""
+    robot, gait = _models()
+    start = time.perf_counter()
+    _, summary = run_walk(spec.terrain(seed), spec.controller, spec.steps,
+                          out=None if keep_dir is None else Path(keep_dir) / f"seed_{seed}",
+                          robot=robot, gait=gait, figures=False)
+    wall = time.perf_counter() - start
+    # Before step 0 the trailing foot is on the ground behind the stance foot (the start is a
+    # post-impact state): that distance is the length of the step before step 0.
+    previous = -float(robot.points(gait.q_plus)["swing_foot"][0])
+    return run_record(summary, spec.steps, previous, wall)
+
+
+def _run_task(task) -> dict:
+    """Worker entry point (picklable): task = (spec, seed, keep_dir)."""
+    return run_seed(*task)
+
+
+# --- the campaign ----------------------------------------------------------------------------
+def totals(runs: list[dict], steps: int) -> dict:
+    """campaign.json's totals over the finished runs.
+
+    step_success_rate: steps landed / (runs x steps): the steps a run never attempted after
+    its failure count as not landed. landed_over_tried: steps landed / steps tried (the
+    success rate of the steps actually attempted).
+    """
+    landed = sum(r["steps_landed"] for r in runs)
+    tried = sum(r["steps_tried"] for r in runs)
+    reasons: dict[str, int] = {}
+    for r in runs:
+        if r["failure_reason"] is not None:
+            reasons[r["failure_reason"]] = reasons.get(r["failure_reason"], 0) + 1
+    return {"runs": len(runs), "steps_landed": landed, "steps_tried": tried,
+            "step_success_rate": landed / (len(runs) * steps) if runs else None,
+            "landed_over_tried": landed / tried if tried else None,
+            "runs_completed": sum(1 for r in runs if r["completed"]),
+            "failures_by_reason": dict(sorted(reasons.items()))}
+
+
+def write_json_atomically(path: Path, record: dict) -> None:
+    """Write `record` to `path` through a temporary file and a rename, so a reader (or an
+    interrupted campaign) never sees half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def _eta(seconds: float) -> str:
+    seconds = int(round(seconds))
+    if seconds >= 3600:
+        return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
+    if seconds >= 60:
+        return f"{seconds // 60} min {seconds % 60:02d} s"
+    return f"{seconds} s"
+
+
+def progress_line(record: dict, done: int, total: int, elapsed: float, steps: int) -> str:
+    """'[ 3/50] seed 7: 12/13 steps landed (of 30), ended: missed foothold; 4.1 s; ETA ...'."""
+    status = ("completed" if record["completed"]
+              else f"ended: {record['failure_reason']}")
+    eta = elapsed / done * (total - done)
+    width = len(str(total))
+    return (f"[{done:{width}d}/{total}] seed {record['seed']}: {record['steps_landed']}/"
+            f"{record['steps_tried']} steps landed (of {steps}), {status}; "
+            f"{record['wall_time_s']:.1f} s; ETA {_eta(eta) if done < total else 'done'}")
+
+
+def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None,
+                 keep_runs: bool = False, command: str = "", progress=print,
+                 figure: bool = True) -> dict:
+    """Run every seed of `spec`, `jobs` at a time (default `os.cpu_count()`), and write
+    out/campaign.json (after every finished run) and out/campaign.png. Returns the final
+    campaign.json record.
+
+    jobs == 1 runs the seeds in this process; more run them in that many worker processes
+    ('spawn' context: fresh interpreters, no state inherited from the caller), each building
+    the model once. command: the command line, recorded. progress: callable(line) per
+    finished run (None: silent). On KeyboardInterrupt the record is written with status
+    "interrupted" (its finished runs kept) and the interrupt re-raised.
+    """
+    jobs = (os.cpu_count() or 1) if jobs is None else jobs
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    keep_dir = out / "runs" if keep_runs else None
+    tasks = [(spec, seed, keep_dir) for seed in spec.seeds]
+    runs: list[dict] = []
+    start = time.perf_counter()
+
+    def record(status: str) -> dict:
+        ordered = sorted(runs, key=lambda r: r["seed"])
+        return {"command": command, "spec": spec.record(), "status": status,
+                "runs_planned": len(spec.seeds), "runs": ordered,
+                "totals": totals(ordered, spec.steps),
+                "wall_time_s": time.perf_counter() - start}
+
+    def finished(run: dict) -> None:
+        runs.append(run)
+        write_json_atomically(out / "campaign.json", record("running"))
+        if progress is not None:
+            progress(progress_line(run, len(runs), len(tasks), time.perf_counter() - start,
+                                   spec.steps))
+
+    write_json_atomically(out / "campaign.json", record("running"))
+    try:
+        workers = min(jobs, len(tasks))
+        if workers == 1:
+            for task in tasks:
+                finished(_run_task(task))
+        else:
+            context = multiprocessing.get_context("spawn")
+            with context.Pool(workers) as pool:
+                for run in pool.imap_unordered(_run_task, tasks):
+                    finished(run)
+    except KeyboardInterrupt:
+        write_json_atomically(out / "campaign.json", record("interrupted"))
+        raise
+    except Exception:
+        # A run raised (a bug, not a walk that ended early): keep the finished runs, say so.
+        write_json_atomically(out / "campaign.json", record("error"))
+        raise
+    final = record("done")
+    write_json_atomically(out / "campaign.json", final)
+    if figure:
+        from rabbit_cbf.plotting import plot_campaign
+
+        plot_campaign(final, out / "campaign.png")
+    return final
