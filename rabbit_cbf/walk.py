@@ -306,17 +306,10 @@ def qp_summary(report: dict, u: np.ndarray, u_max: float | None) -> dict:
             "saturated_ticks": None if u_max is None else ticks_at_limit(u, u_max)}
 
 
-def contact_summary(robot: Rabbit, result: WalkResult) -> dict:
-    """The stance foot's ground reaction over the recorded ticks, from the generated
-    `stance_dynamics` (ddq for the applied torque) and `stance_force` (the reaction (F_t, F_n)
-    that holds the stance foot still, N).
-
-    min_normal_force_N: the smallest F_n (<= 0 means the foot would lift off; the simulator
-    ends the run there). max_friction_ratio: the largest |F_t| / F_n over the ticks with
-    F_n > 0 (above the ground's 0.6 the foot slips). Both null for a run without ticks.
-    """
-    if not result.t.size:
-        return {"min_normal_force_N": None, "max_friction_ratio": None}
+def contact_forces(robot: Rabbit, result: WalkResult) -> np.ndarray:
+    """(N, 2) N: the stance foot's ground reaction (F_t, F_n) at every recorded tick, for the
+    torque applied there: the generated `stance_dynamics` gives ddq, `stance_force` the force
+    that holds the stance foot still under it."""
     ddq_fn = robot.lib.bind("stance_dynamics")  # private buffers: model params stay preloaded
     ddq_fn.inputs[3][:] = robot.model_params
     force_fn = robot.lib.bind("stance_force")
@@ -334,6 +327,20 @@ def contact_summary(robot: Rabbit, result: WalkResult) -> dict:
         fdq_in[:] = dq
         force_fn.call()
         reaction[i] = force
+    return reaction
+
+
+def contact_summary(robot: Rabbit, result: WalkResult) -> dict:
+    """summary.json's `contact`: the stance foot's reaction over the recorded ticks
+    (`contact_forces`).
+
+    min_normal_force_N: the smallest F_n, N (<= 0 means the foot would lift off; the
+    simulator ends the run there). max_friction_ratio: the largest |F_t| / F_n over the ticks
+    with F_n > 0 (above the ground's 0.6 the foot slips). Both null for a run without ticks.
+    """
+    if not result.t.size:
+        return {"min_normal_force_N": None, "max_friction_ratio": None}
+    reaction = contact_forces(robot, result)
     tangential, normal = reaction[:, 0], reaction[:, 1]
     pressed = normal > 0
     return {"min_normal_force_N": float(normal.min()),
@@ -499,6 +506,14 @@ def run_walk(terrain: TerrainSpec | str | None = None,
             raise ValueError(f"footholds= is for scenario='footholds', got {scenario!r}")
         terrain = "footholds"
     terrain, controller = walk_specs(terrain, controller, **keywords)
+    if ctrl is not None:
+        if controller.name not in (None, ctrl.name) or controller.torque_limit not in (
+                None, ctrl.torque_limit):
+            raise ValueError(f"ctrl= is a ready {ctrl.name} controller (torque limit "
+                             f"{ctrl.torque_limit} N m); the controller spec asks for "
+                             f"{controller.name} with limit {controller.torque_limit} N m: "
+                             f"give one or the other")
+        controller = dataclasses.replace(controller, name=ctrl.name)
     controller = controller.resolve(terrain.scenario)
     steps = terrain.default_steps if steps is None else steps
     if footholds is not None:
@@ -514,11 +529,6 @@ def run_walk(terrain: TerrainSpec | str | None = None,
     gait = gait or Gait.load()
     if ctrl is None:
         ctrl = controller.build(robot, gait, scen)
-    elif controller.name != ctrl.name or controller.torque_limit not in (None,
-                                                                         ctrl.torque_limit):
-        raise ValueError(f"ctrl= is a ready {ctrl.name} controller (torque limit "
-                         f"{ctrl.torque_limit} N m); the controller spec asks for "
-                         f"{controller.name} with limit {controller.torque_limit}: give one")
     planner = make_planner(controller.gaits, robot, gait, scen)
     sim = HybridSimulator(robot, config)
     q0 = gait.q_plus if q0 is None else q0
