@@ -112,7 +112,9 @@ class TerrainSpec:
     with_obstacle: bool = False
 
     def __post_init__(self):
-        fill = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen)
+        def fill(name, value):  # the dataclass is frozen: defaults are set this way, once
+            object.__setattr__(self, name, value)
+
         if self.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {self.scenario!r}; choose from "
                              f"{list(SCENARIOS)}")
@@ -185,13 +187,6 @@ class TerrainSpec:
             obstacle = Obstacle(float(footholds.intervals[2].mean()) + 0.04, OBSTACLE_HEIGHT,
                                 DEFAULT_OBSTACLE.radius)
         return Scenario(self.scenario, footholds, obstacle=obstacle)
-
-    def record(self) -> dict:
-        """The spec's fields for a record (campaign.json); spacings as a list."""
-        record = dataclasses.asdict(self)
-        if record["spacings"] is not None:
-            record["spacings"] = list(record["spacings"])
-        return record
 
 
 @dataclass(frozen=True)
