@@ -21,6 +21,7 @@ import json
 import multiprocessing
 import os
 import re
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -190,6 +191,12 @@ def run_seed(spec: CampaignSpec, seed: int, keep_dir: Path | None = None) -> dic
     return run_record(summary, spec.steps, previous, wall)
 
 
+def _ignore_interrupts() -> None:
+    """Worker initializer: Ctrl-C reaches the whole process group; only the parent handles it
+    (it writes the partial record and terminates the workers), so workers ignore it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _run_task(task) -> dict:
     """Worker entry point (picklable): task = (spec, seed, keep_dir)."""
     return run_seed(*task)
@@ -289,7 +296,7 @@ def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None
                 finished(_run_task(task))
         else:
             context = multiprocessing.get_context("spawn")
-            with context.Pool(workers) as pool:
+            with context.Pool(workers, initializer=_ignore_interrupts) as pool:
                 for run in pool.imap_unordered(_run_task, tasks):
                     finished(run)
     except KeyboardInterrupt:

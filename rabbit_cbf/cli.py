@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_ARGS = 0, 1, 2
+EXIT_INTERRUPTED = 130
+"""Ctrl-C (128 + SIGINT, the shell's convention); a campaign keeps its finished runs."""
 
 
 def _positive_int(text: str) -> int:
@@ -128,9 +130,14 @@ def _cmd_campaign(args) -> int:
           f"{spec.controller.name} controller, {spec.controller.gaits} gaits, spacing "
           f"[{spec.min_step}, {spec.max_step}] m, width {spec.width} m; {jobs} "
           f"{'process' if jobs == 1 else 'worker processes'}", flush=True)
-    record = run_campaign(spec, args.out, jobs=jobs, keep_runs=args.keep_runs,
-                          command=args.command_line, progress=lambda line: print(line,
-                                                                                 flush=True))
+    try:
+        record = run_campaign(spec, args.out, jobs=jobs, keep_runs=args.keep_runs,
+                              command=args.command_line,
+                              progress=lambda line: print(line, flush=True))
+    except KeyboardInterrupt:
+        print(f"campaign: interrupted; {Path(args.out) / 'campaign.json'} keeps the finished "
+              f"runs (status 'interrupted')", file=sys.stderr)
+        return EXIT_INTERRUPTED
     t = record["totals"]
     print(f"campaign: {t['steps_landed']}/{t['runs'] * spec.steps} steps landed "
           f"({100 * t['step_success_rate']:.1f}%; {t['steps_landed']}/{t['steps_tried']} of "
