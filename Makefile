@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 # The codegen inputs: keep in sync with rabbit_cbf.generated.codegen_input_files().
-CODEGEN_INPUTS := $(filter-out codegen/gait_design.py,$(wildcard codegen/*.py)) rabbit_cbf/parameters.py rabbit_cbf/state.py
+CODEGEN_INPUTS := $(filter-out codegen/gait_design.py codegen/gait_library.py,$(wildcard codegen/*.py)) rabbit_cbf/parameters.py rabbit_cbf/state.py
 MANIFEST := generated/manifest.json
 OUT ?= out
 

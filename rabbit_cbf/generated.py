@@ -30,7 +30,7 @@ DEFAULT_CODEGEN_DIR = REPO_ROOT / "codegen"
 MANIFEST_NAME = "manifest.json"
 GENERATED_DIR_ENV = "RABBIT_CBF_GENERATED_DIR"
 FIX = "run: make codegen"
-NOT_CODEGEN_INPUTS = ("gait_design.py",)
+NOT_CODEGEN_INPUTS = ("gait_design.py", "gait_library.py")
 
 
 def codegen_input_files(repo_root: Path = REPO_ROOT) -> list[Path]:

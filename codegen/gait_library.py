@@ -1,0 +1,336 @@
+"""The step-to-step gait library (`make gait-library`): IPOPT on the zero dynamics, offline.
+
+Why: one periodic gait bent by barriers cannot walk random footholds of 0.25-0.60 m (the
+unactuated zero dynamics of one slow gait: see the README's "Where it stands"). The library
+plans every step instead, as the paper's follow-ups did (gait library + CBF, one-step preview).
+
+What it holds (all steps designed by `codegen.gait_design.StepNlp` with `LIBRARY_BOUNDS`):
+
+1. Periodic gaits P(L) for every L in `STEP_GRID` (0.20-0.65 m): their touchdown poses and
+   velocity directions are the library's step ends, their post-impact states its step starts.
+2. Transitions T(L_prev, c_in, L_next): a step that starts exactly at P(L_prev)'s post-impact
+   pose with c_in times its velocity, and ends exactly at P(L_next)'s touchdown pose with c_out
+   times its velocity, c_out chosen by the optimiser within `SPEED_BAND` and recorded. The
+   impact map is linear in velocity, so the next step then starts at P(L_next)'s post-impact
+   pose with c_out times its velocity: transitions chain exactly, indexed by (L, c).
+   The speed-factor grid is made from the library's own transitions: pass 1 solves c_in = 1
+   for every pair; the speed factors c_out it produces into each L (their range, padded by
+   `SPEED_PAD`) give that L's three c_in values, solved in pass 2.
+
+Build: rows of solves (one L_prev, one c_in, every L_next, each warm-started from its
+neighbour) run in `--jobs` processes; every finished solve is written to the cache directory
+at once, and a rerun never redoes a cached solve (the cache is keyed by the model hash and
+the bounds). The library file records its provenance: model hash, CasADi version, grid,
+bounds, and per gait its duration, speed, peak torque, min normal force, max |t/n|, status.
+
+    python -m codegen.gait_library --out rabbit_cbf/gaits/library.json --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from codegen.gait_design import Boundary, StepBounds
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_OUT = REPO / "rabbit_cbf" / "gaits" / "library.json"
+DEFAULT_CACHE = REPO / "out" / "gait-library-cache"
+
+STEP_GRID = tuple(round(0.20 + 0.05 * i, 2) for i in range(10))
+"""m: the library's step lengths, 0.20-0.65 (the random terrain spans 0.25-0.60)."""
+N_GRID = 30
+"""RK4 steps in theta per step (the nominal gait uses 60; 30 keeps every solve under ~15 s,
+and each library gait is checked in simulation by the tests)."""
+SPEED_BAND = (0.5, 1.6)
+"""Range the optimiser may choose a transition's outgoing speed factor c_out from."""
+SPEED_PAD = 0.05
+"""Padding of each step length's c_in range beyond the c_out values pass 1 produced."""
+N_SPEEDS = 3
+"""c_in values per step length in pass 2."""
+
+LIBRARY_BOUNDS = StepBounds(
+    torque=120.0,  # N m: 30 N m below the 150 N m limit, for the barriers
+    min_normal_force=60.0,  # N: about a fifth of the weight
+    friction_ratio=0.45,  # stance foot, against the ground's 0.6
+    impact_friction_ratio=0.45,
+    clearance=(0.05, "position"),  # 5 cm over the swing foot's horizontal travel
+    near_margin_width=0.04,  # outside the near barrier circle of a 4 cm foothold
+    duration=(0.25, 1.5),
+    min_dtheta=0.3,  # rad/s: a momentum margin, so a slow step cannot roll back
+    touchdown_speed=0.1,  # m/s downwards at touchdown: a clean guard crossing
+)
+PERIODIC_DURATION = (0.35, 1.2)
+"""s: the periodic gaits' duration range (they choose it by minimising torque^2 per metre)."""
+
+
+def bounds_for(kind: str) -> StepBounds:
+    if kind == "periodic":
+        return StepBounds(**{**asdict(LIBRARY_BOUNDS), "duration": PERIODIC_DURATION})
+    return LIBRARY_BOUNDS
+
+
+def cache_key() -> str:
+    """Hash of everything a cached solve depends on: the model, the bounds, the grid."""
+    from rabbit_cbf.generated import hash_codegen_inputs
+
+    text = json.dumps({"model": hash_codegen_inputs()[0], "bounds": asdict(LIBRARY_BOUNDS),
+                       "periodic_duration": PERIODIC_DURATION, "n_grid": N_GRID,
+                       "band": SPEED_BAND, "design": (REPO / "codegen" / "gait_design.py")
+                       .read_text()}, sort_keys=True, default=list)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+class Cache:
+    """One JSON file per finished solve, in a directory tagged with `cache_key()`."""
+
+    def __init__(self, root: Path):
+        self.dir = Path(root) / cache_key()
+        self.dir.mkdir(parents=True, exist_ok=True)
+
+    def path(self, name: str) -> Path:
+        return self.dir / f"{name}.json"
+
+    def get(self, name: str) -> dict | None:
+        p = self.path(name)
+        return json.loads(p.read_text()) if p.is_file() else None
+
+    def put(self, name: str, record: dict) -> None:
+        tmp = self.path(name).with_suffix(".tmp")
+        tmp.write_text(json.dumps(record))
+        os.replace(tmp, self.path(name))  # atomic: an interrupted build never leaves half a file
+
+
+def periodic_name(L: float) -> str:
+    return f"P_{L:.3f}"
+
+
+def transition_name(L_prev: float, c_in: float, L_next: float) -> str:
+    return f"T_{L_prev:.3f}_{c_in:.4f}_{L_next:.3f}"
+
+
+def converged(record: dict | None) -> bool:
+    return record is not None and record["ipopt_status"] in ("Solve_Succeeded",
+                                                             "Solved_To_Acceptable_Level")
+
+
+# --- worker processes ----------------------------------------------------------------------
+_NLP = {}
+
+
+def _nlp(kind: str):
+    """This process's NLP of `kind`, built once (building costs ~30 s, a solve ~5-15 s)."""
+    if kind not in _NLP:
+        from codegen.gait_design import StepNlp
+
+        _NLP[kind] = StepNlp(bounds_for(kind), kind, n_grid=N_GRID, expand=True)
+    return _NLP[kind]
+
+
+def _boundaries(P_prev: dict, c_in: float, P_next: dict):
+    start = Boundary(np.array(P_prev["q_plus"]), c_in * np.array(P_prev["dq_plus"]))
+    end = Boundary(np.array(P_next["q_minus"]), np.array(P_next["dq_minus"]), SPEED_BAND)
+    return start, end
+
+
+def _periodic_chain(args) -> list[tuple[str, dict]]:
+    """Solve P(L) for the lengths in order, each warm-started from the previous one."""
+    lengths, cache_root = args
+    cache = Cache(cache_root)
+    nlp = _nlp("periodic")
+    out, guess = [], None
+    for L in lengths:
+        name = periodic_name(L)
+        rec = cache.get(name)
+        if rec is None:
+            rec = nlp.solve(L, guess=guess)
+            if not converged(rec) and guess is not None:
+                rec = nlp.solve(L)  # cold start
+            cache.put(name, rec)
+        out.append((name, rec))
+        if converged(rec):
+            guess = rec
+    return out
+
+
+def _transition_row(args) -> list[tuple[str, dict]]:
+    """Solve T(L_prev, c_in, L_next) for every L_next, starting next to L_prev (whose
+    neighbour, the periodic gait itself, is the first warm start) and going outwards."""
+    L_prev, c_in, periodic, cache_root, seeds = args
+    cache = Cache(cache_root)
+    nlp = _nlp("transition")
+    order = sorted(STEP_GRID, key=lambda L: abs(L - L_prev))
+    out = []
+    last = {}  # side of L_prev (-1, +1) -> the last converged solve there: the next warm start
+    for L_next in order:
+        name = transition_name(L_prev, c_in, L_next)
+        side = 1.0 if L_next >= L_prev else -1.0
+        rec = cache.get(name)
+        if rec is None:
+            start, end = _boundaries(periodic[L_prev], c_in, periodic[L_next])
+            own = periodic[L_prev] if L_next == L_prev else None  # the periodic gait itself
+            guesses = [g for g in (own, last.get(side), seeds.get(L_next)) if g is not None]
+            for guess in guesses + [None]:  # None: the cold-start guess
+                rec = nlp.solve(L_next, start=start, end=end, guess=guess)
+                if converged(rec):
+                    break
+            rec["index"] = {"L_prev": L_prev, "c_in": c_in, "L_next": L_next}
+            cache.put(name, rec)
+        out.append((name, rec))
+        if converged(rec):
+            last[side] = rec
+            if L_next == L_prev:
+                last[-side] = rec
+    return out
+
+
+# --- the build -----------------------------------------------------------------------------
+def _log(msg: str) -> None:
+    print(f"gait-library: {msg}", flush=True)
+
+
+def _run(pool, fn, tasks, what: str, started: float) -> list:
+    results = []
+    for i, res in enumerate(pool.imap_unordered(fn, tasks), 1):
+        results.extend(res)
+        ok = sum(converged(r) for _, r in res)
+        elapsed = time.perf_counter() - started
+        eta = elapsed / i * (len(tasks) - i)
+        _log(f"{what} {i}/{len(tasks)}: {ok}/{len(res)} converged "
+             f"({elapsed:.0f} s, ETA {eta:.0f} s)")
+    return results
+
+
+def speed_grid(transitions: dict) -> dict:
+    """Per step length L: N_SPEEDS c_in values spanning the c_out of the converged
+    transitions into L (padded by SPEED_PAD)."""
+    grid = {}
+    for L in STEP_GRID:
+        c = [r["speed_factor"] for r in transitions.values()
+             if r["index"]["L_next"] == L and converged(r)]
+        lo, hi = (min(c) - SPEED_PAD, max(c) + SPEED_PAD) if c else (1 - SPEED_PAD,
+                                                                     1 + SPEED_PAD)
+        grid[L] = [round(float(x), 4) for x in np.linspace(lo, hi, N_SPEEDS)]
+    return grid
+
+
+def build(cache_root: Path, jobs: int) -> dict:
+    started = time.perf_counter()
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(jobs) as pool:
+        _log(f"periodic gaits P(L), L in {list(STEP_GRID)} m")
+        chains = [tuple(L for L in STEP_GRID if L <= 0.45)[::-1],
+                  tuple(L for L in STEP_GRID if L > 0.45)]
+        periodic_list = _run(pool, _periodic_chain, [(c, cache_root) for c in chains],
+                             "periodic chain", started)
+        periodic_recs = dict(periodic_list)
+        missing = [n for n, r in periodic_list if not converged(r)]
+        if missing:
+            raise RuntimeError(f"periodic gaits did not converge: {missing}")
+        periodic = {L: periodic_recs[periodic_name(L)] for L in STEP_GRID}
+        _log(f"pass 1: transitions with c_in = 1, {len(STEP_GRID)}^2 solves")
+        tasks = [(L, 1.0, periodic, cache_root, {}) for L in STEP_GRID]
+        pass1 = dict(_run(pool, _transition_row, tasks, "pass 1 row", started))
+        speeds = speed_grid(pass1)
+        _log(f"speed-factor grid (c_in per L): {speeds}")
+        tasks = []
+        for L in STEP_GRID:
+            for c in speeds[L]:
+                seeds = {Ln: pass1[transition_name(L, 1.0, Ln)] for Ln in STEP_GRID
+                         if converged(pass1[transition_name(L, 1.0, Ln)])}
+                tasks.append((L, c, periodic, cache_root, seeds))
+        _log(f"pass 2: {len(tasks)} rows of {len(STEP_GRID)} transitions")
+        pass2 = dict(_run(pool, _transition_row, tasks, "pass 2 row", started))
+    wall = time.perf_counter() - started
+    return assemble(periodic, speeds, pass2, wall, jobs)
+
+
+def _summary(rec: dict) -> dict:
+    return {k: rec[k] for k in ("period", "speed", "peak_torque", "min_normal_force",
+                                "max_friction_ratio", "impact_friction_ratio",
+                                "ipopt_status", "iterations", "wall_time_s")}
+
+
+def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs: int) -> dict:
+    """The library file: grid, gaits, provenance."""
+    import casadi as ca
+
+    from rabbit_cbf.generated import hash_codegen_inputs
+
+    entries = []
+    for L in STEP_GRID:
+        for c in speeds[L]:
+            for Ln in STEP_GRID:
+                rec = transitions[transition_name(L, c, Ln)]
+                entries.append({
+                    "L_prev": L, "c_in": c, "L_next": Ln, "converged": converged(rec),
+                    "alpha": rec["alpha"], "theta_bounds": rec["theta_bounds"],
+                    "c_out": rec["speed_factor"], "step_length": rec["step_length"],
+                    **_summary(rec)})
+    n_ok = sum(e["converged"] for e in entries)
+    return {
+        "name": "library",
+        "description": "step-to-step gait library of RABBIT: transitions T(L_prev, c_in, "
+                       "L_next) between the touchdown poses of periodic gaits P(L)",
+        "bezier_degree": 5,
+        "step_grid": list(STEP_GRID),
+        "speed_grid": {f"{L:.2f}": speeds[L] for L in STEP_GRID},
+        "periodic": [{"step_length": L, "alpha": periodic[L]["alpha"],
+                      "theta_bounds": periodic[L]["theta_bounds"],
+                      **{k: periodic[L][k] for k in ("q_minus", "dq_minus", "q_plus",
+                                                     "dq_plus", "impulse")},
+                      **_summary(periodic[L])} for L in STEP_GRID],
+        "transitions": entries,
+        "made_by": {
+            "command": "make gait-library (python -m codegen.gait_library)",
+            "method": "codegen.gait_design.StepNlp: zero-dynamics RK4 in theta, IPOPT "
+                      "(CasADi Opti, expanded to SX), exact Hessian; transitions with fixed "
+                      "boundary poses and a free outgoing speed factor",
+            "model_hash": hash_codegen_inputs()[0],
+            "cache_key": cache_key(),
+            "casadi_version": ca.__version__,
+            "n_grid": N_GRID,
+            "bounds": asdict(LIBRARY_BOUNDS),
+            "periodic_duration": list(PERIODIC_DURATION),
+            "speed_band": list(SPEED_BAND),
+            "speed_pad": SPEED_PAD,
+            "converged": f"{n_ok}/{len(entries)} transitions, {len(STEP_GRID)} periodic",
+            "build_wall_time_s": round(wall, 1),
+            "jobs": jobs,
+            "date": _dt.date.today().isoformat(),
+        },
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m codegen.gait_library", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE,
+                        help="directory of finished solves (a rerun reuses them)")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    library = build(args.cache, args.jobs)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(library, indent=1) + "\n")
+    os.replace(tmp, args.out)
+    _log(f"{library['made_by']['converged']} converged, "
+         f"{library['made_by']['build_wall_time_s']} s; wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
