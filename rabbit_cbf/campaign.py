@@ -113,7 +113,8 @@ class CampaignSpec:
         return {"scenario": self.scenario, "seeds": list(self.seeds), "steps": self.steps,
                 "min_step": self.min_step, "max_step": self.max_step, "width": self.width,
                 "with_obstacle": self.with_obstacle, "controller": self.controller.name,
-                "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit}
+                "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit,
+                "reanchor": self.controller.reanchor}
 
 
 # --- one run ---------------------------------------------------------------------------------

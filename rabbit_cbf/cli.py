@@ -92,7 +92,8 @@ def _cmd_walk(args) -> int:
         terrain = TerrainSpec(args.scenario, seed=args.seed, min_step=args.min_step,
                               max_step=args.max_step, width=args.width, spacings=args.spacings,
                               with_obstacle=args.with_obstacle)
-        controller = ControllerSpec(args.controller, args.gaits).resolve(args.scenario)
+        controller = ControllerSpec(args.controller, args.gaits,
+                                    reanchor=args.reanchor).resolve(args.scenario)
         steps = terrain.default_steps if args.steps is None else args.steps
         terrain.build(steps)  # refuses too few spacings before anything runs
     except ValueError as exc:
@@ -121,7 +122,8 @@ def _cmd_campaign(args) -> int:
 
     try:
         spec = CampaignSpec(args.seeds, args.steps, args.min_step, args.max_step, args.width,
-                            args.with_obstacle, ControllerSpec(args.controller, args.gaits),
+                            args.with_obstacle,
+                            ControllerSpec(args.controller, args.gaits, reanchor=args.reanchor),
                             args.scenario)
     except ValueError as exc:
         return _bad_input("campaign", exc)
@@ -153,7 +155,7 @@ def _cmd_step_lengths(args) -> int:
     terrain = {k: getattr(args, k) for k in ("min_step", "max_step", "width")}
     try:
         TerrainSpec("footholds", **terrain).build(args.steps)
-        ControllerSpec(args.controller, args.gaits)
+        ControllerSpec(args.controller, args.gaits, reanchor=args.reanchor)
     except ValueError as exc:
         return _bad_input("step-lengths", exc)
 
@@ -165,7 +167,7 @@ def _cmd_step_lengths(args) -> int:
     print(f"step-lengths: {len(args.seeds)} foothold walks of {args.steps} steps "
           f"({args.controller})", flush=True)
     summaries = foothold_runs(args.seeds, args.steps, args.controller, args.out, progress,
-                              gaits=args.gaits, **terrain)
+                              gaits=args.gaits, reanchor=args.reanchor, **terrain)
     print(f"wrote {Path(args.out) / 'step_lengths_seeds.png'}")
     return EXIT_OK if all(s["completed"] for s in summaries) else EXIT_FAILED
 
@@ -287,7 +289,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--gaits", choices=GAIT_CHOICES, default=None,
                        help="the gait of each step: 'library' (the gait library, one-step "
                             "preview of the next foothold) or 'nominal' (the paper's one gait "
-                            "for every step); default: library for footholds, else nominal")
+                            "for every step); default: library for footholds, else nominal; "
+                            "'library-periodic' (an ablation): the library's periodic gait "
+                            "of the next step alone")
+        p.add_argument("--no-reanchor", action="store_false", dest="reanchor",
+                       help="ablation: do not re-anchor each step's outputs on its actual "
+                            "post-impact state")
 
     p = sub.add_parser("walk", help="simulate a walk and write its files")
     p.add_argument("--scenario", choices=SCENARIOS, default="nominal")

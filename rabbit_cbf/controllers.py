@@ -19,7 +19,7 @@ from rabbit_cbf import parameters as par
 from rabbit_cbf import qp as qpmod
 from rabbit_cbf import state as st
 from rabbit_cbf.clf import ResClf
-from rabbit_cbf.gait import Gait
+from rabbit_cbf.gait import Gait, reanchored
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.timing import percentiles_us
 
@@ -209,29 +209,14 @@ class ClfQp:
             self.reanchor_outputs(q, dq)
 
     def reanchor_outputs(self, q: np.ndarray, dq: np.ndarray) -> bool:
-        """Make y = dy = 0 at the step's initial state (q, dq) (Westervelt et al. 2003).
-
-        theta_start becomes theta(q), and the first two Bezier coefficients of every output
-        are set from the state: alpha_0 = q_act, alpha_1 = alpha_0 + (theta_end - theta_start)
-        / M * dq_act / dtheta. alpha_2..alpha_5 stay the gait's, so the outputs blend back onto
-        the gait within the step. On the gait's own orbit this changes nothing (there alpha_0,
-        alpha_1 already satisfy it, to 1e-9). Skipped (returns False) if theta is not
-        increasing.
-        """
-        theta = float(np.dot(st.THETA_COEFFS, q))
-        dtheta = float(np.dot(st.THETA_COEFFS, dq))
-        theta_end = self.gait.theta_bounds[1]
-        if not (dtheta > 0 and theta < theta_end):
-            self._alpha[:] = self.gait.alpha.ravel(order="F")
-            self._theta_bounds[:] = self.gait.theta_bounds
-            return False
-        alpha = self.gait.alpha.copy()
-        q_act, dq_act = np.asarray(q)[list(st.ACTUATED)], np.asarray(dq)[list(st.ACTUATED)]
-        alpha[:, 0] = q_act
-        alpha[:, 1] = q_act + (theta_end - theta) / st.BEZIER_DEGREE * dq_act / dtheta
+        """Make y = dy = 0 at the step's initial state (q, dq) (`gait.reanchored`): the
+        first two Bezier columns and theta_start come from the state. Skipped (returns False,
+        the gait's own coefficients are used) if theta is not increasing."""
+        anchored = reanchored(self.gait.alpha, self.gait.theta_bounds, q, dq)
+        alpha, theta_bounds = anchored or (self.gait.alpha, self.gait.theta_bounds)
         self._alpha[:] = alpha.ravel(order="F")
-        self._theta_bounds[:] = (theta, theta_end)
-        return True
+        self._theta_bounds[:] = theta_bounds
+        return anchored is not None
 
     def _evaluate(self, q, dq) -> None:
         self._q[:] = q

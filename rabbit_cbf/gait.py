@@ -52,3 +52,25 @@ class Gait:
             raise ValueError(f"{path}: theta_bounds must increase, got {vec['theta_bounds']}")
         return cls(alpha=alpha, step_length=float(rec["step_length"]),
                    period=float(rec["period"]), speed=float(rec["speed"]), record=rec, **vec)
+
+
+def reanchored(alpha: np.ndarray, theta_bounds, q: np.ndarray, dq: np.ndarray):
+    """The gait (alpha (4, 6), theta_bounds (2,)) re-anchored on the state (q, dq) (5,) so that
+    y = dy = 0 there (Westervelt, Grizzle, Canudas de Wit 2003).
+
+    theta_start becomes theta(q), and the first two Bezier coefficients of every output come
+    from the state: alpha_0 = q_act, alpha_1 = alpha_0 + (theta_end - theta_start) / M
+    dq_act / dtheta. alpha_2..alpha_5 stay, so the outputs blend back onto the gait within the
+    step. On the gait's own orbit this changes nothing. Returns (alpha, theta_bounds) copies,
+    or None if theta is not increasing or already past theta_end (nothing to anchor on).
+    """
+    theta = float(np.dot(st.THETA_COEFFS, q))
+    dtheta = float(np.dot(st.THETA_COEFFS, dq))
+    theta_end = float(theta_bounds[1])
+    if not (dtheta > 0 and theta < theta_end):
+        return None
+    alpha = np.array(alpha, dtype=float)
+    q_act, dq_act = np.asarray(q)[list(st.ACTUATED)], np.asarray(dq)[list(st.ACTUATED)]
+    alpha[:, 0] = q_act
+    alpha[:, 1] = q_act + (theta_end - theta) / st.BEZIER_DEGREE * dq_act / dtheta
+    return alpha, np.array([theta, theta_end])

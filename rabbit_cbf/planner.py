@@ -19,7 +19,9 @@ import numpy as np
 
 from rabbit_cbf.gait import Gait
 
-GAIT_CHOICES = ("library", "nominal")
+GAIT_CHOICES = ("library", "nominal", "library-periodic")
+"""library: transitions T(L_prev, c_in, L_next) with one-step preview; nominal: the paper's
+one gait; library-periodic: an ablation, the library's periodic gait P(L_next) alone."""
 
 
 @dataclass(frozen=True)
@@ -51,18 +53,26 @@ class NominalPlanner:
     def plan(self, context: StepContext) -> Gait:
         return self.gait
 
+    def start_state(self):
+        """Where a walk with this planner starts: the gait's periodic post-impact state."""
+        return self.gait.q_plus, self.gait.dq_plus
+
     def record(self) -> list[dict]:
         """Per-step plan records for summary.json (nothing to record: always the same gait)."""
         return []
 
 
-def make_planner(gaits: str, robot=None, gait: Gait | None = None, scenario=None):
+def make_planner(gaits: str, robot=None, gait: Gait | None = None, scenario=None,
+                 reanchor: bool = True):
     """The planner for `--gaits`: "nominal" (the paper's single gait, `gait` or the shipped
-    0.45 m one) or "library" (the shipped gait library, `rabbit_cbf.gait_library`)."""
+    0.45 m one), "library" (the shipped gait library, `rabbit_cbf.gait_library`) or
+    "library-periodic" (its periodic gaits only). reanchor: the library planners re-anchor
+    each step's gait on the actual post-impact state (False: the ablation)."""
     if gaits not in GAIT_CHOICES:
         raise ValueError(f"unknown gaits {gaits!r}; choose from {list(GAIT_CHOICES)}")
     if gaits == "nominal":
         return NominalPlanner(gait or Gait.load())
     from rabbit_cbf.gait_library import GaitLibrary, LibraryPlanner
 
-    return LibraryPlanner(GaitLibrary.load())
+    mode = "periodic" if gaits == "library-periodic" else "transitions"
+    return LibraryPlanner(GaitLibrary.load(), mode=mode, reanchor=reanchor)

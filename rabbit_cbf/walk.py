@@ -205,6 +205,9 @@ class ControllerSpec:
     name: str | None = None
     gaits: str | None = None
     torque_limit: float | None = None
+    reanchor: bool = True
+    """Re-anchor each step's outputs on its actual post-impact state (the library planner's
+    and the clf-cbf-qp's); False is the "no re-anchoring" ablation."""
 
     def __post_init__(self):
         if self.name is not None and self.name not in CONTROLLERS:
@@ -231,7 +234,8 @@ class ControllerSpec:
         if self.name is None:
             raise ValueError("ControllerSpec.build needs a controller name; call "
                              "resolve(scenario) first")
-        return make_controller(self.name, robot, gait, scenario, self.torque_limit)
+        return make_controller(self.name, robot, gait, scenario, self.torque_limit,
+                               self.reanchor)
 
 
 def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dict:
@@ -260,15 +264,18 @@ def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dic
 
 
 def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | None = None,
-                    torque_limit: float | None = None):
+                    torque_limit: float | None = None, reanchor: bool = True):
     """The named controller; clf-cbf-qp gets the scenario's barriers. torque_limit: N m, or
-    None for the controller's default."""
+    None for the controller's default. reanchor: False switches the clf-cbf-qp's output
+    re-anchoring off (the other controllers never re-anchor themselves)."""
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
     options = {} if torque_limit is None else {"torque_limit": torque_limit}
     if name == "clf-cbf-qp" and scenario is not None:
         options.update(footholds=scenario.footholds, ceiling=scenario.ceiling,
                        obstacle=scenario.obstacle)
+    if name == "clf-cbf-qp":
+        options["reanchor"] = bool(reanchor)
     return CONTROLLERS[name](robot, gait, **options)
 
 
@@ -479,9 +486,9 @@ def run_walk(terrain: TerrainSpec | str | None = None,
     config: the simulator's options (`SimConfig`, default 1 ms ticks, RK4 x 4).
     gait: the nominal gait the controller is built with and the nominal planner plans
         (default the shipped one). robot: the model (default `Rabbit()`; reuse one across
-        walks to save loading). q0, dq0: (5,) initial state, rad, rad/s (default: the gait's
-        periodic post-impact state, stance foot at x = 0, in the middle of the starting
-        foothold). figures: draw the PNGs into `out`. progress: callable(StepRecord) after
+        walks to save loading). q0, dq0: (5,) initial state, rad, rad/s (default: the
+        planner's start state, the planned gaits' periodic post-impact state, stance foot at
+        x = 0, in the middle of the starting foothold). figures: draw the PNGs into `out`. progress: callable(StepRecord) after
         each impact. ctrl: a ready controller instead of the spec's (the spec may then only
         give gaits, or the same name and torque limit). footholds: a ready `Footholds` for
         the footholds scenario instead of the spec's (no other terrain option then).
@@ -524,10 +531,11 @@ def run_walk(terrain: TerrainSpec | str | None = None,
     gait = gait or Gait.load()
     if ctrl is None:
         ctrl = controller.build(robot, gait, scen)
-    planner = make_planner(controller.gaits, robot, gait, scen)
+    planner = make_planner(controller.gaits, robot, gait, scen, controller.reanchor)
     sim = HybridSimulator(robot, config)
-    q0 = gait.q_plus if q0 is None else q0
-    dq0 = gait.dq_plus if dq0 is None else dq0
+    start_q, start_dq = planner.start_state()  # the planned gaits' own periodic start
+    q0 = start_q if q0 is None else q0
+    dq0 = start_dq if dq0 is None else dq0
     limits = scen.footholds.limits if scen.footholds is not None else None
     start = time.perf_counter()
     result = sim.run(ctrl, q0, dq0, steps, footholds=limits, progress=progress,
@@ -547,14 +555,15 @@ def run_walk(terrain: TerrainSpec | str | None = None,
 
 
 def foothold_runs(seeds, steps: int = 30, controller: str = "clf-cbf-qp", out=None,
-                  progress=None, gaits: str | None = None, **terrain) -> list[dict]:
+                  progress=None, gaits: str | None = None, reanchor: bool = True,
+                  **terrain) -> list[dict]:
     """Paper Fig. 6: one foothold walk per seed (terrain: min_step, max_step, width; gaits:
     as `ControllerSpec`); returns their summaries and, with `out`, writes each walk's files
     into out/seed_<S>/ and the figure out/step_lengths_seeds.png."""
     from rabbit_cbf import plotting
 
     robot, gait = Rabbit(), Gait.load()
-    spec = ControllerSpec(controller, gaits)
+    spec = ControllerSpec(controller, gaits, reanchor=reanchor)
     summaries = []
     for seed in seeds:
         run_out = Path(out) / f"seed_{seed}" if out is not None else None
