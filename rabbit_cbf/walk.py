@@ -490,8 +490,9 @@ def run_walk(terrain: TerrainSpec | str | None = None,
         planner's start state, the planned gaits' periodic post-impact state, stance foot at
         x = 0, in the middle of the starting foothold). figures: draw the PNGs into `out`.
         progress: callable(StepRecord) after each impact. ctrl: a ready controller instead
-        of the spec's (the spec may then only give gaits, or the same name and torque limit). footholds: a ready `Footholds` for
-        the footholds scenario instead of the spec's (no other terrain option then).
+        of the spec's (the spec may then only give gaits, or the same name and torque limit).
+        footholds: a ready `Footholds` for the footholds scenario instead of the spec's (no
+        other terrain option then).
 
     The planner of `controller.gaits` (`rabbit_cbf.planner.make_planner`) hands the
     controller its gait at the start of every step. summary.json adds to DESIGN.md's record:
