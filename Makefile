@@ -10,7 +10,7 @@ CODEGEN_INPUTS := $(filter-out codegen/gait_design.py codegen/gait_library.py,$(
 MANIFEST := generated/manifest.json
 OUT ?= out
 
-.PHONY: setup codegen gait demo figures test bench bench-model clean distclean
+.PHONY: setup codegen gait gait-library library-check campaigns demo figures test bench bench-model clean distclean
 
 ## setup: create the virtual environment in .venv/ and install rabbit_cbf (editable) with the
 ##        codegen and test extras (casadi pinned in pyproject.toml).
@@ -30,6 +30,17 @@ $(MANIFEST): $(STAMP) $(CODEGEN_INPUTS)
 ##       gait file rabbit_cbf/gaits/nominal.json.
 gait: codegen
 	$(PY) -m codegen.gait_design --quiet --out rabbit_cbf/gaits/nominal.json
+
+## gait-library: rebuild the step-to-step gait library (IPOPT on 2 cores, about 40 min;
+##       resumable: every finished solve is cached in $(OUT)/gait-library-cache/ and never
+##       redone) and write the shipped rabbit_cbf/gaits/library.json.
+gait-library: codegen
+	$(PY) -m codegen.gait_library --jobs 2 --cache $(OUT)/gait-library-cache --out rabbit_cbf/gaits/library.json
+
+## library-check: the library's figure and 200 random off-grid step pairs, one step each,
+##       with and without barriers (about 3 min); writes $(OUT)/library-check/.
+library-check: codegen
+	$(VENV)/bin/rabbit-cbf library-check --pairs 200 --out $(OUT)/library-check
 
 ## demo: the main demo: the CLF-CBF-QP over 30 random 4 cm footholds (seed 0, spacing
 ##       [0.25, 0.60] m, the paper's Fig. 6-8 terrain; today it ends early, see the README),

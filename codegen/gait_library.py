@@ -288,7 +288,7 @@ def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs:
         "periodic": [{"step_length": L, "alpha": periodic[L]["alpha"],
                       "theta_bounds": periodic[L]["theta_bounds"],
                       **{k: periodic[L][k] for k in ("q_minus", "dq_minus", "q_plus",
-                                                     "dq_plus", "impulse")},
+                                                     "dq_plus", "impulse", "zeta")},
                       **_summary(periodic[L])} for L in STEP_GRID],
         "transitions": entries,
         "made_by": {

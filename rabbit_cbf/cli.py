@@ -5,6 +5,8 @@ Commands available now:
   campaign     one foothold walk per seed in worker processes, write campaign.json and .png
   model        print the compiled model's key numbers and draw the angle convention (the demo)
   step-lengths foothold walks for several seeds and their step lengths (paper Fig. 6)
+  library-check the gait library: its grid figure, and random off-grid step pairs walked
+               with and without barriers (landing errors)
   convention   draw the angle-convention figure
   bench        time the clf-qp control tick against a naive baseline, write bench.json
   bench-model  per-call time of each generated function called from Python
@@ -170,6 +172,46 @@ def _cmd_step_lengths(args) -> int:
                               gaits=args.gaits, reanchor=args.reanchor, **terrain)
     print(f"wrote {Path(args.out) / 'step_lengths_seeds.png'}")
     return EXIT_OK if all(s["completed"] for s in summaries) else EXIT_FAILED
+
+
+def _cmd_library_check(args) -> int:
+    import time
+
+    from rabbit_cbf.gait_library import GaitLibrary
+    from rabbit_cbf.library_check import check_pair, random_pairs, summarize_pairs
+    from rabbit_cbf.plotting import plot_library
+    from rabbit_cbf.robot import Rabbit
+
+    library = GaitLibrary.load()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    made = library.record["made_by"]
+    print(f"library-check: {library.record['made_by']['converged']} (built in "
+          f"{made['build_wall_time_s']} s); {args.pairs} random pairs in [0.25, 0.60]^2 m, "
+          f"seed {args.seed}", flush=True)
+    figure = plot_library(library, out / "library.png")
+    robot = Rabbit()
+    results, start = [], time.perf_counter()
+    for k, (a, b) in enumerate(random_pairs(args.pairs, args.seed), 1):
+        r = check_pair(a, b, width=args.width, robot=robot)
+        results.append(r)
+        err = r["clf_qp"]["landing_error_m"]
+        eta = (time.perf_counter() - start) / k * (args.pairs - k)
+        print(f"  pair {k}/{args.pairs}: {a:.3f} -> {b:.3f} m: error without barriers "
+              f"{'-' if err is None else f'{err * 1000:.1f} mm'}, with barriers "
+              f"{'in' if r['clf_cbf_qp']['in_foothold'] else 'NOT in'} the foothold "
+              f"(ETA {eta:.0f} s)", flush=True)
+    summary = {"command": " ".join(sys.argv), "seed": args.seed, "width": args.width,
+               **summarize_pairs(results), "pairs_detail": results}
+    (out / "library_check.json").write_text(json.dumps(summary, indent=2) + "\n")
+    e = summary["clf_qp_landing_error_m"]
+    if e:
+        print(f"library-check: without barriers median {e['median'] * 1000:.1f} mm, p95 "
+              f"{e['p95'] * 1000:.1f} mm, max {e['max'] * 1000:.1f} mm; with barriers "
+              f"{summary['clf_cbf_qp_in_foothold']}/{args.pairs} in a {args.width} m foothold")
+    print(f"wrote {out / 'library_check.json'}, {figure}")
+    ok = summary["clf_cbf_qp_in_foothold"] == args.pairs
+    return EXIT_OK if ok else EXIT_FAILED
 
 
 def _cmd_convention(args) -> int:
@@ -341,6 +383,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("model", help="print the model's key numbers, draw the convention")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(run=_cmd_model)
+    p = sub.add_parser("library-check", help="the gait library's figure and an interpolation "
+                       "check over random off-grid step pairs")
+    p.add_argument("--pairs", type=_positive_int, default=200)
+    p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.add_argument("--width", type=float, default=0.04, help="foothold width, m")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.set_defaults(run=_cmd_library_check)
     p = sub.add_parser("convention", help="draw the angle-convention figure")
     p.add_argument("--out", required=True, type=Path, help="PNG file to write")
     p.set_defaults(run=_cmd_convention)

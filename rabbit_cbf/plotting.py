@@ -209,6 +209,48 @@ def plot_phase_portrait(result, path, orbit=None) -> Path:
     return Path(path)
 
 
+def plot_library(library, path) -> Path:
+    """The gait library on its grid: the planned outgoing speed factor c_out and the peak
+    torque of each transition T(L_prev, c_in, L_next) at the middle c_in, and the periodic
+    gaits' durations; crosses mark solves that did not converge."""
+    path = Path(path)
+    grid = library.step_grid
+    j = library.speed_grid.shape[1] // 2
+    entries = {(round(e["L_prev"], 3), round(e["L_next"], 3)): e
+               for e in library.record["transitions"]
+               if any(abs(e["c_in"] - library.speed_grid[i, j]) < 1e-9
+                      for i in range(len(grid)) if abs(grid[i] - e["L_prev"]) < 1e-9)}
+    c_out = np.full((len(grid), len(grid)), np.nan)
+    torque = np.full_like(c_out, np.nan)
+    for (a, b), e in entries.items():
+        i, m = int(np.argmin(np.abs(grid - a))), int(np.argmin(np.abs(grid - b)))
+        if e["converged"]:
+            c_out[i, m], torque[i, m] = e["c_out"], max(e["peak_torque"])
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    extent = [grid[0] - 0.025, grid[-1] + 0.025, grid[0] - 0.025, grid[-1] + 0.025]
+    for ax, data, label, cmap in ((axes[0], c_out, "c_out (outgoing speed factor)", "coolwarm"),
+                                  (axes[1], torque, "peak |u| (N m)", "viridis")):
+        im = ax.imshow(data, origin="lower", extent=extent, cmap=cmap, aspect="equal")
+        fig.colorbar(im, ax=ax, label=label)
+        bad = np.argwhere(np.isnan(data))
+        ax.plot(grid[bad[:, 1]], grid[bad[:, 0]], "kx") if bad.size else None
+        ax.set_xlabel("L_next (m)")
+        ax.set_ylabel("L_prev (m)")
+        ax.set_title(f"{label}, middle c_in")
+    periods = [p["period"] for p in library.periodic]
+    axes[2].plot(grid, periods, "o-", label="duration (s)")
+    axes[2].plot(grid, [p["speed"] for p in library.periodic], "s-", label="speed (m/s)")
+    axes[2].set_xlabel("step length L (m)")
+    axes[2].set_title("periodic gaits P(L)")
+    axes[2].legend()
+    axes[2].grid(alpha=0.3)
+    fig.suptitle(f"gait library: {library.record['made_by']['converged']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_step_lengths(runs, path, title=None) -> Path:
     """Paper Fig. 6: per run, each step's length (dot) against its [l_min, l_max] (bar).
 

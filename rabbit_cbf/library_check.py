@@ -1,0 +1,52 @@
+"""Interpolation check of the gait library (`rabbit-cbf library-check`): random off-grid
+(previous, next) step pairs, one planned step each, with and without foothold barriers.
+
+Each pair (L_prev, L_next) is walked as a two-step foothold walk with explicit spacings
+(L_prev, L_next) from the library's start state: step 0 is itself an interpolated step that
+lands near L_prev, so step 1 starts where a real walk after an L_prev step starts (off every
+grid orbit) and is planned by interpolation over all three library indices. Reported: step 1's
+landing error |step_length - L_next| under the CLF-QP (no barriers: what interpolation alone
+gives) and whether it lands inside a `width` foothold under the CLF-CBF-QP.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+
+
+def random_pairs(n: int, seed: int = 0, low: float = 0.25, high: float = 0.60) -> np.ndarray:
+    """(n, 2) (L_prev, L_next) pairs uniform in [low, high]^2, m."""
+    return np.random.default_rng(seed).uniform(low, high, (n, 2))
+
+
+def check_pair(L_prev: float, L_next: float, width: float = 0.04, robot=None) -> dict:
+    """One pair: step 1's landing error without barriers, and with barriers whether it
+    landed inside its foothold (and how far from the centre)."""
+    out = {"L_prev": float(L_prev), "L_next": float(L_next)}
+    terrain = TerrainSpec("footholds", spacings=(float(L_prev), float(L_next)), width=width)
+    for key, controller in (("clf_qp", "clf-qp"), ("clf_cbf_qp", "clf-cbf-qp")):
+        _, summary = run_walk(terrain, ControllerSpec(controller, "library"), 2, robot=robot,
+                              figures=False)
+        steps = summary["steps"]
+        landed = len(steps) == 2 and summary["completed"]
+        error = abs(steps[1]["step_length"] - L_next) if len(steps) == 2 else None
+        out[key] = {"completed": bool(summary["completed"]), "failure": summary["failure"],
+                    "landing_error_m": error,
+                    "in_foothold": bool(landed and steps[1]["in_range"])}
+    return out
+
+
+def summarize_pairs(results: list[dict]) -> dict:
+    """Median, p95 and max landing error without barriers; landed fraction with barriers."""
+    errors = np.array([r["clf_qp"]["landing_error_m"] for r in results
+                       if r["clf_qp"]["landing_error_m"] is not None])
+    return {
+        "pairs": len(results),
+        "clf_qp_completed": sum(r["clf_qp"]["completed"] for r in results),
+        "clf_qp_landing_error_m": ({"median": float(np.median(errors)),
+                                    "p95": float(np.percentile(errors, 95)),
+                                    "max": float(errors.max())} if errors.size else None),
+        "clf_cbf_qp_in_foothold": sum(r["clf_cbf_qp"]["in_foothold"] for r in results),
+    }

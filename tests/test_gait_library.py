@@ -1,0 +1,137 @@
+"""The gait library: every grid gait walks, interpolation lands, the shipped file is rebuilt."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rabbit_cbf import parameters as par
+from rabbit_cbf.controllers import ClfQp
+from rabbit_cbf.gait import Gait, reanchored
+from rabbit_cbf.gait_library import GaitLibrary, LibraryPlanner, _bracket
+from rabbit_cbf.planner import StepContext
+from rabbit_cbf.simulator import HybridSimulator
+from rabbit_cbf.walk import contact_summary
+
+
+@pytest.fixture(scope="module")
+def library():
+    return GaitLibrary.load()
+
+
+def test_library_covers_the_terrain_and_records_its_provenance(library):
+    rec = library.record
+    assert library.step_grid[0] <= 0.20 and library.step_grid[-1] >= 0.65
+    made = rec["made_by"]
+    for key in ("model_hash", "casadi_version", "n_grid", "bounds", "build_wall_time_s"):
+        assert key in made
+    from rabbit_cbf.generated import hash_codegen_inputs
+
+    assert made["model_hash"] == hash_codegen_inputs()[0], \
+        "the library was built for another model: run make gait-library"
+    bounds = made["bounds"]
+    for entry in [*rec["periodic"], *[e for e in rec["transitions"] if e["converged"]]]:
+        assert max(entry["peak_torque"]) <= bounds["torque"] + 1e-6
+        assert entry["min_normal_force"] >= bounds["min_normal_force"] - 1e-6
+        assert entry["max_friction_ratio"] <= bounds["friction_ratio"] + 1e-6
+        assert entry["impact_friction_ratio"] <= bounds["impact_friction_ratio"] + 1e-6
+    # Every (L_prev, c_in) row reaches every L_next of the random terrain's range.
+    inside = (library.step_grid >= 0.25 - 1e-9) & (library.step_grid <= 0.60 + 1e-9)
+    assert library.converged[:, :, inside].all(), "a transition inside [0.25, 0.60] failed"
+
+
+def test_every_grid_gait_walks_its_step_under_the_clf_qp(robot, library):
+    """Library validity: each grid gait from its exact start state, one step under the
+    CLF-QP on the full model: lands within 5 mm of its step length, |u| <= 150 N m, the
+    stance foot pressed down and |t/n| <= 0.6 at every tick."""
+    nominal = Gait.load()
+    ctrl = ClfQp(robot, nominal)
+    sim = HybridSimulator(robot)
+    bad = []
+    n = 0
+    for name, gait in library.grid_gaits():
+        ctrl.set_gait(gait)
+        result = sim.run(ctrl, gait.q_plus, gait.dq_plus, 1)
+        n += 1
+        contact = contact_summary(robot, result)
+        ok = (result.completed and abs(result.steps[0].step_length - gait.step_length) <= 5e-3
+              and np.abs(result.u).max() <= par.TORQUE_LIMIT
+              and contact["min_normal_force_N"] > 0 and contact["max_friction_ratio"] <= 0.6)
+        if not ok:
+            bad.append((name, result.failure, [s.step_length for s in result.steps],
+                        float(np.abs(result.u).max()), contact))
+    assert n >= 10 + 0.9 * library.converged.size
+    assert not bad, f"{len(bad)}/{n} grid gaits fail: {bad[:5]}"
+
+
+def test_interpolation_reproduces_grid_entries_and_blends_between_them(library):
+    i, j, m = 3, 1, 6
+    L_prev, c, L_next = library.step_grid[i], library.speed_grid[i, j], library.step_grid[m]
+    alpha, tb, plan = library.interpolate(L_prev, c, L_next)
+    assert np.array_equal(alpha, library.alpha[i, j, m]) and plan["corners"] == [[i, j, m, 1.0]]
+    # Halfway in L_next: the mean of the two neighbours.
+    alpha, tb, plan = library.interpolate(L_prev, c, 0.5 * (L_next + library.step_grid[m + 1]))
+    expected = 0.5 * (library.alpha[i, j, m] + library.alpha[i, j, m + 1])
+    assert np.allclose(alpha, expected, atol=1e-12)
+    assert len(plan["corners"]) == 2 and not plan["clamped"]
+    # Outside the grid: clamped and said so.
+    _, _, plan = library.interpolate(0.9, 5.0, 0.1)
+    assert set(plan["clamped"]) == {"L_prev", "c_in", "L_next"}
+    assert _bracket(np.array([0.2, 0.3]), 0.25) == (0, 1, pytest.approx(0.5), False)
+
+
+def test_planner_reanchors_on_the_actual_state(library):
+    q, dq = library.periodic_state(0.45)
+    q = q + np.array([0.01, -0.02, 0.015, 0.0, 0.005])
+    dq = 1.07 * dq
+    planner = LibraryPlanner(library)
+    gait = planner.plan(StepContext(0, q, dq, 0.0, 0.43, (0.50, 0.54)))
+    plan = planner.record()[0]
+    assert plan["L_prev"] == 0.43 and plan["L_next"] == pytest.approx(0.52)
+    assert plan["reanchored"]
+    assert np.allclose(gait.alpha[:, 0], q[:4]) and gait.theta_bounds[0] == pytest.approx(
+        q[4] + q[0] + q[2] / 2)
+    raw, tb, _ = library.interpolate(0.43, plan["c_in"], 0.52)
+    assert np.allclose(gait.alpha[:, 2:], raw[:, 2:])  # only the first two columns move
+    assert reanchored(raw, tb, q, -dq) is None  # theta moving backwards: nothing to anchor
+    unanchored = LibraryPlanner(library, reanchor=False).plan(
+        StepContext(0, q, dq, 0.0, 0.43, (0.50, 0.54)))
+    assert np.array_equal(unanchored.alpha, raw)
+
+
+@pytest.mark.slow
+def test_off_grid_pairs_land(robot):
+    """A sample of the interpolation check (`rabbit-cbf library-check` runs 200 pairs)."""
+    from rabbit_cbf.library_check import check_pair, random_pairs, summarize_pairs
+
+    results = [check_pair(a, b, robot=robot) for a, b in random_pairs(12, seed=1)]
+    summary = summarize_pairs(results)
+    assert summary["clf_qp_completed"] == 12
+    assert summary["clf_qp_landing_error_m"]["max"] < 0.02
+    assert summary["clf_cbf_qp_in_foothold"] == 12
+
+
+@pytest.mark.slow
+def test_make_gait_library_reproduces_a_shipped_gait(library):
+    """Rebuild one transition as `make gait-library` does (its first warm start, the periodic
+    gait of its row) and one periodic gait from its cold start; compare with the file."""
+    from codegen import gait_library as gl
+    from codegen.gait_design import StepNlp
+
+    P = {p["step_length"]: p for p in library.record["periodic"]}
+    start_L = 0.45  # the periodic chain starts cold here
+    fresh = StepNlp(gl.bounds_for("periodic"), "periodic", n_grid=gl.N_GRID,
+                    expand=True).solve(start_L)
+    assert gl.converged(fresh)
+    assert np.allclose(fresh["alpha"], P[start_L]["alpha"], atol=1e-6)
+    i = int(np.argmin(np.abs(library.step_grid - start_L)))
+    c_in = float(library.speed_grid[i, 0])
+    P_full = P[start_L]
+    start, end = gl._boundaries(P_full, c_in, P_full)
+    nlp = StepNlp(gl.bounds_for("transition"), "transition", n_grid=gl.N_GRID, expand=True)
+    rebuilt = nlp.solve(start_L, start=start, end=end, guess=P_full)
+    assert gl.converged(rebuilt)
+    shipped = next(e for e in library.record["transitions"] if e["L_prev"] == start_L
+                   and e["L_next"] == start_L and e["c_in"] == c_in)
+    assert np.allclose(rebuilt["alpha"], shipped["alpha"], atol=1e-6)
+    assert rebuilt["speed_factor"] == pytest.approx(shipped["c_out"], abs=1e-6)
