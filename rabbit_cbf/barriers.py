@@ -55,6 +55,18 @@ class BarrierGains:
                 raise ValueError(f"barrier gain {name} must be a finite number > 0, got {value}")
 
 
+NOMINAL_GAINS = BarrierGains()
+"""Tuned for the paper's method: one 0.45 m gait bent by the barriers over every foothold."""
+LIBRARY_GAINS = BarrierGains()
+"""With the gait library each planned step already lands on its foothold's centre; the
+barriers are the last centimetre of correction (measured: `rabbit-cbf campaign`)."""
+
+
+def default_gains(gaits: str | None) -> BarrierGains:
+    """The barrier gains for a step planner (`rabbit_cbf.planner.GAIT_CHOICES`)."""
+    return LIBRARY_GAINS if gaits in ("library", "library-periodic") else NOMINAL_GAINS
+
+
 class BarrierParams:
     """The `barrier_params` vector, written in place (`vector` may be a generated input
     buffer). Every barrier starts switched off."""

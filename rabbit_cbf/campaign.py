@@ -114,7 +114,9 @@ class CampaignSpec:
                 "min_step": self.min_step, "max_step": self.max_step, "width": self.width,
                 "with_obstacle": self.with_obstacle, "controller": self.controller.name,
                 "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit,
-                "reanchor": self.controller.reanchor}
+                "reanchor": self.controller.reanchor,
+                "barrier_gains": dict(self.controller.barrier_gains),
+                "foothold_barriers": self.controller.foothold_barriers}
 
 
 # --- one run ---------------------------------------------------------------------------------

@@ -48,6 +48,18 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _gain(text: str) -> tuple[str, float]:
+    """--barrier-gain NAME=VALUE."""
+    name, sep, value = text.partition("=")
+    try:
+        if not sep:
+            raise ValueError
+        return name.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE (e.g. far_gamma_b=100), got "
+                                         f"{text!r}") from None
+
+
 def _spacings(text: str) -> tuple[float, ...]:
     """--spacings: comma-separated centre spacings in m ("0.30,0.58,0.45"); the values are
     checked by `TerrainSpec` (finite, each larger than the width)."""
@@ -82,20 +94,28 @@ class _JoinSeeds(argparse.Action):
         setattr(namespace, self.dest, seeds)
 
 
+def _controller_spec(args):
+    """The ControllerSpec of walk's, campaign's and step-lengths' controller options."""
+    from rabbit_cbf.walk import ControllerSpec
+
+    return ControllerSpec(args.controller, args.gaits, reanchor=args.reanchor,
+                          barrier_gains=args.barrier_gains,
+                          foothold_barriers=args.foothold_barriers)
+
+
 def _bad_input(command: str, exc: ValueError) -> int:
     print(f"rabbit-cbf {command}: error: {exc}", file=sys.stderr)
     return EXIT_BAD_ARGS
 
 
 def _cmd_walk(args) -> int:
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+    from rabbit_cbf.walk import TerrainSpec, run_walk
 
     try:
         terrain = TerrainSpec(args.scenario, seed=args.seed, min_step=args.min_step,
                               max_step=args.max_step, width=args.width, spacings=args.spacings,
                               with_obstacle=args.with_obstacle)
-        controller = ControllerSpec(args.controller, args.gaits,
-                                    reanchor=args.reanchor).resolve(args.scenario)
+        controller = _controller_spec(args).resolve(args.scenario)
         steps = terrain.default_steps if args.steps is None else args.steps
         terrain.build(steps)  # refuses too few spacings before anything runs
     except ValueError as exc:
@@ -120,12 +140,11 @@ def _cmd_walk(args) -> int:
 
 def _cmd_campaign(args) -> int:
     from rabbit_cbf.campaign import CampaignSpec, run_campaign
-    from rabbit_cbf.walk import ControllerSpec
 
     try:
         spec = CampaignSpec(args.seeds, args.steps, args.min_step, args.max_step, args.width,
                             args.with_obstacle,
-                            ControllerSpec(args.controller, args.gaits, reanchor=args.reanchor),
+                            _controller_spec(args),
                             args.scenario)
     except ValueError as exc:
         return _bad_input("campaign", exc)
@@ -152,12 +171,12 @@ def _cmd_campaign(args) -> int:
 
 
 def _cmd_step_lengths(args) -> int:
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, foothold_runs
+    from rabbit_cbf.walk import TerrainSpec, foothold_runs
 
     terrain = {k: getattr(args, k) for k in ("min_step", "max_step", "width")}
     try:
         TerrainSpec("footholds", **terrain).build(args.steps)
-        ControllerSpec(args.controller, args.gaits, reanchor=args.reanchor)
+        _controller_spec(args)
     except ValueError as exc:
         return _bad_input("step-lengths", exc)
 
@@ -167,9 +186,9 @@ def _cmd_step_lengths(args) -> int:
               f"{'' if summary['completed'] else '; ended: ' + summary['failure']}", flush=True)
 
     print(f"step-lengths: {len(args.seeds)} foothold walks of {args.steps} steps "
-          f"({args.controller})", flush=True)
-    summaries = foothold_runs(args.seeds, args.steps, args.controller, args.out, progress,
-                              gaits=args.gaits, reanchor=args.reanchor, **terrain)
+          f"({args.controller or 'clf-cbf-qp'})", flush=True)
+    summaries = foothold_runs(args.seeds, args.steps, _controller_spec(args), args.out,
+                              progress, **terrain)
     print(f"wrote {Path(args.out) / 'step_lengths_seeds.png'}")
     return EXIT_OK if all(s["completed"] for s in summaries) else EXIT_FAILED
 
@@ -334,6 +353,13 @@ def build_parser() -> argparse.ArgumentParser:
                             "for every step); default: library for footholds, else nominal; "
                             "'library-periodic' (an ablation): the library's periodic gait "
                             "of the next step alone")
+        p.add_argument("--barrier-gain", type=_gain, action="append", default=[],
+                       dest="barrier_gains", metavar="NAME=VALUE",
+                       help="clf-cbf-qp: override one BarrierGains field (repeatable), e.g. "
+                            "far_gamma_b=100")
+        p.add_argument("--no-foothold-barriers", action="store_false",
+                       dest="foothold_barriers",
+                       help="clf-cbf-qp: leave the foothold barrier rows out (an ablation)")
         p.add_argument("--no-reanchor", action="store_false", dest="reanchor",
                        help="ablation: do not re-anchor each step's outputs on its actual "
                             "post-impact state")
@@ -374,9 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("step-lengths", help="foothold walks for several seeds (paper Fig. 6)")
     p.add_argument("--seeds", type=_non_negative_int, nargs="+", default=[0, 1, 2])
     p.add_argument("--steps", type=_positive_int, default=30)
-    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="clf-cbf-qp")
-    p.add_argument("--gaits", choices=GAIT_CHOICES, default=None,
-                   help="as walk's (default library)")
+    controller_options(p)
     terrain_options(p, with_seed=False)
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(run=_cmd_step_lengths)

@@ -208,6 +208,12 @@ class ControllerSpec:
     reanchor: bool = True
     """Re-anchor each step's outputs on its actual post-impact state (the library planner's
     and the clf-cbf-qp's); False is the "no re-anchoring" ablation."""
+    barrier_gains: tuple = ()
+    """clf-cbf-qp: ((name, value), ...) overriding `rabbit_cbf.barriers.BarrierGains` fields
+    (and the gaits' defaults, `barriers.LIBRARY_GAINS` for library gaits)."""
+    foothold_barriers: bool = True
+    """clf-cbf-qp: False leaves the foothold barrier rows out (the contact, clearance and
+    torque rows stay; the simulator still checks every landing)."""
 
     def __post_init__(self):
         if self.name is not None and self.name not in CONTROLLERS:
@@ -221,6 +227,22 @@ class ControllerSpec:
                     or not (math.isfinite(limit) and limit > 0)):
                 raise ValueError(f"torque_limit must be a finite number > 0 N m, got {limit!r}")
             object.__setattr__(self, "torque_limit", float(limit))
+        gains = tuple((str(k), float(v)) for k, v in dict(self.barrier_gains).items())
+        object.__setattr__(self, "barrier_gains", gains)
+        if (gains or not self.foothold_barriers) and self.name not in (None, "clf-cbf-qp"):
+            raise ValueError(f"barrier gains and foothold_barriers are options of the "
+                             f"clf-cbf-qp controller, not of {self.name}")
+        self.gains()  # unknown names or bad values are refused now
+
+    def gains(self):
+        """The clf-cbf-qp's `BarrierGains`: the gaits' defaults with `barrier_gains` on top."""
+        from rabbit_cbf.barriers import BarrierGains, default_gains
+
+        base = dataclasses.asdict(default_gains(self.gaits))
+        unknown = [k for k, _ in self.barrier_gains if k not in base]
+        if unknown:
+            raise ValueError(f"unknown barrier gain(s) {unknown}; choose from {sorted(base)}")
+        return BarrierGains(**{**base, **dict(self.barrier_gains)})
 
     def resolve(self, scenario: str) -> ControllerSpec:
         """This spec with `scenario`'s default controller and gaits filled in."""
@@ -235,7 +257,7 @@ class ControllerSpec:
             raise ValueError("ControllerSpec.build needs a controller name; call "
                              "resolve(scenario) first")
         return make_controller(self.name, robot, gait, scenario, self.torque_limit,
-                               self.reanchor)
+                               self.reanchor, self.gains(), self.foothold_barriers)
 
 
 def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dict:
@@ -264,18 +286,21 @@ def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dic
 
 
 def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | None = None,
-                    torque_limit: float | None = None, reanchor: bool = True):
+                    torque_limit: float | None = None, reanchor: bool = True, gains=None,
+                    foothold_barriers: bool = True):
     """The named controller; clf-cbf-qp gets the scenario's barriers. torque_limit: N m, or
     None for the controller's default. reanchor: False switches the clf-cbf-qp's output
-    re-anchoring off (the other controllers never re-anchor themselves)."""
+    re-anchoring off (the other controllers never re-anchor themselves). gains: the
+    clf-cbf-qp's `BarrierGains` (None: the defaults); foothold_barriers: False leaves its
+    foothold rows out."""
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
     options = {} if torque_limit is None else {"torque_limit": torque_limit}
     if name == "clf-cbf-qp" and scenario is not None:
-        options.update(footholds=scenario.footholds, ceiling=scenario.ceiling,
-                       obstacle=scenario.obstacle)
+        options.update(footholds=scenario.footholds if foothold_barriers else None,
+                       ceiling=scenario.ceiling, obstacle=scenario.obstacle)
     if name == "clf-cbf-qp":
-        options["reanchor"] = bool(reanchor)
+        options.update(reanchor=bool(reanchor), gains=gains)
     return CONTROLLERS[name](robot, gait, **options)
 
 
@@ -555,16 +580,22 @@ def run_walk(terrain: TerrainSpec | str | None = None,
     return result, summary
 
 
-def foothold_runs(seeds, steps: int = 30, controller: str = "clf-cbf-qp", out=None,
-                  progress=None, gaits: str | None = None, reanchor: bool = True,
+def foothold_runs(seeds, steps: int = 30, controller: str | ControllerSpec = "clf-cbf-qp",
+                  out=None, progress=None, gaits: str | None = None,
                   **terrain) -> list[dict]:
-    """Paper Fig. 6: one foothold walk per seed (terrain: min_step, max_step, width; gaits:
-    as `ControllerSpec`); returns their summaries and, with `out`, writes each walk's files
-    into out/seed_<S>/ and the figure out/step_lengths_seeds.png."""
+    """Paper Fig. 6: one foothold walk per seed (terrain: min_step, max_step, width;
+    controller: a name (with `gaits`) or a `ControllerSpec`); returns their summaries and,
+    with `out`, writes each walk's files into out/seed_<S>/ and the figure
+    out/step_lengths_seeds.png."""
     from rabbit_cbf import plotting
 
     robot, gait = Rabbit(), Gait.load()
-    spec = ControllerSpec(controller, gaits, reanchor=reanchor)
+    if isinstance(controller, ControllerSpec):
+        if gaits is not None:
+            raise ValueError("give gaits inside the ControllerSpec")
+        spec = controller
+    else:
+        spec = ControllerSpec(controller, gaits)
     summaries = []
     for seed in seeds:
         run_out = Path(out) / f"seed_{seed}" if out is not None else None
@@ -579,6 +610,6 @@ def foothold_runs(seeds, steps: int = 30, controller: str = "clf-cbf-qp", out=No
         p = summaries[0]["scenario_params"]
         plotting.plot_step_lengths(
             runs, Path(out) / "step_lengths_seeds.png",
-            title=f"{controller} ({summaries[0]['gaits']} gaits): step length vs foothold, "
-                  f"spacing [{p['min_step']}, {p['max_step']}] m, width {p['width']} m")
+            title=f"{summaries[0]['controller']} ({summaries[0]['gaits']} gaits): step length vs "
+                  f"foothold, spacing [{p['min_step']}, {p['max_step']}] m, width {p['width']} m")
     return summaries

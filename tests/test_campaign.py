@@ -260,7 +260,8 @@ def test_campaign_record(campaign):
     assert record["spec"] == {"scenario": "footholds", "seeds": [0, 1], "steps": 3,
                               "min_step": 0.25, "max_step": 0.60, "width": 0.04,
                               "with_obstacle": False, "controller": "clf-cbf-qp",
-                              "gaits": "nominal", "torque_limit": None}
+                              "gaits": "nominal", "torque_limit": None, "reanchor": True,
+                              "barrier_gains": {}, "foothold_barriers": True}
     runs = record["runs"]
     assert [r["seed"] for r in runs] == [0, 1]
     ok, failed = runs
@@ -347,3 +348,26 @@ def test_cli_campaign_refuses_bad_numbers(tmp_path):
         with pytest.raises(SystemExit) as exc:
             main(["campaign", "--seeds", "0", "--out", str(tmp_path), *extra])
         assert exc.value.code == 2
+
+
+def test_controller_spec_barrier_options_are_checked():
+    from rabbit_cbf.barriers import LIBRARY_GAINS, NOMINAL_GAINS
+
+    spec = ControllerSpec("clf-cbf-qp", "library", barrier_gains={"far_gamma_b": 100})
+    assert spec.gains().far_gamma_b == 100.0
+    assert spec.gains().near_gamma_b == LIBRARY_GAINS.near_gamma_b
+    assert ControllerSpec("clf-cbf-qp", "nominal").gains() == NOMINAL_GAINS
+    with pytest.raises(ValueError, match="unknown barrier gain"):
+        ControllerSpec("clf-cbf-qp", barrier_gains={"far_gama_b": 1.0})
+    with pytest.raises(ValueError, match="must be a finite number > 0"):
+        ControllerSpec("clf-cbf-qp", barrier_gains={"far_gamma_b": -1.0})
+    with pytest.raises(ValueError, match="options of the clf-cbf-qp"):
+        ControllerSpec("clf-qp", foothold_barriers=False)
+
+
+def test_cli_refuses_a_malformed_barrier_gain(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["walk", "--scenario", "footholds", "--barrier-gain", "far_gamma_b",
+                  "--out", "/tmp/never-written"])
+    assert exc.value.code == 2
+    assert "NAME=VALUE" in capsys.readouterr().err
