@@ -42,6 +42,18 @@ gait-library: codegen
 library-check: codegen
 	$(VENV)/bin/rabbit-cbf library-check --pairs 200 --out $(OUT)/library-check
 
+## campaigns: the README's foothold tables: 50 seeds x 30 steps per row, 2 worker processes
+##       (about 3 min per row); writes $(OUT)/campaigns/<row>/campaign.json and .png.
+CAMPAIGN := $(VENV)/bin/rabbit-cbf campaign --scenario footholds --seeds 0-49 --steps 30 --jobs 2
+campaigns: codegen
+	-$(CAMPAIGN) --gaits nominal --out $(OUT)/campaigns/nominal
+	-$(CAMPAIGN) --gaits library --no-foothold-barriers --out $(OUT)/campaigns/library-no-barriers
+	-$(CAMPAIGN) --gaits library --out $(OUT)/campaigns/library
+	-$(CAMPAIGN) --gaits library --no-reanchor --out $(OUT)/campaigns/library-no-reanchor
+	-$(CAMPAIGN) --gaits library-periodic --out $(OUT)/campaigns/library-periodic
+	-$(CAMPAIGN) --gaits library --width 0.02 --out $(OUT)/campaigns/library-width-0.02
+	-$(CAMPAIGN) --gaits library --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-0.15-0.75
+
 ## demo: the main demo: the CLF-CBF-QP over 30 random 4 cm footholds (seed 0, spacing
 ##       [0.25, 0.60] m, the paper's Fig. 6-8 terrain; today it ends early, see the README),
 ##       the same controller over 30 regularly spaced footholds, and Fig. 6 for seeds 0-2.

@@ -147,7 +147,7 @@ class StepNlp:
     """
 
     def __init__(self, bounds: StepBounds, kind: str = "periodic", n_grid: int = N_GRID,
-                 expand: bool = False):
+                 expand: bool = False, max_iter: int | None = None):
         if kind not in ("periodic", "transition"):
             raise ValueError(f"kind must be 'periodic' or 'transition', got {kind!r}")
         self.bounds, self.kind = bounds, kind
@@ -262,7 +262,10 @@ class StepNlp:
             opti.subject_to(zetas[-1] == c**2 * self.p_zeta_ref)
         opti.minimize(self.cost)
         # expand: the MX graph becomes one SX graph (slower to build, faster per iteration).
-        opti.solver("ipopt", {**IPOPT_OPTIONS, "print_time": False, "expand": expand})
+        options = {**IPOPT_OPTIONS, "print_time": False, "expand": expand}
+        if max_iter is not None:
+            options["ipopt.max_iter"] = int(max_iter)
+        opti.solver("ipopt", options)
 
     def solve(self, step_length: float, *, start: Boundary | None = None,
               end: Boundary | None = None, guess: dict | None = None) -> dict:

@@ -72,11 +72,21 @@ LIBRARY_BOUNDS = StepBounds(
 )
 PERIODIC_DURATION = (0.35, 1.2)
 """s: the periodic gaits' duration range (they choose it by minimising torque^2 per metre)."""
+PERIODIC_MIN_DTHETA = 0.5
+"""rad/s: the periodic gaits keep more momentum than a transition must (0.3): left to
+minimise torque they walk as slowly as the bound allows, and a transition that starts 10-30%
+slower than such a gait (c_in < 1, as after a long-to-short step) has no speed left to vault
+over the stance leg: measured, T(0.20, c_in 0.72-0.88, 0.20-0.25) were all infeasible when the
+periodic gaits had the transitions' 0.3 rad/s."""
+MAX_ITER = 400
+"""IPOPT iterations per library solve: converged solves take 20-80; an infeasible one would
+otherwise run to 3000."""
 
 
 def bounds_for(kind: str) -> StepBounds:
     if kind == "periodic":
-        return StepBounds(**{**asdict(LIBRARY_BOUNDS), "duration": PERIODIC_DURATION})
+        return StepBounds(**{**asdict(LIBRARY_BOUNDS), "duration": PERIODIC_DURATION,
+                             "min_dtheta": PERIODIC_MIN_DTHETA})
     return LIBRARY_BOUNDS
 
 
@@ -84,8 +94,9 @@ def cache_key() -> str:
     """Hash of everything a cached solve depends on: the model, the bounds, the grid."""
     from rabbit_cbf.generated import hash_codegen_inputs
 
-    text = json.dumps({"model": hash_codegen_inputs()[0], "bounds": asdict(LIBRARY_BOUNDS),
-                       "periodic_duration": PERIODIC_DURATION, "n_grid": N_GRID,
+    text = json.dumps({"model": hash_codegen_inputs()[0],
+                       "bounds": [asdict(bounds_for(k)) for k in ("periodic", "transition")],
+                       "max_iter": MAX_ITER, "n_grid": N_GRID,
                        "band": SPEED_BAND, "design": (REPO / "codegen" / "gait_design.py")
                        .read_text()}, sort_keys=True, default=list)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -133,7 +144,8 @@ def _nlp(kind: str):
     if kind not in _NLP:
         from codegen.gait_design import StepNlp
 
-        _NLP[kind] = StepNlp(bounds_for(kind), kind, n_grid=N_GRID, expand=True)
+        _NLP[kind] = StepNlp(bounds_for(kind), kind, n_grid=N_GRID, expand=True,
+                             max_iter=MAX_ITER)
     return _NLP[kind]
 
 
@@ -180,7 +192,7 @@ def _transition_row(args) -> list[tuple[str, dict]]:
             start, end = _boundaries(periodic[L_prev], c_in, periodic[L_next])
             own = periodic[L_prev] if L_next == L_prev else None  # the periodic gait itself
             guesses = [g for g in (own, last.get(side), seeds.get(L_next)) if g is not None]
-            for guess in guesses + [None]:  # None: the cold-start guess
+            for guess in guesses[:2] + [None]:  # None: the cold-start guess
                 rec = nlp.solve(L_next, start=start, end=end, guess=guess)
                 if converged(rec):
                     break
@@ -301,7 +313,8 @@ def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs:
             "casadi_version": ca.__version__,
             "n_grid": N_GRID,
             "bounds": asdict(LIBRARY_BOUNDS),
-            "periodic_duration": list(PERIODIC_DURATION),
+            "periodic_bounds": asdict(bounds_for("periodic")),
+            "max_iter": MAX_ITER,
             "speed_band": list(SPEED_BAND),
             "speed_pad": SPEED_PAD,
             "converged": f"{n_ok}/{len(entries)} transitions, {len(STEP_GRID)} periodic",
