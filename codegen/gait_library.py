@@ -52,8 +52,11 @@ STEP_GRID = tuple(round(0.20 + 0.05 * i, 2) for i in range(10))
 N_GRID = 30
 """RK4 steps in theta per step (the nominal gait uses 60; 30 keeps every solve under ~15 s,
 and each library gait is checked in simulation by the tests)."""
-SPEED_BAND = (0.5, 1.6)
-"""Range the optimiser may choose a transition's outgoing speed factor c_out from."""
+SPEED_BAND = (0.8, 1.25)
+"""Range the optimiser may choose a transition's outgoing speed factor c_out from. Left free
+in (0.5, 1.6) it chose the cheapest, slowest exit (c_out 0.63 from 0.65 m into 0.20 m), and
+from there no next step was feasible (measured: T(0.20, 0.58, *) and T(0.25, 0.69, *) all
+infeasible): the band keeps every step's end within reach of the next."""
 SPEED_PAD = 0.05
 """Padding of each step length's c_in range beyond the c_out values pass 1 produced."""
 N_SPEEDS = 3
@@ -78,7 +81,7 @@ minimise torque they walk as slowly as the bound allows, and a transition that s
 slower than such a gait (c_in < 1, as after a long-to-short step) has no speed left to vault
 over the stance leg: measured, T(0.20, c_in 0.72-0.88, 0.20-0.25) were all infeasible when the
 periodic gaits had the transitions' 0.3 rad/s."""
-MAX_ITER = 400
+MAX_ITER = 200
 """IPOPT iterations per library solve: converged solves take 20-80; an infeasible one would
 otherwise run to 3000."""
 
@@ -90,23 +93,27 @@ def bounds_for(kind: str) -> StepBounds:
     return LIBRARY_BOUNDS
 
 
-def cache_key() -> str:
-    """Hash of everything a cached solve depends on: the model, the bounds, the grid."""
+def cache_key(kind: str) -> str:
+    """Hash of everything a cached solve of `kind` depends on: the model, the NLP's code,
+    its bounds and grid (and, for transitions, the periodic gaits' key and the speed band)."""
     from rabbit_cbf.generated import hash_codegen_inputs
 
-    text = json.dumps({"model": hash_codegen_inputs()[0],
-                       "bounds": [asdict(bounds_for(k)) for k in ("periodic", "transition")],
-                       "max_iter": MAX_ITER, "n_grid": N_GRID,
-                       "band": SPEED_BAND, "design": (REPO / "codegen" / "gait_design.py")
-                       .read_text()}, sort_keys=True, default=list)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    parts = {"model": hash_codegen_inputs()[0], "bounds": asdict(bounds_for(kind)),
+             "max_iter": MAX_ITER, "n_grid": N_GRID,
+             "design": (REPO / "codegen" / "gait_design.py").read_text()}
+    if kind == "transition":
+        parts.update(periodic=cache_key("periodic"), band=SPEED_BAND, pad=SPEED_PAD,
+                     n_speeds=N_SPEEDS)
+    text = json.dumps(parts, sort_keys=True, default=list)
+    return f"{kind}-{hashlib.sha256(text.encode()).hexdigest()[:16]}"
 
 
 class Cache:
-    """One JSON file per finished solve, in a directory tagged with `cache_key()`."""
+    """One JSON file per finished solve of `kind`, in a directory tagged with its
+    `cache_key(kind)`: a changed model, bound or NLP never reuses an old solve."""
 
-    def __init__(self, root: Path):
-        self.dir = Path(root) / cache_key()
+    def __init__(self, root: Path, kind: str):
+        self.dir = Path(root) / cache_key(kind)
         self.dir.mkdir(parents=True, exist_ok=True)
 
     def path(self, name: str) -> Path:
@@ -144,6 +151,7 @@ def _nlp(kind: str):
     if kind not in _NLP:
         from codegen.gait_design import StepNlp
 
+        _NLP.clear()  # an expanded NLP holds ~5 GB: one per process at a time
         _NLP[kind] = StepNlp(bounds_for(kind), kind, n_grid=N_GRID, expand=True,
                              max_iter=MAX_ITER)
     return _NLP[kind]
@@ -158,7 +166,7 @@ def _boundaries(P_prev: dict, c_in: float, P_next: dict):
 def _periodic_chain(args) -> list[tuple[str, dict]]:
     """Solve P(L) for the lengths in order, each warm-started from the previous one."""
     lengths, cache_root = args
-    cache = Cache(cache_root)
+    cache = Cache(cache_root, "periodic")
     nlp = _nlp("periodic")
     out, guess = [], None
     for L in lengths:
@@ -179,7 +187,7 @@ def _transition_row(args) -> list[tuple[str, dict]]:
     """Solve T(L_prev, c_in, L_next) for every L_next, starting next to L_prev (whose
     neighbour, the periodic gait itself, is the first warm start) and going outwards."""
     L_prev, c_in, periodic, cache_root, seeds = args
-    cache = Cache(cache_root)
+    cache = Cache(cache_root, "transition")
     nlp = _nlp("transition")
     order = sorted(STEP_GRID, key=lambda L: abs(L - L_prev))
     out = []
@@ -192,7 +200,7 @@ def _transition_row(args) -> list[tuple[str, dict]]:
             start, end = _boundaries(periodic[L_prev], c_in, periodic[L_next])
             own = periodic[L_prev] if L_next == L_prev else None  # the periodic gait itself
             guesses = [g for g in (own, last.get(side), seeds.get(L_next)) if g is not None]
-            for guess in guesses[:2] + [None]:  # None: the cold-start guess
+            for guess in guesses[:1] + [None]:  # None: the cold-start guess
                 rec = nlp.solve(L_next, start=start, end=end, guess=guess)
                 if converged(rec):
                     break
@@ -309,7 +317,7 @@ def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs:
                       "(CasADi Opti, expanded to SX), exact Hessian; transitions with fixed "
                       "boundary poses and a free outgoing speed factor",
             "model_hash": hash_codegen_inputs()[0],
-            "cache_key": cache_key(),
+            "cache_keys": [cache_key("periodic"), cache_key("transition")],
             "casadi_version": ca.__version__,
             "n_grid": N_GRID,
             "bounds": asdict(LIBRARY_BOUNDS),

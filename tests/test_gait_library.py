@@ -135,3 +135,28 @@ def test_make_gait_library_reproduces_a_shipped_gait(library):
                    and e["L_next"] == start_L and e["c_in"] == c_in)
     assert np.allclose(rebuilt["alpha"], shipped["alpha"], atol=1e-6)
     assert rebuilt["speed_factor"] == pytest.approx(shipped["c_out"], abs=1e-6)
+
+
+WORST_CASES = {
+    "alternating 0.25/0.60": [0.25, 0.60] * 15,
+    "ramps 0.25 -> 0.60 -> 0.25": list(np.r_[np.linspace(0.25, 0.60, 8), np.linspace(0.55, 0.25, 7),
+                                       np.linspace(0.30, 0.60, 8), np.linspace(0.55, 0.25, 7)]),
+    "ten 0.60, ten 0.25, ten 0.45": [0.60] * 10 + [0.25] * 10 + [0.45] * 10,
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(WORST_CASES))
+def test_worst_case_spacings_land_every_step(robot, name):
+    """The library's hardest terrains (`walk --spacings ...`): 30 steps, every one inside
+    its 4 cm foothold, every physical check on, no failed QP tick, |u| <= 150 N m."""
+    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+
+    spacings = tuple(float(x) for x in WORST_CASES[name])
+    _, summary = run_walk(TerrainSpec("footholds", spacings=spacings),
+                          ControllerSpec("clf-cbf-qp", "library"), len(spacings), robot=robot,
+                          figures=False)
+    assert summary["completed"], summary["failure"]
+    assert all(s["in_range"] and s["valid"] for s in summary["steps"])
+    assert summary["qp"]["failures"] == 0
+    assert summary["max_abs_torque"] <= par.TORQUE_LIMIT
