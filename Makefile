@@ -54,29 +54,31 @@ campaigns: codegen
 	-$(CAMPAIGN) --gaits library --width 0.02 --out $(OUT)/campaigns/library-width-0.02
 	-$(CAMPAIGN) --gaits library --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-0.15-0.75
 
-## demo: the main demo: the CLF-CBF-QP over 30 random 4 cm footholds (seed 0, spacing
-##       [0.25, 0.60] m, the paper's Fig. 6-8 terrain; today it ends early, see the README),
-##       the same controller over 30 regularly spaced footholds, and Fig. 6 for seeds 0-2.
-##       A walk that ends early exits 1; the demo goes on (and says so) to draw everything.
+## demo: the main demo: the CLF-CBF-QP with the gait library over 30 random 4 cm footholds
+##       (seed 0, spacing [0.25, 0.60] m: Figs. 6-8, torques, barriers, GIF), Fig. 6 for seeds
+##       0-2, and the paper's single-gait method on the same terrain for comparison (it ends
+##       early: the demo says so and goes on). Writes $(OUT)/demo/{footholds,seeds,nominal}/.
 demo: codegen
-	-$(VENV)/bin/rabbit-cbf walk --scenario footholds --controller clf-cbf-qp --steps 30 --seed 0 --out $(OUT)/demo/footholds
-	$(VENV)/bin/rabbit-cbf walk --scenario footholds --controller clf-cbf-qp --steps 30 --min-step 0.45 --max-step 0.45 --out $(OUT)/demo/regular
-	-$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --out $(OUT)/demo/seeds
+	$(VENV)/bin/rabbit-cbf walk --scenario footholds --steps 30 --seed 0 --out $(OUT)/demo/footholds
+	$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --out $(OUT)/demo/seeds
+	-$(VENV)/bin/rabbit-cbf walk --scenario footholds --gaits nominal --steps 30 --seed 0 --out $(OUT)/demo/nominal
 
 ## figures: regenerate the figures shown in the README (docs/).
 figures: codegen
 	$(VENV)/bin/rabbit-cbf convention --out docs/angle_convention.png
-	-$(VENV)/bin/rabbit-cbf walk --scenario footholds --steps 30 --seed 0 --out $(OUT)/figures/footholds
-	$(VENV)/bin/rabbit-cbf walk --scenario footholds --steps 30 --min-step 0.45 --max-step 0.45 --out $(OUT)/figures/regular
-	-$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --out $(OUT)/figures/seeds
+	$(VENV)/bin/rabbit-cbf walk --scenario footholds --steps 30 --seed 0 --out $(OUT)/figures/footholds
+	$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --out $(OUT)/figures/seeds
+	-$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --gaits nominal --out $(OUT)/figures/seeds-nominal
 	-$(VENV)/bin/rabbit-cbf walk --scenario ceiling --steps 8 --out $(OUT)/figures/ceiling
+	$(VENV)/bin/rabbit-cbf library-check --pairs 20 --out $(OUT)/figures/library
 	cp $(OUT)/figures/seeds/step_lengths_seeds.png docs/fig6_step_lengths.png
+	cp $(OUT)/figures/seeds-nominal/step_lengths_seeds.png docs/fig6_step_lengths_nominal.png
 	cp $(OUT)/figures/footholds/footholds_5_steps.png docs/fig7_footholds_seed0.png
 	cp $(OUT)/figures/footholds/barriers.png docs/footholds_barriers_seed0.png
-	cp $(OUT)/figures/regular/footholds_5_steps.png docs/fig7_footholds_regular.png
-	cp $(OUT)/figures/regular/phase_portrait.png docs/fig8_phase_portrait_regular.png
-	cp $(OUT)/figures/regular/joints_torques.png docs/footholds_torques_regular.png
-	cp $(OUT)/figures/regular/walk.gif docs/footholds_regular.gif
+	cp $(OUT)/figures/footholds/phase_portrait.png docs/fig8_phase_portrait_seed0.png
+	cp $(OUT)/figures/footholds/joints_torques.png docs/footholds_torques_seed0.png
+	cp $(OUT)/figures/footholds/walk.gif docs/footholds_seed0.gif
+	cp $(OUT)/figures/library/library.png docs/gait_library.png
 	cp $(OUT)/figures/ceiling/head_constraint.png docs/fig5_ceiling.png
 
 ## test: run the whole test suite (builds what it needs first).

@@ -214,6 +214,27 @@ def _transition_row(args) -> list[tuple[str, dict]]:
     return out
 
 
+def _repair(args) -> list[tuple[str, dict]]:
+    """Retry one failed transition from its converged neighbours in c_in (same L_prev and
+    L_next): the continuation in speed that the row-wise warm starts did not try."""
+    name, L_prev, c_in, L_next, periodic, cache_root, neighbours = args
+    cache = Cache(cache_root, "transition")
+    rec = cache.get(name)
+    if rec.get("repair_tried"):
+        return [(name, rec)]
+    nlp = _nlp("transition")
+    start, end = _boundaries(periodic[L_prev], c_in, periodic[L_next])
+    for guess in neighbours:
+        fresh = nlp.solve(L_next, start=start, end=end, guess=guess)
+        if converged(fresh):
+            rec = fresh
+            break
+    rec["index"] = {"L_prev": L_prev, "c_in": c_in, "L_next": L_next}
+    rec["repair_tried"] = True
+    cache.put(name, rec)
+    return [(name, rec)]
+
+
 # --- the build -----------------------------------------------------------------------------
 def _log(msg: str) -> None:
     print(f"gait-library: {msg}", flush=True)
@@ -271,6 +292,18 @@ def build(cache_root: Path, jobs: int) -> dict:
                 tasks.append((L, c, periodic, cache_root, seeds))
         _log(f"pass 2: {len(tasks)} rows of {len(STEP_GRID)} transitions")
         pass2 = dict(_run(pool, _transition_row, tasks, "pass 2 row", started))
+        failed = [(n, r) for n, r in pass2.items() if not converged(r)]
+        if failed:
+            _log(f"repair: {len(failed)} failed transitions, warm-started from their "
+                 f"neighbours in c_in")
+            tasks = []
+            for name, rec in failed:
+                L, c, Ln = (rec["index"][k] for k in ("L_prev", "c_in", "L_next"))
+                near = sorted((abs(c2 - c), transition_name(L, c2, Ln)) for c2 in speeds[L]
+                              if c2 != c)
+                neighbours = [pass2[n] for _, n in near if converged(pass2[n])]
+                tasks.append((name, L, c, Ln, periodic, cache_root, neighbours))
+            pass2.update(_run(pool, _repair, tasks, "repair", started))
     wall = time.perf_counter() - started
     return assemble(periodic, speeds, pass2, wall, jobs)
 
