@@ -23,6 +23,7 @@ import os
 import re
 import signal
 import time
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -115,7 +116,8 @@ class CampaignSpec:
                 "with_obstacle": self.with_obstacle, "controller": self.controller.name,
                 "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit,
                 "reanchor": self.controller.reanchor,
-                "barrier_gains": dict(self.controller.barrier_gains),
+                "barrier_gains": (dataclasses.asdict(self.controller.gains())
+                                  if self.controller.name == "clf-cbf-qp" else None),
                 "foothold_barriers": self.controller.foothold_barriers}
 
 

@@ -201,6 +201,10 @@ def _cmd_library_check(args) -> int:
     from rabbit_cbf.plotting import plot_library
     from rabbit_cbf.robot import Rabbit
 
+    if not (np.isfinite(args.width) and 0 < args.width < 0.25):
+        print(f"rabbit-cbf library-check: error: --width must be in (0, 0.25) m, got "
+              f"{args.width}", file=sys.stderr)
+        return EXIT_BAD_ARGS
     library = GaitLibrary.load()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -220,7 +224,7 @@ def _cmd_library_check(args) -> int:
               f"{'-' if err is None else f'{err * 1000:.1f} mm'}, with barriers "
               f"{'in' if r['clf_cbf_qp']['in_foothold'] else 'NOT in'} the foothold "
               f"(ETA {eta:.0f} s)", flush=True)
-    summary = {"command": " ".join(sys.argv), "seed": args.seed, "width": args.width,
+    summary = {"command": args.command_line, "seed": args.seed, "width": args.width,
                **summarize_pairs(results), "pairs_detail": results}
     (out / "library_check.json").write_text(json.dumps(summary, indent=2) + "\n")
     e = summary["clf_qp_landing_error_m"]

@@ -15,5 +15,10 @@ class StaleGeneratedCode(GeneratedCodeError):
     """generated/ was built from other codegen inputs or another CasADi version."""
 
 
+class GaitLibraryError(GeneratedCodeError):
+    """The shipped gait library is missing, malformed or built for another model: the message
+    names the file and `make gait-library`."""
+
+
 class GeneratedCallFailed(RuntimeError):
     """A generated C function returned a non-zero status."""

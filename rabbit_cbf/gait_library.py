@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from rabbit_cbf import state as st
+from rabbit_cbf.errors import GaitLibraryError
 from rabbit_cbf.gait import GAITS_DIR, Gait, reanchored
 
 LIBRARY_FILE = GAITS_DIR / "library.json"
@@ -33,7 +34,9 @@ def _bracket(grid: np.ndarray, x: float) -> tuple[int, int, float, bool]:
     """(i, j, w, clamped): x ~ (1 - w) grid[i] + w grid[j] with j = i + 1 (or i = j at an
     edge); clamped is True if x lay outside the grid."""
     n = len(grid)
-    if x <= grid[0] or n == 1:
+    if n == 1:
+        return 0, 0, 0.0, bool(x != grid[0])
+    if x <= grid[0]:
         return 0, 0, 0.0, bool(x < grid[0])
     if x >= grid[-1]:
         return n - 1, n - 1, 0.0, bool(x > grid[-1])
@@ -68,16 +71,34 @@ class GaitLibrary:
         # P(L)'s post-impact theta rate: the unit of the speed factor c.
         self.dtheta_plus = np.array([np.dot(st.THETA_COEFFS, p["dq_plus"])
                                      for p in self.periodic])
-        if not self.converged.any(axis=2).all():
-            raise ValueError(f"{path}: some (L_prev, c_in) rows have no converged transition; "
-                             f"rebuild with: make gait-library")
+        empty = np.argwhere(~self.converged.any(axis=2))
+        if empty.size:
+            rows = [(float(self.step_grid[i]), float(self.speed_grid[i, j])) for i, j in empty]
+            raise GaitLibraryError(f"gait library {path or '(record)'}: the (L_prev, c_in) rows "
+                                   f"{rows} have no converged transition; run: make "
+                                   f"gait-library")
 
     @classmethod
-    def load(cls, path: Path | str | None = None) -> GaitLibrary:
+    def load(cls, path: Path | str | None = None, check_model: bool = True) -> GaitLibrary:
+        """Load a library file (default: the shipped one). check_model: refuse a library
+        built for another model (its `made_by.model_hash` against the codegen inputs now)."""
         path = Path(path) if path is not None else LIBRARY_FILE
         if not path.is_file():
-            raise FileNotFoundError(f"gait library {path} does not exist; run: make gait-library")
-        return cls(json.loads(path.read_text()), path)
+            raise GaitLibraryError(f"gait library {path} does not exist; run: make gait-library")
+        try:
+            record = json.loads(path.read_text())
+            built_for = record["made_by"]["model_hash"]
+        except (ValueError, KeyError, TypeError) as exc:
+            raise GaitLibraryError(f"gait library {path} is malformed ({exc!r}); run: make "
+                                   f"gait-library") from None
+        if check_model:
+            from rabbit_cbf.generated import REPO_ROOT, hash_codegen_inputs
+
+            if (REPO_ROOT / "codegen").is_dir() and built_for != hash_codegen_inputs()[0]:
+                raise GaitLibraryError(f"gait library {path} was built for another model "
+                                       f"(model hash {built_for[:12]}...); run: make "
+                                       f"gait-library")
+        return cls(record, path)
 
     def speed_factor(self, L_prev: float, dtheta: float) -> float:
         """c: the post-impact theta rate dtheta (rad/s) over P(L_prev)'s."""

@@ -248,8 +248,21 @@ class ControllerSpec:
         """This spec with `scenario`'s default controller and gaits filled in."""
         if scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {scenario!r}; choose from {list(SCENARIOS)}")
-        return dataclasses.replace(self, name=self.name or DEFAULT_CONTROLLER[scenario],
+        spec = dataclasses.replace(self, name=self.name or DEFAULT_CONTROLLER[scenario],
                                    gaits=self.gaits or DEFAULT_GAITS[scenario])
+        library = spec.gaits in ("library", "library-periodic")
+        if not spec.reanchor and not (library or spec.name == "clf-cbf-qp"):
+            raise ValueError(f"reanchor=False (--no-reanchor) changes nothing for {spec.name} "
+                             f"with {spec.gaits} gaits (only the library planners and the "
+                             f"clf-cbf-qp re-anchor); drop it")
+        if (spec.barrier_gains or not spec.foothold_barriers) and spec.name != "clf-cbf-qp":
+            raise ValueError(f"barrier gains and foothold_barriers are options of the "
+                             f"clf-cbf-qp controller; the {scenario} scenario's controller "
+                             f"here is {spec.name}")
+        if not spec.foothold_barriers and scenario != "footholds":
+            raise ValueError(f"foothold_barriers=False (--no-foothold-barriers) is for the "
+                             f"footholds scenario; {scenario} has no footholds")
+        return spec
 
     def build(self, robot: Rabbit, gait: Gait, scenario: Scenario | None = None):
         """The controller (name must be resolved), with the scenario's barriers."""
@@ -535,11 +548,16 @@ def run_walk(terrain: TerrainSpec | str | None = None,
         terrain = "footholds"
     terrain, controller = walk_specs(terrain, controller, **keywords)
     if ctrl is not None:
+        defaults = ControllerSpec()
         if controller.name not in (None, ctrl.name) or controller.torque_limit not in (
-                None, ctrl.torque_limit):
+                None, ctrl.torque_limit) or (controller.barrier_gains, controller.reanchor,
+                                             controller.foothold_barriers) != (
+                defaults.barrier_gains, defaults.reanchor, defaults.foothold_barriers):
             raise ValueError(f"ctrl= is a ready {ctrl.name} controller (torque limit "
                              f"{ctrl.torque_limit} N m); the controller spec asks for "
-                             f"{controller.name} with limit {controller.torque_limit} N m: "
+                             f"{controller.name} with limit {controller.torque_limit} N m "
+                             f"(and its barrier, re-anchoring and foothold-barrier options "
+                             f"must be the defaults, they cannot reach a built controller): "
                              f"give one or the other")
         controller = dataclasses.replace(controller, name=ctrl.name)
     controller = controller.resolve(terrain.scenario)
