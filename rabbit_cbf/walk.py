@@ -231,7 +231,9 @@ class ControllerSpec:
         object.__setattr__(self, "barrier_gains", gains)
         if (gains or not self.foothold_barriers) and self.name not in (None, "clf-cbf-qp"):
             raise ValueError(f"barrier gains and foothold_barriers are options of the "
-                             f"clf-cbf-qp controller, not of {self.name}")
+                             f"clf-cbf-qp controller, not of {self.name} (with no controller "
+                             f"given, a scenario's default: io-pd for nominal); choose "
+                             f"clf-cbf-qp or drop them")
         self.gains()  # unknown names or bad values are refused now
 
     def gains(self):

@@ -371,3 +371,15 @@ def test_cli_refuses_a_malformed_barrier_gain(capsys):
                   "--out", "/tmp/never-written"])
     assert exc.value.code == 2
     assert "NAME=VALUE" in capsys.readouterr().err
+
+
+def test_options_that_would_change_nothing_are_refused():
+    with pytest.raises(ValueError, match="changes nothing"):
+        ControllerSpec("clf-qp", "nominal", reanchor=False).resolve("footholds")
+    ControllerSpec("clf-qp", "library", reanchor=False).resolve("footholds")  # the planner's
+    with pytest.raises(ValueError, match="is for the footholds scenario"):
+        ControllerSpec("clf-cbf-qp", foothold_barriers=False).resolve("ceiling")
+    with pytest.raises(ValueError, match="not of io-pd"):
+        ControllerSpec(barrier_gains={"far_gamma_b": 50}).resolve("nominal")
+    assert main(["walk", "--scenario", "nominal", "--no-reanchor", "--out",
+                 "/tmp/never-written"]) == 2
