@@ -57,9 +57,15 @@ class BarrierGains:
 
 NOMINAL_GAINS = BarrierGains()
 """Tuned for the paper's method: one 0.45 m gait bent by the barriers over every foothold."""
-LIBRARY_GAINS = BarrierGains()
-"""With the gait library each planned step already lands on its foothold's centre; the
-barriers are the last centimetre of correction (measured: `rabbit-cbf campaign`)."""
+LIBRARY_GAINS = BarrierGains(far_gamma_b=100.0, clearance_gamma_b=100.0)
+"""With the gait library each planned step already lands on its foothold's centre (the CLF-QP
+alone lands seed 0's 30 steps within 0.6 mm); the barriers are the last centimetre of
+correction and must not bend a good plan. Measured (`rabbit-cbf campaign --seeds 0-9`,
+footholds [0.25, 0.60] m, 4 cm, 30 steps): with the nominal gains the swing-clearance barrier
+(gamma_b 10 1/s) lifts the foot as it passes the stance foot low in a long-to-short step and
+the far barrier (gamma_b 26 1/s) lands long steps 1-2 cm short, and seed 0 ends in step 12;
+with far_gamma_b = clearance_gamma_b = 100 1/s seeds 0-9 land 300/300 steps with no failed
+QP tick (far 300 and near 300 as well: 300/300, one failed tick)."""
 
 
 def default_gains(gaits: str | None) -> BarrierGains:

@@ -71,12 +71,11 @@ class GaitLibrary:
         # P(L)'s post-impact theta rate: the unit of the speed factor c.
         self.dtheta_plus = np.array([np.dot(st.THETA_COEFFS, p["dq_plus"])
                                      for p in self.periodic])
-        empty = np.argwhere(~self.converged.any(axis=2))
+        empty = np.flatnonzero(~self.converged.any(axis=(1, 2)))
         if empty.size:
-            rows = [(float(self.step_grid[i]), float(self.speed_grid[i, j])) for i, j in empty]
-            raise GaitLibraryError(f"gait library {path or '(record)'}: the (L_prev, c_in) rows "
-                                   f"{rows} have no converged transition; run: make "
-                                   f"gait-library")
+            raise GaitLibraryError(f"gait library {path or '(record)'}: no transition from "
+                                   f"L_prev = {self.step_grid[empty].tolist()} m converged; "
+                                   f"run: make gait-library")
 
     @classmethod
     def load(cls, path: Path | str | None = None, check_model: bool = True) -> GaitLibrary:
@@ -131,18 +130,23 @@ class GaitLibrary:
                 step_length=float(self.step_grid[m]), period=float("nan"),
                 speed=float("nan"), record={"index": [int(i), int(j), int(m)]}))
 
-    def _nearest_converged(self, i: int, j: int, m: int) -> int:
-        """The L_next index nearest m whose transition from (i, j) converged."""
-        ok = np.flatnonzero(self.converged[i, j])
-        return int(ok[np.argmin(np.abs(ok - m))])
+    def _nearest_converged(self, i: int, j: int, m: int) -> tuple[int, int]:
+        """The converged transition from L_prev index i nearest (j, m): the nearest L_next in
+        the same speed row, or, for a row with none (a start too slow for any step, e.g.
+        0.25 m at c_in 0.75), the nearest converged speed row."""
+        rows = [jj for jj in np.argsort(np.abs(np.arange(self.converged.shape[1]) - j),
+                                        kind="stable") if self.converged[i, jj].any()]
+        jj = int(rows[0])
+        ok = np.flatnonzero(self.converged[i, jj])
+        return jj, int(ok[np.argmin(np.abs(ok - m))])
 
     def interpolate(self, L_prev: float, c_in: float, L_next: float):
         """Multilinear interpolation over the (up to) eight neighbouring transitions.
 
         Returns (alpha (4, 6), theta_bounds (2,), plan) where plan records the indices: the
         corners used with their weights, the interpolated c_out, and which index was clamped.
-        A corner whose solve did not converge is replaced by the nearest converged L_next of
-        its row (recorded as `substituted`).
+        A corner whose solve did not converge is replaced by the nearest converged one
+        (`_nearest_converged`; counted in `substituted`). Units: L in m, c dimensionless.
         """
         i0, i1, wi, clamp_prev = _bracket(self.step_grid, L_prev)
         m0, m1, wm, clamp_next = _bracket(self.step_grid, L_next)
@@ -164,12 +168,13 @@ class GaitLibrary:
                     w = w_i * w_j * w_m
                     if w == 0:
                         continue
-                    mm = m if self.converged[i, j, m] else self._nearest_converged(i, j, m)
-                    substituted += mm != m
-                    alpha += w * self.alpha[i, j, mm]
-                    tb += w * self.theta_bounds[i, j, mm]
-                    c_out += w * self.c_out[i, j, mm]
-                    corners.append([int(i), int(j), int(mm), round(float(w), 6)])
+                    jj, mm = ((j, m) if self.converged[i, j, m]
+                              else self._nearest_converged(i, j, m))
+                    substituted += (jj, mm) != (j, m)
+                    alpha += w * self.alpha[i, jj, mm]
+                    tb += w * self.theta_bounds[i, jj, mm]
+                    c_out += w * self.c_out[i, jj, mm]
+                    corners.append([int(i), int(jj), int(mm), round(float(w), 6)])
         plan = {"L_prev": float(L_prev), "c_in": float(c_in), "L_next": float(L_next),
                 "c_out_planned": float(c_out), "corners": corners,
                 "clamped": [name for name, c in (("L_prev", clamp_prev), ("c_in", clamp_speed),

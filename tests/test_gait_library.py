@@ -35,9 +35,12 @@ def test_library_covers_the_terrain_and_records_its_provenance(library):
         assert entry["min_normal_force"] >= bounds["min_normal_force"] - 1e-6
         assert entry["max_friction_ratio"] <= bounds["friction_ratio"] + 1e-6
         assert entry["impact_friction_ratio"] <= bounds["impact_friction_ratio"] + 1e-6
-    # Every (L_prev, c_in) row reaches every L_next of the random terrain's range.
+    # Every start a library walk can reach (c_in >= the band's lower end, since every
+    # transition leaves at c_out >= it) reaches every L_next of the random terrain's range.
     inside = (library.step_grid >= 0.25 - 1e-9) & (library.step_grid <= 0.60 + 1e-9)
-    assert library.converged[:, :, inside].all(), "a transition inside [0.25, 0.60] failed"
+    band_low = made["speed_band"][0]
+    reachable = library.speed_grid >= band_low - 1e-9
+    assert library.converged[reachable][:, inside].all(), "a reachable transition failed"
 
 
 def test_every_grid_gait_walks_its_step_under_the_clf_qp(robot, library):
