@@ -3,12 +3,14 @@ the contact record, and `rabbit-cbf campaign` (seeds, determinism, records, exit
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
 from rabbit_cbf import parameters as par
+from rabbit_cbf.barriers import NOMINAL_GAINS
 from rabbit_cbf.campaign import CampaignSpec, parse_seeds, run_campaign
 from rabbit_cbf.cli import main
 from rabbit_cbf.controllers import ClfQp
@@ -261,7 +263,8 @@ def test_campaign_record(campaign):
                               "min_step": 0.25, "max_step": 0.60, "width": 0.04,
                               "with_obstacle": False, "controller": "clf-cbf-qp",
                               "gaits": "nominal", "torque_limit": None, "reanchor": True,
-                              "barrier_gains": {}, "foothold_barriers": True}
+                              "barrier_gains": dataclasses.asdict(NOMINAL_GAINS),
+                              "foothold_barriers": True}
     runs = record["runs"]
     assert [r["seed"] for r in runs] == [0, 1]
     ok, failed = runs
