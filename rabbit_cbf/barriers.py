@@ -70,7 +70,9 @@ QP tick (far 300 and near 300 as well: 300/300, one failed tick)."""
 
 def default_gains(gaits: str | None) -> BarrierGains:
     """The barrier gains for a step planner (`rabbit_cbf.planner.GAIT_CHOICES`)."""
-    return LIBRARY_GAINS if gaits in ("library", "library-periodic") else NOMINAL_GAINS
+    from rabbit_cbf.planner import LIBRARY_GAITS
+
+    return LIBRARY_GAINS if gaits in LIBRARY_GAITS else NOMINAL_GAINS
 
 
 class BarrierParams:

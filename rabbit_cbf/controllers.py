@@ -197,8 +197,12 @@ class ClfQp:
         data function's input buffers (a step planner calls this before `begin_step`, whose
         re-anchoring then starts from this gait)."""
         self.gait = gait
-        self._alpha[:] = gait.alpha.ravel(order="F")
-        self._theta_bounds[:] = gait.theta_bounds
+        self._write_gait(gait.alpha, gait.theta_bounds)
+
+    def _write_gait(self, alpha: np.ndarray, theta_bounds) -> None:
+        """The tracked outputs: alpha (4, 6) and theta_bounds (2,) into the input buffers."""
+        self._alpha[:] = alpha.ravel(order="F")
+        self._theta_bounds[:] = theta_bounds
 
     def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
         """Called with each step's initial state; re-anchors the outputs if asked. Step 0
@@ -213,9 +217,7 @@ class ClfQp:
         first two Bezier columns and theta_start come from the state. Skipped (returns False,
         the gait's own coefficients are used) if theta is not increasing."""
         anchored = reanchored(self.gait.alpha, self.gait.theta_bounds, q, dq)
-        alpha, theta_bounds = anchored or (self.gait.alpha, self.gait.theta_bounds)
-        self._alpha[:] = alpha.ravel(order="F")
-        self._theta_bounds[:] = theta_bounds
+        self._write_gait(*(anchored or (self.gait.alpha, self.gait.theta_bounds)))
         return anchored is not None
 
     def _evaluate(self, q, dq) -> None:

@@ -44,6 +44,11 @@ def _bracket(grid: np.ndarray, x: float) -> tuple[int, int, float, bool]:
     return i, i + 1, float((x - grid[i]) / (grid[i + 1] - grid[i])), False
 
 
+def _weighted(i: int, j: int, w: float) -> list[tuple[int, float]]:
+    """The bracket (i, j, w) of `_bracket` as its corners with nonzero weight."""
+    return [(k, v) for k, v in ((i, 1.0 - w), (j, w)) if v > 0]
+
+
 class GaitLibrary:
     """The shipped library: step_grid (n,) m, speed_grid (n, k) per L_prev, and the
     transition table (n, k, n) of alpha (4, 6), theta bounds (2,), c_out, converged."""
@@ -154,20 +159,12 @@ class GaitLibrary:
         tb = np.zeros(2)
         c_out = 0.0
         corners, substituted, clamp_speed = [], 0, False
-        for i, w_i in ((i0, 1 - wi), (i1, wi)):
-            if w_i == 0 and i != i0:
-                continue
+        for i, w_i in _weighted(i0, i1, wi):
             j0, j1, wj, clamped = _bracket(self.speed_grid[i], c_in)
             clamp_speed |= clamped
-            for j, w_j in ((j0, 1 - wj), (j1, wj)):
-                if w_j == 0 and j != j0:
-                    continue
-                for m, w_m in ((m0, 1 - wm), (m1, wm)):
-                    if w_m == 0 and m != m0:
-                        continue
+            for j, w_j in _weighted(j0, j1, wj):
+                for m, w_m in _weighted(m0, m1, wm):
                     w = w_i * w_j * w_m
-                    if w == 0:
-                        continue
                     jj, mm = ((j, m) if self.converged[i, j, m]
                               else self._nearest_converged(i, j, m))
                     substituted += (jj, mm) != (j, m)

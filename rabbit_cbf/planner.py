@@ -22,6 +22,8 @@ from rabbit_cbf.gait import Gait
 GAIT_CHOICES = ("library", "nominal", "library-periodic")
 """library: transitions T(L_prev, c_in, L_next) with one-step preview; nominal: the paper's
 one gait; library-periodic: an ablation, the library's periodic gait P(L_next) alone."""
+LIBRARY_GAITS = ("library", "library-periodic")
+"""The choices planned from the gait library."""
 
 
 @dataclass(frozen=True)
@@ -62,8 +64,7 @@ class NominalPlanner:
         return []
 
 
-def make_planner(gaits: str, robot=None, gait: Gait | None = None, scenario=None,
-                 reanchor: bool = True):
+def make_planner(gaits: str, gait: Gait | None = None, reanchor: bool = True):
     """The planner for `--gaits`: "nominal" (the paper's single gait, `gait` or the shipped
     0.45 m one), "library" (the shipped gait library, `rabbit_cbf.gait_library`) or
     "library-periodic" (its periodic gaits only). reanchor: the library planners re-anchor

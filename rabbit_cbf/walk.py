@@ -25,7 +25,7 @@ from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
 from rabbit_cbf.controllers import ClfCbfQp, ClfQp, IoPd
 from rabbit_cbf.gait import Gait
-from rabbit_cbf.planner import GAIT_CHOICES, make_planner
+from rabbit_cbf.planner import GAIT_CHOICES, LIBRARY_GAITS, make_planner
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.simulator import HybridSimulator, SimConfig, WalkResult
 from rabbit_cbf.terrain import (Ceiling, Footholds, Obstacle, check_foothold_parameters,
@@ -252,15 +252,11 @@ class ControllerSpec:
             raise ValueError(f"unknown scenario {scenario!r}; choose from {list(SCENARIOS)}")
         spec = dataclasses.replace(self, name=self.name or DEFAULT_CONTROLLER[scenario],
                                    gaits=self.gaits or DEFAULT_GAITS[scenario])
-        library = spec.gaits in ("library", "library-periodic")
-        if not spec.reanchor and not (library or spec.name == "clf-cbf-qp"):
+        # (replace() has re-run __post_init__'s checks on the resolved controller name.)
+        if not spec.reanchor and not (spec.gaits in LIBRARY_GAITS or spec.name == "clf-cbf-qp"):
             raise ValueError(f"reanchor=False (--no-reanchor) changes nothing for {spec.name} "
                              f"with {spec.gaits} gaits (only the library planners and the "
                              f"clf-cbf-qp re-anchor); drop it")
-        if (spec.barrier_gains or not spec.foothold_barriers) and spec.name != "clf-cbf-qp":
-            raise ValueError(f"barrier gains and foothold_barriers are options of the "
-                             f"clf-cbf-qp controller; the {scenario} scenario's controller "
-                             f"here is {spec.name}")
         if not spec.foothold_barriers and scenario != "footholds":
             raise ValueError(f"foothold_barriers=False (--no-foothold-barriers) is for the "
                              f"footholds scenario; {scenario} has no footholds")
@@ -577,7 +573,7 @@ def run_walk(terrain: TerrainSpec | str | None = None,
     gait = gait or Gait.load()
     if ctrl is None:
         ctrl = controller.build(robot, gait, scen)
-    planner = make_planner(controller.gaits, robot, gait, scen, controller.reanchor)
+    planner = make_planner(controller.gaits, gait, controller.reanchor)
     sim = HybridSimulator(robot, config)
     start_q, start_dq = planner.start_state()  # the planned gaits' own periodic start
     q0 = start_q if q0 is None else q0
