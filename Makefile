@@ -6,11 +6,11 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 # The codegen inputs: keep in sync with rabbit_cbf.generated.codegen_input_files().
-CODEGEN_INPUTS := $(filter-out codegen/gait_design.py codegen/gait_library.py,$(wildcard codegen/*.py)) rabbit_cbf/parameters.py rabbit_cbf/state.py
+CODEGEN_INPUTS := $(filter-out codegen/gait_design.py codegen/gait_library.py codegen/crouch_library.py,$(wildcard codegen/*.py)) rabbit_cbf/parameters.py rabbit_cbf/state.py
 MANIFEST := generated/manifest.json
 OUT ?= out
 
-.PHONY: setup codegen gait gait-library library-check campaigns demo figures test bench bench-model clean distclean
+.PHONY: setup codegen gait gait-library crouch-library library-check campaigns demo figures test bench bench-model clean distclean
 
 ## setup: create the virtual environment in .venv/ and install rabbit_cbf (editable) with the
 ##        codegen and test extras (casadi pinned in pyproject.toml).
@@ -36,6 +36,12 @@ gait: codegen
 ##       redone) and write the shipped rabbit_cbf/gaits/library.json.
 gait-library: codegen
 	$(PY) -m codegen.gait_library --jobs 2 --cache $(OUT)/gait-library-cache --out rabbit_cbf/gaits/library.json
+
+## crouch-library: rebuild the crouched gait families (walking under a ceiling or an
+##       obstacle; IPOPT on 2 cores, about 45 min; resumable, cached in
+##       $(OUT)/crouch-library-cache/); needs the gait library it enters from and leaves to.
+crouch-library: codegen
+	$(PY) -m codegen.crouch_library --jobs 2 --cache $(OUT)/crouch-library-cache --out rabbit_cbf/gaits/crouch.json
 
 ## library-check: the library's figure and 200 random off-grid step pairs, one step each,
 ##       with and without barriers (about 3 min); writes $(OUT)/library-check/.

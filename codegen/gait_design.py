@@ -53,6 +53,7 @@ MIN_NORMAL_FORCE = 50.0
 FRICTION_RATIO = 0.6
 STEP_TIME_BOUNDS = (0.45, 0.9)
 """s, step duration range the optimiser may choose from."""
+HEAD, SWING_FOOT = st.POINT_NAMES.index("torso_top"), st.POINT_NAMES.index("swing_foot")
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "rabbit_cbf" / "gaits" / "nominal.json"
 IPOPT_OPTIONS = {"ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 3000,
                  "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
@@ -107,6 +108,8 @@ class StepBounds:
         circle (`codegen/barriers.py`, eq. 42 g_near) of a foothold this wide centred on the
         touchdown point, so the CBF has nothing to correct on the gait itself.
     min_dtheta: rad/s, theta keeps progressing at least this fast (momentum margin).
+    head_max: m or None: the head (torso top) stays at or below this height above the stance
+        foot at every grid point (a crouched gait, for walking under a ceiling); None: no bound.
     """
 
     torque: float = TORQUE_BOUND
@@ -119,6 +122,7 @@ class StepBounds:
     duration: tuple = STEP_TIME_BOUNDS
     min_dtheta: float = 0.2
     touchdown_speed: float = 0.05
+    head_max: float | None = None
 
 
 @dataclass(frozen=True)
@@ -199,7 +203,10 @@ class StepNlp:
             opti.subject_to(force[1] >= bounds.min_normal_force)
             opti.subject_to(opti.bounded(-mu_s * force[1], force[0], mu_s * force[1]))
             s = k / n_grid
-            p_swing = fns["points"](q)[:, 5]
+            points = fns["points"](q)
+            p_swing = points[:, SWING_FOOT]
+            if bounds.head_max is not None:
+                opti.subject_to(points[1, HEAD] <= bounds.head_max)
             if 0 < k < n_grid:
                 if clearance_kind == "phase":
                     opti.subject_to(p_swing[1] >= height * 4 * s * (1 - s))
@@ -278,7 +285,7 @@ class StepNlp:
         if start is None:
             opti.set_value(self.p_liftoff, -step_length)
         else:
-            opti.set_value(self.p_liftoff, float(np.array(fns["points"](start.q))[0, 5]))
+            opti.set_value(self.p_liftoff, float(np.array(fns["points"](start.q))[0, SWING_FOOT]))
             th = [float(np.dot(st.THETA_COEFFS, x)) for x in (start.q, end.q, start.dq, end.dq)]
             th_start, th_end, w_start, w_end = th
             span = th_end - th_start

@@ -36,8 +36,9 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -109,11 +110,11 @@ def cache_key(kind: str) -> str:
 
 
 class Cache:
-    """One JSON file per finished solve of `kind`, in a directory tagged with its
-    `cache_key(kind)`: a changed model, bound or NLP never reuses an old solve."""
+    """One JSON file per finished solve, in `directory` (named by a cache key, e.g.
+    `cache_key(kind)`): a changed model, bound or NLP never reuses an old solve."""
 
-    def __init__(self, root: Path, kind: str):
-        self.dir = Path(root) / cache_key(kind)
+    def __init__(self, directory: Path):
+        self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
 
     def path(self, name: str) -> Path:
@@ -146,15 +147,17 @@ def converged(record: dict | None) -> bool:
 _NLP = {}
 
 
-def _nlp(kind: str):
-    """This process's NLP of `kind`, built once (building costs ~30 s, a solve ~5-15 s)."""
-    if kind not in _NLP:
+def _nlp(kind: str, head_max: float | None = None):
+    """This process's NLP of `kind` (with the head bound `head_max`, m, or none), built once
+    (building costs ~30 s, a solve ~5-15 s)."""
+    key = (kind, head_max)
+    if key not in _NLP:
         from codegen.gait_design import StepNlp
 
         _NLP.clear()  # an expanded NLP holds ~5 GB: one per process at a time
-        _NLP[kind] = StepNlp(bounds_for(kind), kind, n_grid=N_GRID, expand=True,
-                             max_iter=MAX_ITER)
-    return _NLP[kind]
+        bounds = replace(bounds_for(kind), head_max=head_max)
+        _NLP[key] = StepNlp(bounds, kind, n_grid=N_GRID, expand=True, max_iter=MAX_ITER)
+    return _NLP[key]
 
 
 def _boundaries(P_prev: dict, c_in: float, P_next: dict):
@@ -163,13 +166,21 @@ def _boundaries(P_prev: dict, c_in: float, P_next: dict):
     return start, end
 
 
-def _periodic_chain(args) -> list[tuple[str, dict]]:
-    """Solve P(L) for the lengths in order, each warm-started from the previous one."""
-    lengths, cache_root = args
-    cache = Cache(cache_root, "periodic")
-    nlp = _nlp("periodic")
-    out, guess = [], None
-    for L in lengths:
+class ChainTask(NamedTuple):
+    """Periodic gaits P(L) for `lengths` in order, each warm-started from the previous one
+    (the first from `guess`, or cold), with the head bound `head_max` (m, or None)."""
+
+    lengths: tuple
+    cache_dir: Path
+    head_max: float | None = None
+    guess: dict | None = None
+
+
+def _periodic_chain(task: ChainTask) -> list[tuple[str, dict]]:
+    cache = Cache(task.cache_dir)
+    nlp = _nlp("periodic", task.head_max)
+    out, guess = [], task.guess
+    for L in task.lengths:
         name = periodic_name(L)
         rec = cache.get(name)
         if rec is None:
@@ -183,13 +194,30 @@ def _periodic_chain(args) -> list[tuple[str, dict]]:
     return out
 
 
-def _transition_row(args) -> list[tuple[str, dict]]:
-    """Solve T(L_prev, c_in, L_next) for every L_next, starting next to L_prev (whose
-    neighbour, the periodic gait itself, is the first warm start) and going outwards."""
-    L_prev, c_in, periodic, cache_root, seeds = args
-    cache = Cache(cache_root, "transition")
-    nlp = _nlp("transition")
-    order = sorted(STEP_GRID, key=lambda L: abs(L - L_prev))
+class RowTask(NamedTuple):
+    """One row of transitions T(L_prev, c_in, L_next), L_next over `grid`, from the periodic
+    gait start[L_prev]'s post-impact state to end[L_next]'s touchdown pose (start and end:
+    {L: periodic record}; the same family unless `same_family` is False), with the head
+    bound `head_max` (m, or None) and warm starts `seeds` ({L_next: record})."""
+
+    L_prev: float
+    c_in: float
+    start: dict
+    end: dict
+    cache_dir: Path
+    seeds: dict
+    grid: tuple = STEP_GRID
+    head_max: float | None = None
+    same_family: bool = True
+
+
+def _transition_row(task: RowTask) -> list[tuple[str, dict]]:
+    """Solve the row starting next to L_prev (whose neighbour, for one family, is the periodic
+    gait itself: the first warm start) and going outwards."""
+    L_prev, c_in = task.L_prev, task.c_in
+    cache = Cache(task.cache_dir)
+    nlp = _nlp("transition", task.head_max)
+    order = sorted(task.grid, key=lambda L: abs(L - L_prev))
     out = []
     last = {}  # side of L_prev (-1, +1) -> the last converged solve there: the next warm start
     for L_next in order:
@@ -197,9 +225,10 @@ def _transition_row(args) -> list[tuple[str, dict]]:
         side = 1.0 if L_next >= L_prev else -1.0
         rec = cache.get(name)
         if rec is None:
-            start, end = _boundaries(periodic[L_prev], c_in, periodic[L_next])
-            own = periodic[L_prev] if L_next == L_prev else None  # the periodic gait itself
-            guesses = [g for g in (own, last.get(side), seeds.get(L_next)) if g is not None]
+            start, end = _boundaries(task.start[L_prev], c_in, task.end[L_next])
+            own = task.start[L_prev] if L_next == L_prev and task.same_family else None
+            guesses = [g for g in (own, last.get(side), task.seeds.get(L_next))
+                       if g is not None]
             for guess in guesses[:1] + [None]:  # None: the cold-start guess
                 rec = nlp.solve(L_next, start=start, end=end, guess=guess)
                 if converged(rec):
@@ -217,8 +246,8 @@ def _transition_row(args) -> list[tuple[str, dict]]:
 def _repair(args) -> list[tuple[str, dict]]:
     """Retry one failed transition from its converged neighbours in c_in (same L_prev and
     L_next): the continuation in speed that the row-wise warm starts did not try."""
-    name, L_prev, c_in, L_next, periodic, cache_root, neighbours = args
-    cache = Cache(cache_root, "transition")
+    name, L_prev, c_in, L_next, periodic, cache_dir, neighbours = args
+    cache = Cache(cache_dir)
     rec = cache.get(name)
     if rec.get("repair_tried"):
         return [(name, rec)]
@@ -272,15 +301,18 @@ def build(cache_root: Path, jobs: int) -> dict:
         _log(f"periodic gaits P(L), L in {list(STEP_GRID)} m")
         chains = [tuple(L for L in STEP_GRID if L <= 0.45)[::-1],
                   tuple(L for L in STEP_GRID if L > 0.45)]
-        periodic_list = _run(pool, _periodic_chain, [(c, cache_root) for c in chains],
-                             "periodic chain", started)
+        periodic_dir = Path(cache_root) / cache_key("periodic")
+        transition_dir = Path(cache_root) / cache_key("transition")
+        periodic_list = _run(pool, _periodic_chain,
+                             [ChainTask(c, periodic_dir) for c in chains], "periodic chain",
+                             started)
         periodic_recs = dict(periodic_list)
         missing = [n for n, r in periodic_list if not converged(r)]
         if missing:
             raise RuntimeError(f"periodic gaits did not converge: {missing}")
         periodic = {L: periodic_recs[periodic_name(L)] for L in STEP_GRID}
         _log(f"pass 1: transitions with c_in = 1, {len(STEP_GRID)}^2 solves")
-        tasks = [(L, 1.0, periodic, cache_root, {}) for L in STEP_GRID]
+        tasks = [RowTask(L, 1.0, periodic, periodic, transition_dir, {}) for L in STEP_GRID]
         pass1 = dict(_run(pool, _transition_row, tasks, "pass 1 row", started))
         speeds = speed_grid(pass1)
         _log(f"speed-factor grid (c_in per L): {speeds}")
@@ -289,7 +321,7 @@ def build(cache_root: Path, jobs: int) -> dict:
             for c in speeds[L]:
                 seeds = {Ln: pass1[transition_name(L, 1.0, Ln)] for Ln in STEP_GRID
                          if converged(pass1[transition_name(L, 1.0, Ln)])}
-                tasks.append((L, c, periodic, cache_root, seeds))
+                tasks.append(RowTask(L, c, periodic, periodic, transition_dir, seeds))
         _log(f"pass 2: {len(tasks)} rows of {len(STEP_GRID)} transitions")
         pass2 = dict(_run(pool, _transition_row, tasks, "pass 2 row", started))
         failed = [(n, r) for n, r in pass2.items() if not converged(r)]
@@ -302,7 +334,7 @@ def build(cache_root: Path, jobs: int) -> dict:
                 near = sorted((abs(c2 - c), transition_name(L, c2, Ln)) for c2 in speeds[L]
                               if c2 != c)
                 neighbours = [pass2[n] for _, n in near if converged(pass2[n])]
-                tasks.append((name, L, c, Ln, periodic, cache_root, neighbours))
+                tasks.append((name, L, c, Ln, periodic, transition_dir, neighbours))
             pass2.update(_run(pool, _repair, tasks, "repair", started))
     wall = time.perf_counter() - started
     return assemble(periodic, speeds, pass2, wall, jobs)

@@ -71,8 +71,9 @@ def check_unique(seeds) -> tuple[int, ...]:
 @dataclass(frozen=True)
 class CampaignSpec:
     """What a campaign runs: a foothold walk of `steps` steps for every seed in `seeds`, over
-    terrain drawn with min_step, max_step, width (m; None: `DEFAULT_TERRAIN`) and
-    with_obstacle, under `controller` (resolved for the footholds scenario on construction).
+    terrain drawn with min_step, max_step, width (m; None: `DEFAULT_TERRAIN`), with_obstacle
+    and the ceiling / obstacle options of `TerrainSpec` (ceiling_steps "random:N": drawn per
+    seed), under `controller` (resolved for the footholds scenario on construction).
     Checked on construction, with the same checks as `walk`."""
 
     seeds: tuple
@@ -83,6 +84,10 @@ class CampaignSpec:
     with_obstacle: bool = False
     controller: ControllerSpec = ControllerSpec()
     scenario: str = "footholds"
+    ceiling_height: float | None = None
+    ceiling_steps: tuple | str | None = None
+    obstacle_center: tuple | None = None
+    obstacle_radius: float | None = None
 
     def __post_init__(self):
         if self.scenario not in CAMPAIGN_SCENARIOS:
@@ -96,24 +101,35 @@ class CampaignSpec:
             raise ValueError(f"controller must be a ControllerSpec, got {self.controller!r}")
         object.__setattr__(self, "controller", self.controller.resolve(self.scenario))
         # Every seed's terrain is checked now, not in a worker halfway through the campaign.
+        from rabbit_cbf.walk import check_walk
+
         template = self.terrain(seeds[0])
-        template.build(self.steps)
-        for name in ("min_step", "max_step", "width"):
+        for name in ("min_step", "max_step", "width", "ceiling_height", "ceiling_steps",
+                     "obstacle_center", "obstacle_radius"):
             object.__setattr__(self, name, getattr(template, name))
-        for seed in seeds[1:]:
-            self.terrain(seed)
+        for seed in seeds:  # a random ceiling differs per seed
+            check_walk(self.terrain(seed), self.controller, self.steps)
 
     def terrain(self, seed: int) -> TerrainSpec:
         """The terrain of seed `seed`: the one `walk --seed <seed>` with these options walks."""
         return TerrainSpec(self.scenario, seed=seed, min_step=self.min_step,
                            max_step=self.max_step, width=self.width,
-                           with_obstacle=self.with_obstacle)
+                           with_obstacle=self.with_obstacle, ceiling_height=self.ceiling_height,
+                           ceiling_steps=self.ceiling_steps,
+                           obstacle_center=self.obstacle_center,
+                           obstacle_radius=self.obstacle_radius)
 
     def record(self) -> dict:
         """campaign.json's `spec`: every terrain and controller option, defaults filled in."""
         return {"scenario": self.scenario, "seeds": list(self.seeds), "steps": self.steps,
                 "min_step": self.min_step, "max_step": self.max_step, "width": self.width,
-                "with_obstacle": self.with_obstacle, "controller": self.controller.name,
+                "with_obstacle": self.with_obstacle, "ceiling_height": self.ceiling_height,
+                "ceiling_steps": (list(self.ceiling_steps)
+                                  if isinstance(self.ceiling_steps, tuple)
+                                  else self.ceiling_steps),
+                "obstacle_center": (None if self.obstacle_center is None
+                                    else list(self.obstacle_center)),
+                "obstacle_radius": self.obstacle_radius, "controller": self.controller.name,
                 "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit,
                 "reanchor": self.controller.reanchor,
                 "barrier_gains": (dataclasses.asdict(self.controller.gains())
@@ -177,7 +193,11 @@ def run_record(summary: dict, steps: int, start_step_length: float,
             "failed_qp_ticks": summary["qp"]["failures"],
             "sim_time_s": summary["simulated_time_s"], "wall_time_s": wall_time,
             "step_lengths": lengths, "targets": [[s["l_min"], s["l_max"]] for s in taken],
-            "target_spacings": spacings, "failing_step": failing}
+            "target_spacings": spacings, "failing_step": failing,
+            "ceiling_steps": summary["scenario_params"].get("ceiling_steps"),
+            "ceiling_min_m": summary["clearance"]["ceiling_min_m"],
+            "obstacle_min_m": summary["clearance"]["obstacle_min_m"],
+            "constraint_violated": summary["constraint_violated"]}
 
 
 def run_seed(spec: CampaignSpec, seed: int, keep_dir: Path | None = None) -> dict:
@@ -213,7 +233,9 @@ def totals(runs: list[dict], steps: int) -> dict:
 
     step_success_rate: steps landed / (runs x steps): the steps a run never attempted after
     its failure count as not landed. landed_over_tried: steps landed / steps tried (the
-    success rate of the steps actually attempted).
+    success rate of the steps actually attempted). ceiling_min_m / obstacle_min_m: the
+    smallest head clearance over every run (m; null if no run had one);
+    runs_violating_a_constraint: runs whose head went through the ceiling or the obstacle.
     """
     landed = sum(r["steps_landed"] for r in runs)
     tried = sum(r["steps_tried"] for r in runs)
@@ -225,7 +247,11 @@ def totals(runs: list[dict], steps: int) -> dict:
             "step_success_rate": landed / (len(runs) * steps) if runs else None,
             "landed_over_tried": landed / tried if tried else None,
             "runs_completed": sum(1 for r in runs if r["completed"]),
-            "failures_by_reason": dict(sorted(reasons.items()))}
+            "failures_by_reason": dict(sorted(reasons.items())),
+            **{f"{name}_min_m": min((r[f"{name}_min_m"] for r in runs
+                                     if r.get(f"{name}_min_m") is not None), default=None)
+               for name in ("ceiling", "obstacle")},
+            "runs_violating_a_constraint": sum(1 for r in runs if r.get("constraint_violated"))}
 
 
 def write_json_atomically(path: Path, record: dict) -> None:

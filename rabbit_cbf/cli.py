@@ -48,6 +48,17 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _ceiling_step(text: str) -> int | str:
+    """--ceiling-steps: a step index >= 0, or random:N (checked by `TerrainSpec`)."""
+    if text.startswith("random:"):
+        return text
+    try:
+        return _non_negative_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected a step index >= 0 or random:N, got "
+                                         f"{text!r}") from None
+
+
 def _gain(text: str) -> tuple[str, float]:
     """--barrier-gain NAME=VALUE."""
     name, sep, value = text.partition("=")
@@ -108,17 +119,35 @@ def _bad_input(command: str, exc: ValueError) -> int:
     return EXIT_BAD_ARGS
 
 
+def _head_options(args) -> dict:
+    """walk's and campaign's ceiling / obstacle options as TerrainSpec keywords."""
+    steps = args.ceiling_steps
+    if steps is not None:
+        randoms = [k for k in steps if isinstance(k, str)]
+        if randoms and len(steps) > 1:
+            raise ValueError(f"--ceiling-steps takes step indices or one random:N, got "
+                             f"{' '.join(map(str, steps))}")
+        steps = randoms[0] if randoms else tuple(steps)
+    return {"ceiling_height": args.ceiling_height, "ceiling_steps": steps,
+            "obstacle_center": (None if args.obstacle_center is None
+                                else tuple(args.obstacle_center)),
+            "obstacle_radius": args.obstacle_radius}
+
+
 def _cmd_walk(args) -> int:
-    from rabbit_cbf.walk import TerrainSpec, run_walk
+    from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.walk import TerrainSpec, check_walk, describe_violations, run_walk
 
     try:
         terrain = TerrainSpec(args.scenario, seed=args.seed, min_step=args.min_step,
                               max_step=args.max_step, width=args.width, spacings=args.spacings,
-                              with_obstacle=args.with_obstacle)
+                              with_obstacle=args.with_obstacle, **_head_options(args))
         controller = _controller_spec(args).resolve(args.scenario)
         steps = terrain.default_steps if args.steps is None else args.steps
-        terrain.build(steps)  # refuses too few spacings before anything runs
-    except ValueError as exc:
+        # Refuses too few spacings, a ceiling beyond the walk, or a ceiling / obstacle lower
+        # than any planned gait can pass, before anything runs.
+        check_walk(terrain, controller, steps)
+    except (ValueError, GaitLibraryError) as exc:
         return _bad_input("walk", exc)
 
     def progress(step):
@@ -133,20 +162,23 @@ def _cmd_walk(args) -> int:
           f"gaits, {steps} steps", flush=True)
     _, summary = run_walk(terrain, controller, steps, out=args.out, progress=progress)
     status = "completed" if summary["completed"] else f"ended early: {summary['failure']}"
+    violated = summary["constraint_violated"]
+    if violated:
+        status += f"; CONSTRAINT VIOLATED: {describe_violations(violated)}"
     print(f"walk: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time factor "
           f"{summary['real_time_factor']:.1f}; wrote {args.out}")
-    return EXIT_OK if summary["completed"] else EXIT_FAILED
+    return EXIT_OK if summary["completed"] and not violated else EXIT_FAILED
 
 
 def _cmd_campaign(args) -> int:
     from rabbit_cbf.campaign import CampaignSpec, run_campaign
+    from rabbit_cbf.errors import GaitLibraryError
 
     try:
         spec = CampaignSpec(args.seeds, args.steps, args.min_step, args.max_step, args.width,
-                            args.with_obstacle,
-                            _controller_spec(args),
-                            args.scenario)
-    except ValueError as exc:
+                            args.with_obstacle, _controller_spec(args), args.scenario,
+                            **_head_options(args))
+    except (ValueError, GaitLibraryError) as exc:
         return _bad_input("campaign", exc)
     jobs = min(args.jobs, len(spec.seeds))
     print(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
@@ -165,9 +197,14 @@ def _cmd_campaign(args) -> int:
     print(f"campaign: {t['steps_landed']}/{t['runs'] * spec.steps} steps landed "
           f"({100 * t['step_success_rate']:.1f}%; {t['steps_landed']}/{t['steps_tried']} of "
           f"the steps tried), {t['runs_completed']}/{t['runs']} runs completed; failures: "
-          f"{t['failures_by_reason'] or 'none'}; wrote {Path(args.out) / 'campaign.json'}, "
-          f"{Path(args.out) / 'campaign.png'}")
-    return EXIT_OK if t["runs_completed"] == t["runs"] else EXIT_FAILED
+          f"{t['failures_by_reason'] or 'none'}"
+          + "".join(f"; smallest head clearance {name} {100 * t[f'{name}_min_m']:+.1f} cm"
+                    for name in ("ceiling", "obstacle") if t[f"{name}_min_m"] is not None)
+          + (f"; {t['runs_violating_a_constraint']} runs with the head through the ceiling or "
+             f"the obstacle" if t["runs_violating_a_constraint"] else "")
+          + f"; wrote {Path(args.out) / 'campaign.json'}, {Path(args.out) / 'campaign.png'}")
+    return (EXIT_OK if t["runs_completed"] == t["runs"] and not t["runs_violating_a_constraint"]
+            else EXIT_FAILED)
 
 
 def _cmd_step_lengths(args) -> int:
@@ -348,6 +385,21 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--width", type=float, default=None,
                        help="footholds: width, m (default 0.04)")
 
+    def head_options(p, scenarios: str):
+        p.add_argument("--ceiling-height", type=float, default=None, dest="ceiling_height",
+                       metavar="H", help=f"{scenarios}: a ceiling H m above the ground "
+                                         f"(default 1.39, 3 cm below the nominal head peak)")
+        p.add_argument("--ceiling-steps", type=_ceiling_step, nargs="+", default=None,
+                       dest="ceiling_steps", metavar="K",
+                       help=f"{scenarios}: the steps under the ceiling, 0-based (default "
+                            f"2 3 4), or random:N for N consecutive steps drawn from the seed")
+        p.add_argument("--obstacle-center", type=float, nargs=2, default=None,
+                       dest="obstacle_center", metavar=("X", "Z"),
+                       help="obstacle, footholds: an overhead disc centred at world (X, Z) m "
+                            "(default 1.39 1.50)")
+        p.add_argument("--obstacle-radius", type=float, default=None, dest="obstacle_radius",
+                       metavar="R", help="obstacle, footholds: its radius, m (default 0.10)")
+
     def controller_options(p):
         p.add_argument("--controller", choices=sorted(CONTROLLERS), default=None,
                        help="default: io-pd for nominal, clf-cbf-qp for the other scenarios")
@@ -381,6 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "--max-step; at least --steps of them")
     p.add_argument("--with-obstacle", action="store_true", dest="with_obstacle",
                    help="footholds: add an overhead obstacle above the third foothold")
+    head_options(p, "ceiling, footholds")
     p.add_argument("--out", required=True, type=Path, help="output directory (created)")
     p.set_defaults(run=_cmd_walk)
     p = sub.add_parser("campaign", help="one foothold walk per seed, in worker processes")
@@ -392,6 +445,7 @@ def build_parser() -> argparse.ArgumentParser:
     terrain_options(p, with_seed=False)
     p.add_argument("--with-obstacle", action="store_true", dest="with_obstacle",
                    help="add an overhead obstacle above the third foothold")
+    head_options(p, "every walk")
     controller_options(p)
     p.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
                    help=f"worker processes (default: the CPU count, {os.cpu_count()})")

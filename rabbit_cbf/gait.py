@@ -6,6 +6,7 @@ Gait files are written by `make gait` (codegen/gait_design.py) into rabbit_cbf/g
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -74,3 +75,21 @@ def reanchored(alpha: np.ndarray, theta_bounds, q: np.ndarray, dq: np.ndarray):
     alpha[:, 0] = q_act
     alpha[:, 1] = q_act + (theta_end - theta) / st.BEZIER_DEGREE * dq_act / dtheta
     return alpha, np.array([theta, theta_end])
+
+
+def poses_on_gait(alpha: np.ndarray, theta_bounds, n: int = 31) -> np.ndarray:
+    """(n, 5) configurations q (rad) on the gait's zero-dynamics surface at n evenly spaced
+    theta from theta_bounds[0] to theta_bounds[1]: q_act = y_d(s) (the Bezier outputs, alpha
+    (4, 6)), and the torso angle from theta = THETA_COEFFS . q."""
+    s = np.linspace(0.0, 1.0, n)
+    k = np.arange(st.N_ALPHA)
+    binom = np.array([math.comb(st.BEZIER_DEGREE, int(i)) for i in k], dtype=float)
+    basis = binom * s[:, None] ** k * (1.0 - s[:, None]) ** (st.BEZIER_DEGREE - k)  # (n, 6)
+    q = np.zeros((n, st.N_Q))
+    act = list(st.ACTUATED)
+    q[:, act] = basis @ np.asarray(alpha, dtype=float).T
+    theta = theta_bounds[0] + s * (theta_bounds[1] - theta_bounds[0])
+    coeffs = np.asarray(st.THETA_COEFFS)
+    rest = [i for i in range(st.N_Q) if i not in act]  # the unactuated torso angle
+    q[:, rest[0]] = (theta - q[:, act] @ coeffs[act]) / coeffs[rest[0]]
+    return q

@@ -23,11 +23,17 @@ import numpy as np
 
 from rabbit_cbf import state as st
 from rabbit_cbf.errors import GaitLibraryError
-from rabbit_cbf.gait import GAITS_DIR, Gait, reanchored
+from rabbit_cbf.gait import GAITS_DIR, Gait, poses_on_gait, reanchored
 
 LIBRARY_FILE = GAITS_DIR / "library.json"
+CROUCH_FILE = GAITS_DIR / "crouch.json"
 DEFAULT_START_STEP = 0.45
 """m: a walk starts as if it had just landed a step of this length (the paper's nominal)."""
+HEAD_MARGIN = 0.01
+"""m: a gait family whose head stays below h serves head room (a ceiling, an obstacle's lowest
+point) of h + HEAD_MARGIN or more. The bound holds at the NLP's 31 grid points; the margin
+covers the head between them, the interpolation between grid gaits and the tracking error,
+and leaves the barrier room to act."""
 
 
 def _bracket(grid: np.ndarray, x: float) -> tuple[int, int, float, bool]:
@@ -73,6 +79,8 @@ class GaitLibrary:
                 self.theta_bounds[i, j, m] = e["theta_bounds"]
                 self.c_out[i, j, m] = e["c_out"]
         self.periodic = record["periodic"]
+        # The gaits the transitions end on (another family's for a crouch entry or exit).
+        self.end_periodic = record.get("end_periodic", self.periodic)
         # P(L)'s post-impact theta rate: the unit of the speed factor c.
         self.dtheta_plus = np.array([np.dot(st.THETA_COEFFS, p["dq_plus"])
                                      for p in self.periodic])
@@ -126,7 +134,7 @@ class GaitLibrary:
                 step_length=float(p["step_length"]), period=float(p["period"]),
                 speed=float(p["speed"]), record=p)
         for i, j, m in zip(*np.nonzero(self.converged)):
-            start, end = self.periodic[i], self.periodic[m]
+            start, end = self.periodic[i], self.end_periodic[m]
             c_in, c_out = self.speed_grid[i, j], self.c_out[i, j, m]
             yield (f"T({self.step_grid[i]:.2f}, {c_in:.3f}, {self.step_grid[m]:.2f})", Gait(
                 alpha=self.alpha[i, j, m], theta_bounds=self.theta_bounds[i, j, m],
@@ -134,6 +142,20 @@ class GaitLibrary:
                 q_plus=np.array(start["q_plus"]), dq_plus=c_in * np.array(start["dq_plus"]),
                 step_length=float(self.step_grid[m]), period=float("nan"),
                 speed=float("nan"), record={"index": [int(i), int(j), int(m)]}))
+
+    def head_peak(self, robot=None, n: int = 31) -> float:
+        """m: the highest head (torso top) position over every converged gait of the table,
+        sampled at n points of theta per gait (the NLP's 30-interval grid: n = 31)."""
+        if getattr(self, "_head_peak", None) is None:
+            from rabbit_cbf.robot import Rabbit
+
+            robot = robot or Rabbit()
+            peak = -np.inf
+            for _, gait in self.grid_gaits():
+                for q in poses_on_gait(gait.alpha, gait.theta_bounds, n):
+                    peak = max(peak, float(robot.points(q)["torso_top"][1]))
+            self._head_peak = peak
+        return self._head_peak
 
     def _nearest_converged(self, i: int, j: int, m: int) -> tuple[int, int]:
         """The converged transition from L_prev index i nearest (j, m): the nearest L_next in
@@ -180,6 +202,130 @@ class GaitLibrary:
         return alpha, tb, plan
 
 
+class CrouchLibrary:
+    """The crouched gait families (`make crouch-library`, shipped as gaits/crouch.json):
+    per head bound h (m above the stance foot, `levels`, highest first) three transition
+    tables over the level's step grid, each a `GaitLibrary`:
+
+        enter   from the normal library's P(L_prev) to the crouched P_h(L_next)
+        within  from P_h(L_prev) to P_h(L_next), head <= h throughout
+        leave   from P_h(L_prev) to the normal P(L_next)
+
+    `families(head_room)` chooses the family of every step end from the head room of every
+    step; the planner then walks enter ... within ... leave through each stretch of steps
+    under something.
+    """
+
+    def __init__(self, record: dict, normal: GaitLibrary, path: Path | None = None):
+        self.record, self.normal, self.path = record, normal, path
+        by_length = {round(float(p["step_length"]), 4): p for p in normal.periodic}
+        self.tables: dict[float, dict[str, GaitLibrary]] = {}
+        for level in record["levels"]:
+            h, grid = float(level["head_max"]), level["step_grid"]
+            missing = [L for L in grid if round(float(L), 4) not in by_length]
+            if missing:
+                raise GaitLibraryError(f"crouch library {path or '(record)'}: level {h} m uses "
+                                       f"step lengths {missing} m that the gait library has "
+                                       f"no periodic gait for; run: make crouch-library")
+            normal_p = [by_length[round(float(L), 4)] for L in grid]
+            crouched = level["periodic"]
+            pieces = {"enter": (level["enter_speed_grid"], normal_p, crouched),
+                      "within": (level["speed_grid"], crouched, crouched),
+                      "leave": (level["speed_grid"], crouched, normal_p)}
+            self.tables[h] = {}
+            for name, (speeds, start, end) in pieces.items():
+                table = {"step_grid": grid, "speed_grid": speeds, "periodic": start,
+                         "end_periodic": end, "transitions": level["tables"][name]}
+                try:
+                    self.tables[h][name] = GaitLibrary(table, path)
+                except GaitLibraryError as exc:
+                    raise GaitLibraryError(f"crouch level {h} m, table {name}: {exc}") from None
+        self.levels = tuple(sorted(self.tables, reverse=True))
+
+    @classmethod
+    def load(cls, normal: GaitLibrary, path: Path | str | None = None,
+             check_model: bool = True) -> CrouchLibrary:
+        """Load a crouch library file (default: the shipped one) over the normal library
+        `normal`; refuse one built for another model (as `GaitLibrary.load`)."""
+        path = Path(path) if path is not None else CROUCH_FILE
+        if not path.is_file():
+            raise GaitLibraryError(f"crouch library {path} does not exist; run: make "
+                                   f"crouch-library")
+        try:
+            record = json.loads(path.read_text())
+            built_for = record["made_by"]["model_hash"]
+        except (ValueError, KeyError, TypeError) as exc:
+            raise GaitLibraryError(f"crouch library {path} is malformed ({exc!r}); run: make "
+                                   f"crouch-library") from None
+        if check_model:
+            from rabbit_cbf.generated import REPO_ROOT, hash_codegen_inputs
+
+            if (REPO_ROOT / "codegen").is_dir() and built_for != hash_codegen_inputs()[0]:
+                raise GaitLibraryError(f"crouch library {path} was built for another model "
+                                       f"(model hash {built_for[:12]}...); run: make "
+                                       f"crouch-library")
+        return cls(record, normal, path)
+
+    @property
+    def lowest_passable(self) -> float:
+        """m: the lowest head room any family serves (the lowest level + `HEAD_MARGIN`)."""
+        return self.levels[-1] + HEAD_MARGIN
+
+    def level_for(self, room: float) -> float | None:
+        """The family for a step end under head room `room` (m; inf: nothing overhead): None
+        (the normal gaits) if they pass with `HEAD_MARGIN` to spare, else the highest level
+        h with h + HEAD_MARGIN <= room. A ValueError if room is below `lowest_passable`."""
+        if not room < np.inf or room - HEAD_MARGIN >= self.normal.head_peak():
+            return None
+        fitting = [h for h in self.levels if h + HEAD_MARGIN <= room + 1e-12]
+        if not fitting:
+            raise ValueError(f"head room {room:.4f} m is below what the crouched gaits can "
+                             f"pass: the lowest keeps the head below {self.levels[-1]} m, so "
+                             f"the lowest passable ceiling or obstacle is "
+                             f"{self.lowest_passable:.3f} m")
+        return max(fitting)
+
+    def families(self, head_room) -> list:
+        """The family (a level, or None: normal) of every step end, from `head_room` (n,):
+        per step, the lowest thing over the head in that step (m; inf: nothing).
+
+        Returns (n + 1,): entry k + 1 is step k's end (= step k+1's start), entry 0 the
+        walk's start. A step end needs the room of both steps it joins; each stretch of
+        crouched step ends takes its tightest level (there are no tables between levels).
+        """
+        room = [np.inf, *[float(r) for r in head_room], np.inf]  # steps -1 .. n
+        families = []
+        for k in range(len(room) - 1):  # the end of step k - 1
+            try:
+                families.append(self.level_for(min(room[k], room[k + 1])))
+            except ValueError as exc:
+                step = k if room[k + 1] <= room[k] else k - 1
+                raise ValueError(f"step {step}: {exc}") from None
+        k = 0
+        while k < len(families):
+            if families[k] is None:
+                k += 1
+                continue
+            end = k
+            while end < len(families) and families[end] is not None:
+                end += 1
+            families[k:end] = [min(families[k:end])] * (end - k)
+            k = end
+        return families
+
+    def table(self, start, end) -> GaitLibrary:
+        """The transition table from family `start` to family `end` (levels or None)."""
+        if start is None and end is None:
+            return self.normal
+        if start is None:
+            return self.tables[end]["enter"]
+        if end is None:
+            return self.tables[start]["leave"]
+        if start != end:
+            raise ValueError(f"no transitions between crouch levels {start} and {end} m")
+        return self.tables[start]["within"]
+
+
 class LibraryPlanner:
     """One-step preview over a `GaitLibrary` (`--gaits library`).
 
@@ -189,26 +335,53 @@ class LibraryPlanner:
     reanchor: re-anchor the first two Bezier columns on the actual post-impact state (the
         default); False is the "no re-anchoring" ablation.
     default_step: m, the step length planned where no foothold is given.
+    head_room: (n,) m per step, the lowest thing over the head in that step (a ceiling, an
+        obstacle's lowest point; inf: nothing), or empty. Where it is finite, the steps are
+        planned from `crouch` (a `CrouchLibrary`, default the shipped one) by
+        `CrouchLibrary.families`; a head room no family passes is refused (ValueError) here,
+        before any simulation.
     """
 
     name = "library"
 
     def __init__(self, library: GaitLibrary, mode: str = "transitions", reanchor: bool = True,
-                 default_step: float = DEFAULT_START_STEP):
+                 default_step: float = DEFAULT_START_STEP, crouch: CrouchLibrary | None = None,
+                 head_room=()):
         if mode not in ("transitions", "periodic"):
             raise ValueError(f"mode must be 'transitions' or 'periodic', got {mode!r}")
         self.library, self.mode, self.reanchor = library, mode, bool(reanchor)
         self.default_step = float(default_step)
         self.plans: list[dict] = []
+        head_room = [float(r) for r in head_room]
+        if any(np.isnan(head_room)):
+            raise ValueError(f"head room must be numbers (m) or inf, got {head_room}")
+        self.crouch = None
+        self.families = [None] * (len(head_room) + 1)
+        if any(r < np.inf for r in head_room):
+            self.crouch = crouch or CrouchLibrary.load(library)
+            self.families = self.crouch.families(head_room)
+
+    def family(self, k: int):
+        """The family of step k's end (k = -1: the walk's start): a level (m) or None."""
+        return self.families[k + 1] if k + 1 < len(self.families) else None
+
+    def _table(self, index: int) -> GaitLibrary:
+        if self.crouch is None:
+            return self.library
+        return self.crouch.table(self.family(index - 1), self.family(index))
 
     def start_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Where a walk planned by this library starts: P(default_step)'s post-impact state."""
+        """Where a walk planned by this library starts: P(default_step)'s post-impact state
+        (of the crouched family if the first step is under something)."""
+        if self.family(-1) is not None:
+            return self.crouch.tables[self.family(-1)]["within"].periodic_state(
+                self.default_step)
         return self.library.periodic_state(self.default_step)
 
     def plan(self, context) -> Gait:
-        lib = self.library
         if context.index == 0:
             self.plans = []
+        lib = self._table(context.index)
         L_prev = (self.default_step if context.previous_step_length is None
                   else context.previous_step_length)
         L_next = (self.default_step if context.target is None
@@ -219,13 +392,15 @@ class LibraryPlanner:
             alpha, tb, plan = lib.interpolate(L_prev, c_in, L_next)
         else:
             m0, m1, wm, clamped = _bracket(lib.step_grid, L_next)
-            p0, p1 = lib.periodic[m0], lib.periodic[m1]
+            p0, p1 = lib.end_periodic[m0], lib.end_periodic[m1]
             alpha = (1 - wm) * np.array(p0["alpha"]) + wm * np.array(p1["alpha"])
             tb = (1 - wm) * np.array(p0["theta_bounds"]) + wm * np.array(p1["theta_bounds"])
             plan = {"L_prev": float(L_prev), "c_in": float(c_in), "L_next": float(L_next),
                     "periodic": [[int(m0), round(1 - wm, 6)], [int(m1), round(wm, 6)]],
                     "clamped": ["L_next"] if clamped else []}
         plan["step"] = int(context.index)
+        if self.crouch is not None:  # the head bound of the step's start and end families
+            plan["crouch"] = [self.family(context.index - 1), self.family(context.index)]
         plan["reanchored"] = False
         if self.reanchor:
             anchored = reanchored(alpha, tb, context.q, context.dq)

@@ -30,13 +30,13 @@ DEFAULT_CODEGEN_DIR = REPO_ROOT / "codegen"
 MANIFEST_NAME = "manifest.json"
 GENERATED_DIR_ENV = "RABBIT_CBF_GENERATED_DIR"
 FIX = "run: make codegen"
-NOT_CODEGEN_INPUTS = ("gait_design.py", "gait_library.py")
+NOT_CODEGEN_INPUTS = ("gait_design.py", "gait_library.py", "crouch_library.py")
 
 
 def codegen_input_files(repo_root: Path = REPO_ROOT) -> list[Path]:
     """The files whose content determines the generated code, sorted.
 
-    Every Python file under codegen/ except the gait optimiser (it writes a gait file, not C),
+    Every Python file under codegen/ except the gait optimisers (they write gait files, not C),
     plus the hand-written data codegen reads from the runtime package (the parameters and the
     state layout). Shared by codegen (which records the hash) and the loader (which recomputes
     it), so the two can never disagree about the list.

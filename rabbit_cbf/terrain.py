@@ -175,6 +175,10 @@ class Obstacle:
                              f"{self.z})")
         if not (math.isfinite(self.radius) and self.radius > 0):
             raise ValueError(f"the obstacle radius must be > 0 m, got {self.radius}")
+        if self.z <= 0:
+            raise ValueError(f"the obstacle's lowest point is at z = {self.z:.3f} m, on or below "
+                             f"the ground: it blocks every path; raise its centre above "
+                             f"{self.radius:.3f} m (its radius)")
 
     @property
     def center(self) -> tuple[float, float]:

@@ -42,21 +42,31 @@ DEFAULT_STEPS = 10
 DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": "clf-cbf-qp",
                       "obstacle": "clf-cbf-qp"}
 """The controller of each scenario when none is given: the nominal gait needs no barriers."""
-DEFAULT_GAITS = {"nominal": "nominal", "footholds": "library", "ceiling": "nominal",
-                 "obstacle": "nominal"}
+DEFAULT_GAITS = {"nominal": "nominal", "footholds": "library", "ceiling": "library",
+                 "obstacle": "library"}
 """The step planner of each scenario when none is given (`rabbit_cbf.planner`): footholds ask
-for a different step length every step, which the gait library plans for; the other scenarios
-walk the nominal gait's 0.45 m steps."""
+for a different step length every step, and a ceiling or an obstacle for crouched steps under
+it, which the gait library (and its crouched families) plan for; the nominal scenario walks
+the nominal gait's 0.45 m steps."""
 
 
+NOMINAL_HEAD_PEAK = 1.4215
+"""m: the nominal gait's highest head (torso top) position above the stance foot."""
 DEFAULT_CEILING = Ceiling(height=1.39, steps=(2, 3, 4))
-"""A ceiling 3.2 cm below the nominal gait's highest head position (1.4215 m; the head is at
-1.380 m at touchdown), over steps 2-4, so the robot walks 5 more steps after it."""
+"""A ceiling 3.2 cm below the nominal gait's highest head position (`NOMINAL_HEAD_PEAK`; the
+head is at 1.377 m at touchdown), over steps 2-4, so the robot walks 5 more steps after it."""
 DEFAULT_OBSTACLE = Obstacle(x=1.39, z=1.40, radius=0.10)
 """An overhead obstacle whose lowest point is 2.2 cm below the nominal head's peak, at the
 world x where the nominal head peaks in step 3 (3 x 0.4504 m + 0.037 m)."""
 OBSTACLE_HEIGHT = DEFAULT_OBSTACLE.z
 """m: the lowest point of the obstacle added to a foothold walk (`with_obstacle`)."""
+HEAD_REACH = 0.30
+"""m: how far the head's x can be from the hip's over a step (the torso, 0.625 m, leans at most
+0.4 rad in any library gait: 0.24 m; plus 6 cm). Over step k the hip moves from about
+half the previous step behind the stance foot to half this step ahead of it, so an obstacle
+is over step k if its disc overlaps that x range widened by HEAD_REACH (`Scenario.head_room`)."""
+RANDOM_CEILING = "random:"
+"""ceiling_steps "random:N": N consecutive ceiling steps at a position drawn from the seed."""
 
 
 @dataclass
@@ -76,9 +86,39 @@ class Scenario:
                 record.update(part.record())
         return record
 
+    def head_room(self, steps: int, default_step: float = 0.45) -> list[float]:
+        """(steps,) m: per step, the lowest thing over the head (the ceiling's height in its
+        steps, the obstacle's lowest point in the steps whose head x range it overlaps; inf:
+        nothing). The obstacle's steps are predicted from the footholds' centres (or, without
+        footholds, `default_step` m steps from x = 0) and `HEAD_REACH`."""
+        room = [math.inf] * steps
+        if self.ceiling is not None:
+            for k in self.ceiling.steps:
+                if k < steps:
+                    room[k] = min(room[k], self.ceiling.height)
+        if self.obstacle is not None:
+            if self.footholds is not None:
+                centres = np.r_[0.0, self.footholds.intervals.mean(axis=1)]
+                lengths = np.diff(centres)
+            else:
+                centres = default_step * np.arange(steps + 1)
+                lengths = np.full(steps, default_step)
+            x_c, radius = self.obstacle.x, self.obstacle.radius
+            for k in range(steps):
+                previous = lengths[k - 1] if k > 0 else default_step
+                lo = centres[k] - previous / 2 - HEAD_REACH
+                hi = centres[k] + lengths[k] / 2 + HEAD_REACH
+                if lo < x_c + radius and hi > x_c - radius:
+                    room[k] = min(room[k], self.obstacle.z)
+        return room
+
 
 _CLI_FLAG = {"seed": "--seed", "min_step": "--min-step", "max_step": "--max-step",
-             "width": "--width", "spacings": "--spacings", "with_obstacle": "--with-obstacle"}
+             "width": "--width", "spacings": "--spacings", "with_obstacle": "--with-obstacle",
+             "ceiling_height": "--ceiling-height", "ceiling_steps": "--ceiling-steps",
+             "obstacle_center": "--obstacle-center", "obstacle_radius": "--obstacle-radius"}
+CEILING_OPTIONS = ("ceiling_height", "ceiling_steps")
+OBSTACLE_OPTIONS = ("obstacle_center", "obstacle_radius")
 
 
 def _named(names) -> str:
@@ -101,6 +141,14 @@ class TerrainSpec:
         (a tuple of floats, each finite and larger than `width`). Foothold k is centred at
         spacings[0] + ... + spacings[k].
     with_obstacle: footholds only: an overhead obstacle over foothold 2 (step 3).
+    ceiling_height, ceiling_steps: scenarios ceiling and footholds: a ceiling at this height
+        (m above the ground; default `DEFAULT_CEILING`'s 1.39) over these steps (0-based
+        step indices, default (2, 3, 4); or "random:N", N consecutive steps at a position
+        drawn from the seed, with at least two steps before and after). A foothold walk has
+        a ceiling only if one of them is given.
+    obstacle_center, obstacle_radius: scenarios obstacle and footholds: an overhead disc of
+        this centre (x, z) (world, m) and radius (m) (default `DEFAULT_OBSTACLE`'s
+        (1.39, 1.50) and 0.10); its lowest point must be above the ground.
     """
 
     scenario: str = "nominal"
@@ -110,6 +158,10 @@ class TerrainSpec:
     width: float | None = None
     spacings: tuple | None = None
     with_obstacle: bool = False
+    ceiling_height: float | None = None
+    ceiling_steps: tuple | str | None = None
+    obstacle_center: tuple | None = None
+    obstacle_radius: float | None = None
 
     def __post_init__(self):
         def fill(name, value):  # the dataclass is frozen: defaults are set this way, once
@@ -125,6 +177,7 @@ class TerrainSpec:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         if self.seed is not None:
             fill("seed", int(self.seed))
+        self._check_head_options(fill)
         if self.scenario != "footholds":
             given = [n for n in ("min_step", "max_step", "width", "spacings")
                      if getattr(self, n) is not None] + ["with_obstacle"] * self.with_obstacle
@@ -153,6 +206,98 @@ class TerrainSpec:
         if self.seed is None:
             fill("seed", DEFAULT_SEED)
 
+    def _check_head_options(self, fill) -> None:
+        """Refuse ceiling / obstacle options the scenario would ignore; check their values."""
+        for names, allowed in ((CEILING_OPTIONS, ("ceiling", "footholds")),
+                               (OBSTACLE_OPTIONS, ("obstacle", "footholds"))):
+            given = [n for n in names if getattr(self, n) is not None]
+            if given and self.scenario not in allowed:
+                raise ValueError(f"{_named(given)} describe a {allowed[0]}; use them with "
+                                 f"scenario {allowed[0]!r} or 'footholds' (--scenario "
+                                 f"{allowed[0]} or footholds), not {self.scenario!r}")
+        if self.ceiling_height is not None:
+            height = self.ceiling_height
+            if isinstance(height, bool) or not isinstance(height, (int, float, np.floating)):
+                raise ValueError(f"ceiling_height must be a number of metres, got {height!r}")
+            fill("ceiling_height", float(height))
+            Ceiling(self.ceiling_height, (0,))  # a finite height > 0
+        steps = self.ceiling_steps
+        if isinstance(steps, str):
+            count = steps[len(RANDOM_CEILING):] if steps.startswith(RANDOM_CEILING) else ""
+            if not (count.isdigit() and int(count) >= 1):
+                raise ValueError(f"ceiling_steps must be step indices or 'random:N' (N >= 1 "
+                                 f"consecutive steps drawn from the seed), got {steps!r}")
+        elif steps is not None:
+            if isinstance(steps, (list, np.ndarray)):
+                steps = tuple(int(k) if isinstance(k, np.integer) else k for k in steps)
+            Ceiling(1.0, steps)  # a non-empty tuple of step indices >= 0
+            fill("ceiling_steps", tuple(sorted(set(steps))))
+        if self.obstacle_center is not None:
+            try:
+                x, z = (float(v) for v in self.obstacle_center)
+            except (TypeError, ValueError):
+                raise ValueError(f"obstacle_center must be two numbers (x, z), m, got "
+                                 f"{self.obstacle_center!r}") from None
+            fill("obstacle_center", (x, z))
+        if self.obstacle_radius is not None:
+            radius = self.obstacle_radius
+            if isinstance(radius, bool) or not isinstance(radius, (int, float, np.floating)):
+                raise ValueError(f"obstacle_radius must be a number of metres, got {radius!r}")
+            fill("obstacle_radius", float(radius))
+        if self.scenario == "footholds":
+            if self.with_obstacle and self.obstacle_center is not None:
+                raise ValueError("with_obstacle (--with-obstacle) places the obstacle over "
+                                 "foothold 2; obstacle_center (--obstacle-center) places it "
+                                 "where you say: give one of them")
+            if (self.obstacle_radius is not None and self.obstacle_center is None
+                    and not self.with_obstacle):
+                raise ValueError("obstacle_radius (--obstacle-radius) needs an obstacle: give "
+                                 "obstacle_center (--obstacle-center X Z) or with_obstacle "
+                                 "(--with-obstacle)")
+        self.obstacle()  # its values are checked now
+
+    def ceiling(self, steps: int | None = None) -> Ceiling | None:
+        """The walk's ceiling (None if it has none); "random:N" steps are drawn for a walk of
+        `steps` steps from the seed (a generator of its own: the footholds stay the same)."""
+        if self.scenario == "footholds" and (self.ceiling_height, self.ceiling_steps) == (
+                None, None):
+            return None
+        if self.scenario not in ("ceiling", "footholds"):
+            return None
+        height = DEFAULT_CEILING.height if self.ceiling_height is None else self.ceiling_height
+        chosen = DEFAULT_CEILING.steps if self.ceiling_steps is None else self.ceiling_steps
+        if isinstance(chosen, str):
+            count = int(chosen[len(RANDOM_CEILING):])
+            if steps is None:
+                return Ceiling(height, tuple(range(count)))  # a placeholder of the same size
+            if count + 4 > steps:
+                raise ValueError(f"ceiling_steps {chosen!r} draws {count} ceiling steps with two "
+                                 f"steps before and after them: walk {count + 4} steps or "
+                                 f"more, not {steps}")
+            rng = np.random.default_rng([DEFAULT_SEED if self.seed is None else self.seed, 1])
+            first = int(rng.integers(2, steps - count - 1))  # 2 .. steps - count - 2
+            chosen = tuple(range(first, first + count))
+        elif steps is not None and max(chosen) >= steps:
+            raise ValueError(f"ceiling step {max(chosen)} is beyond the walk's {steps} steps "
+                             f"(0..{steps - 1}); walk more steps or choose earlier ones")
+        return Ceiling(height, tuple(chosen))
+
+    def obstacle(self, footholds: Footholds | None = None) -> Obstacle | None:
+        """The walk's obstacle (None if it has none). with_obstacle: over foothold 2 of
+        `footholds` (4 cm past its centre, lowest point at `OBSTACLE_HEIGHT`)."""
+        radius = DEFAULT_OBSTACLE.radius if self.obstacle_radius is None else self.obstacle_radius
+        if self.obstacle_center is not None or (self.scenario == "obstacle"):
+            if self.obstacle_center is None:
+                return Obstacle(DEFAULT_OBSTACLE.x, DEFAULT_OBSTACLE.z + DEFAULT_OBSTACLE.radius
+                                - radius, radius)
+            x, z = self.obstacle_center
+            if not (math.isfinite(radius) and radius > 0):
+                raise ValueError(f"the obstacle radius must be > 0 m, got {radius}")
+            return Obstacle(x, z - radius, radius)
+        if self.with_obstacle and footholds is not None:
+            return Obstacle(float(footholds.intervals[2].mean()) + 0.04, OBSTACLE_HEIGHT, radius)
+        return None
+
     @property
     def default_steps(self) -> int:
         """Steps of a walk that does not say: one per explicit spacing, else `DEFAULT_STEPS`."""
@@ -161,16 +306,14 @@ class TerrainSpec:
     def build(self, steps: int) -> Scenario:
         """The scenario for a walk of `steps` steps. footholds: `steps` random footholds (or
         one per explicit spacing, at least `steps` of them), plus, with_obstacle, an overhead
-        obstacle 4 cm past the centre of foothold 2. ceiling / obstacle: `DEFAULT_CEILING` /
-        `DEFAULT_OBSTACLE`."""
+        obstacle 4 cm past the centre of foothold 2, and the ceiling or obstacle of the
+        options. ceiling / obstacle: the options' (default `DEFAULT_CEILING` /
+        `DEFAULT_OBSTACLE`)."""
         if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
             raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
-        if self.scenario == "ceiling":
-            return Scenario(self.scenario, ceiling=DEFAULT_CEILING)
-        if self.scenario == "obstacle":
-            return Scenario(self.scenario, obstacle=DEFAULT_OBSTACLE)
         if self.scenario != "footholds":
-            return Scenario(self.scenario)
+            return Scenario(self.scenario, ceiling=self.ceiling(steps),
+                            obstacle=self.obstacle())
         if self.spacings is not None:
             if len(self.spacings) < steps:
                 raise ValueError(f"{steps} steps need {steps} footholds; the spacings give "
@@ -179,14 +322,11 @@ class TerrainSpec:
         else:
             footholds = Footholds.random(steps, self.seed, self.min_step, self.max_step,
                                          self.width)
-        obstacle = None
-        if self.with_obstacle:
-            if steps < 3:
-                raise ValueError("with_obstacle (--with-obstacle) puts the obstacle over step 3; "
-                                 "walk 3 steps or more (--steps 3 or more)")
-            obstacle = Obstacle(float(footholds.intervals[2].mean()) + 0.04, OBSTACLE_HEIGHT,
-                                DEFAULT_OBSTACLE.radius)
-        return Scenario(self.scenario, footholds, obstacle=obstacle)
+        if self.with_obstacle and steps < 3:
+            raise ValueError("with_obstacle (--with-obstacle) puts the obstacle over step 3; "
+                             "walk 3 steps or more (--steps 3 or more)")
+        return Scenario(self.scenario, footholds, ceiling=self.ceiling(steps),
+                        obstacle=self.obstacle(footholds))
 
 
 @dataclass(frozen=True)
@@ -272,28 +412,56 @@ class ControllerSpec:
 
 
 def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dict:
-    """Smallest head clearance over the run, m (negative: the head went through).
+    """Smallest head clearance over the run, m (negative: the head went through), and where.
 
     ceiling_min_m: min of (ceiling height - head z) over the ticks of the ceiling steps;
     obstacle_min_m: min of (|head - obstacle centre| - radius) over every tick. None where the
-    scenario has no such thing or the run never reached it.
+    scenario has no such thing or the run never reached it. ceiling_min_at / obstacle_min_at:
+    {"step", "t"} of that tick (None likewise).
     """
-    clearance = {"ceiling_min_m": None, "obstacle_min_m": None}
+    clearance = {"ceiling_min_m": None, "obstacle_min_m": None, "ceiling_min_at": None,
+                 "obstacle_min_at": None}
     if not result.t.size or (scenario.ceiling is None and scenario.obstacle is None):
         return clearance
     head_index = st.POINT_NAMES.index("torso_top")
     points = robot.lib.bind("points")
     head = np.array([points(q)[:, head_index].copy() for q in result.q])  # views: copy
     head[:, 0] += result.stance_x
+    step_of_tick = result.step_of_tick()
+    gaps = {}
     if scenario.ceiling is not None:
-        under = np.isin(result.step_of_tick(), scenario.ceiling.steps)
+        gap = np.full(len(head), np.inf)
+        under = np.isin(step_of_tick, scenario.ceiling.steps)
+        gap[under] = scenario.ceiling.height - head[under, 1]
         if under.any():
-            clearance["ceiling_min_m"] = float((scenario.ceiling.height - head[under, 1]).min())
+            gaps["ceiling"] = gap
     if scenario.obstacle is not None:
         centre = np.array(scenario.obstacle.center)
-        clearance["obstacle_min_m"] = float(
-            (np.linalg.norm(head - centre, axis=1) - scenario.obstacle.radius).min())
+        gaps["obstacle"] = np.linalg.norm(head - centre, axis=1) - scenario.obstacle.radius
+    for name, gap in gaps.items():
+        tick = int(np.argmin(gap))
+        clearance[f"{name}_min_m"] = float(gap[tick])
+        clearance[f"{name}_min_at"] = {"step": int(step_of_tick[tick]),
+                                       "t": float(result.t[tick])}
     return clearance
+
+
+def constraint_violations(clearance: dict) -> list[dict] | None:
+    """summary.json's `constraint_violated`: per head constraint the head went through (its
+    clearance < 0 at some sample), {"constraint", "depth_m" (> 0), "step", "t"} of the
+    deepest sample; None if none was violated."""
+    found = [{"constraint": name, "depth_m": -clearance[f"{name}_min_m"],
+              **clearance[f"{name}_min_at"]}
+             for name in ("ceiling", "obstacle")
+             if clearance.get(f"{name}_min_m") is not None and clearance[f"{name}_min_m"] < 0]
+    return found or None
+
+
+def describe_violations(violations: list[dict]) -> str:
+    """One line: 'the head went 3.2 cm into the ceiling in step 3 (t = 2.712 s)'."""
+    where = {"ceiling": "into the ceiling", "obstacle": "into the obstacle"}
+    return "; ".join(f"the head went {100 * v['depth_m']:.1f} cm {where[v['constraint']]} in "
+                     f"step {v['step']} (t = {v['t']:.3f} s)" for v in violations)
 
 
 def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | None = None,
@@ -506,6 +674,18 @@ def walk_specs(terrain=None, controller=None, **keywords) -> tuple[TerrainSpec, 
     return terrain, controller
 
 
+def check_walk(terrain: TerrainSpec, controller: ControllerSpec, steps: int) -> Scenario:
+    """Everything `run_walk` would refuse, checked without simulating: the terrain for `steps`
+    steps and, for the library planners, that every ceiling and obstacle leaves a head room
+    the crouched gaits pass (ValueError; `GaitLibraryError` for a missing library file).
+    controller: resolved. Returns the scenario."""
+    scen = terrain.build(steps)
+    if controller.gaits in LIBRARY_GAITS:
+        make_planner(controller.gaits, None, controller.reanchor,
+                     head_room=scen.head_room(steps))
+    return scen
+
+
 def run_walk(terrain: TerrainSpec | str | None = None,
              controller: ControllerSpec | str | None = None, steps: int | None = None,
              out: Path | str | None = None, *, config: SimConfig | None = None,
@@ -573,7 +753,8 @@ def run_walk(terrain: TerrainSpec | str | None = None,
     gait = gait or Gait.load()
     if ctrl is None:
         ctrl = controller.build(robot, gait, scen)
-    planner = make_planner(controller.gaits, gait, controller.reanchor)
+    planner = make_planner(controller.gaits, gait, controller.reanchor,
+                           head_room=scen.head_room(steps))
     sim = HybridSimulator(robot, config)
     start_q, start_dq = planner.start_state()  # the planned gaits' own periodic start
     q0 = start_q if q0 is None else q0
@@ -590,6 +771,7 @@ def run_walk(terrain: TerrainSpec | str | None = None,
     summary["planner"] = planner.record()
     summary["contact"] = contact_summary(robot, result)
     summary["clearance"] = head_clearance(robot, result, scen)
+    summary["constraint_violated"] = constraint_violations(summary["clearance"])
     if out is not None:
         write_outputs(result, summary, Path(out), robot, gait, figures, scen,
                       u_max=float(ctrl.torque_limit))
