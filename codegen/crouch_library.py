@@ -116,7 +116,7 @@ def _build_level(pool, root: Path, h: float, grid: tuple, P_normal: dict,
     up = tuple(L for L in grid if L > 0.45)
     chains = [gl.ChainTask(part, root / level_key(h, "periodic"), h, P_normal[part[0]])
               for part in (down, up) if part]
-    gl._run(pool, gl._periodic_chain, chains, f"h {h}: periodic chain", started)
+    gl._run(pool, gl._periodic_chain, chains, f"h {h}: periodic chain", started, _log)
     cache = gl.Cache(root / level_key(h, "periodic"))
     crouched = {L: cache.get(gl.periodic_name(L)) for L in grid}
     failed = [L for L, rec in crouched.items() if not gl.converged(rec)]
@@ -126,7 +126,7 @@ def _build_level(pool, root: Path, h: float, grid: tuple, P_normal: dict,
     near = sorted(grid, key=lambda L: abs(L - 0.45))
     tasks = [gl.RowTask(L, c, P_normal, crouched, root / level_key(h, "enter"), crouched,
                         grid, None, False) for L in near for c in normal_speeds[L]]
-    gl._run(pool, gl._transition_row, tasks, f"h {h}: enter row", started)
+    gl._run(pool, gl._transition_row, tasks, f"h {h}: enter row", started, _log)
     cache = gl.Cache(root / level_key(h, "enter"))
     enter = {n: cache.get(n) for n in (gl.transition_name(L, c, Ln) for L in grid
                                        for c in normal_speeds[L] for Ln in grid)}
@@ -137,7 +137,7 @@ def _build_level(pool, root: Path, h: float, grid: tuple, P_normal: dict,
              for L in near for c in speeds[L]]
     tasks += [gl.RowTask(L, c, crouched, P_normal, root / level_key(h, "leave"), P_normal,
                          grid, None, False) for L in near for c in speeds[L]]
-    gl._run(pool, gl._transition_row, tasks, f"h {h}: within/leave row", started)
+    gl._run(pool, gl._transition_row, tasks, f"h {h}: within/leave row", started, _log)
     tables = {}
     for table in TABLES:
         cache = gl.Cache(root / level_key(h, table))

@@ -269,14 +269,16 @@ def _log(msg: str) -> None:
     print(f"gait-library: {msg}", flush=True)
 
 
-def _run(pool, fn, tasks, what: str, started: float) -> list:
+def _run(pool, fn, tasks, what: str, started: float, log=None) -> list:
+    """Run `fn` over `tasks` in `pool`; one progress line (through `log`, default this
+    module's) per finished task."""
     results = []
     for i, res in enumerate(pool.imap_unordered(fn, tasks), 1):
         results.extend(res)
         ok = sum(converged(r) for _, r in res)
         elapsed = time.perf_counter() - started
         eta = elapsed / i * (len(tasks) - i)
-        _log(f"{what} {i}/{len(tasks)}: {ok}/{len(res)} converged "
+        (log or _log)(f"{what} {i}/{len(tasks)}: {ok}/{len(res)} converged "
              f"({elapsed:.0f} s, ETA {eta:.0f} s)")
     return results
 

@@ -57,7 +57,8 @@ class BarrierGains:
 
 NOMINAL_GAINS = BarrierGains()
 """Tuned for the paper's method: one 0.45 m gait bent by the barriers over every foothold."""
-LIBRARY_GAINS = BarrierGains(far_gamma_b=100.0, clearance_gamma_b=100.0)
+LIBRARY_GAINS = BarrierGains(far_gamma_b=100.0, clearance_gamma_b=100.0, ceiling_gamma=100.0,
+                             obstacle_gamma=100.0)
 """With the gait library each planned step already lands on its foothold's centre (the CLF-QP
 alone lands seed 0's 30 steps within 0.6 mm); the barriers are the last centimetre of
 correction and must not bend a good plan. Measured (`rabbit-cbf campaign --seeds 0-9`,
@@ -65,7 +66,15 @@ footholds [0.25, 0.60] m, 4 cm, 30 steps): with the nominal gains the swing-clea
 (gamma_b 10 1/s) lifts the foot as it passes the stance foot low in a long-to-short step and
 the far barrier (gamma_b 26 1/s) lands long steps 1-2 cm short, and seed 0 ends in step 12;
 with far_gamma_b = clearance_gamma_b = 100 1/s seeds 0-9 land 300/300 steps with no failed
-QP tick (far 300 and near 300 as well: 300/300, one failed tick)."""
+QP tick (far 300 and near 300 as well: 300/300, one failed tick).
+
+Under a ceiling or past an obstacle the library plans crouched steps (`gait_library.
+CrouchLibrary`) whose head stays 1 cm or more below it; with the nominal ceiling gamma (1)
+the row dh/dt >= -gamma h^3 still binds at h ~ 0.5 (5 cm of clearance) and throttles the head
+as it rises after each impact: measured, the default ceiling walk's steps 3-5 then land
+2.7-4.4 cm short, with |u| at 150 N m and the stance foot at the contact rows' limits.
+With ceiling_gamma = obstacle_gamma = 100 the crouched gaits walk as planned (0.451 m steps,
+|u| <= 74 N m), and the barrier still keeps h >= 0 (any gamma > 0 does)."""
 
 
 def default_gains(gaits: str | None) -> BarrierGains:

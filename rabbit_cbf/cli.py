@@ -207,6 +207,23 @@ def _cmd_campaign(args) -> int:
             else EXIT_FAILED)
 
 
+def _cmd_fig5(args) -> int:
+    from rabbit_cbf.walk import describe_violations, fig5_runs
+
+    def progress(scenario, controller, summary):
+        violated = summary["constraint_violated"]
+        print(f"  {scenario}, {controller} ({summary['gaits']} gaits): "
+              f"{'completed' if summary['completed'] else 'ended: ' + summary['failure']}; "
+              f"head clearance {100 * summary['clearance'][scenario + '_min_m']:+.1f} cm"
+              f"{'; ' + describe_violations(violated) if violated else ''}", flush=True)
+
+    print(f"fig5: ceiling and obstacle walks of {args.steps} steps, clf-cbf-qp (library gaits) "
+          f"against clf-qp (nominal gait)", flush=True)
+    fig5_runs(args.out, args.steps, progress)
+    print(f"wrote {Path(args.out) / 'fig5.png'}")
+    return EXIT_OK
+
+
 def _cmd_step_lengths(args) -> int:
     from rabbit_cbf.walk import TerrainSpec, foothold_runs
 
@@ -462,6 +479,11 @@ def build_parser() -> argparse.ArgumentParser:
     terrain_options(p, with_seed=False)
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(run=_cmd_step_lengths)
+    p = sub.add_parser("fig5", help="walks under the ceiling and past the obstacle, with and "
+                       "without barriers and crouched gaits (paper Fig. 5)")
+    p.add_argument("--steps", type=_positive_int, default=10)
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.set_defaults(run=_cmd_fig5)
     p = sub.add_parser("model", help="print the model's key numbers, draw the convention")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(run=_cmd_model)

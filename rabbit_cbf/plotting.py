@@ -172,6 +172,64 @@ def plot_stick_walk(robot, result, path, every: float = 0.08, footholds=None,
     return Path(path)
 
 
+def _head_track(robot, result, t0: float, t1: float) -> np.ndarray:
+    """(n, 2) world head (torso top) positions, m, over the ticks with t0 <= t <= t1."""
+    keep = (result.t >= t0) & (result.t <= t1)
+    head = np.array([robot.points(q)["torso_top"] for q in result.q[keep]])
+    return head + np.column_stack([result.stance_x[keep], np.zeros(keep.sum())])
+
+
+def step_window(result, steps) -> tuple[float, float]:
+    """(t0, t1) s: from the start of the first step in `steps` to the end of the last (step k
+    runs from impact k - 1, or t = 0, to impact k)."""
+    k0, k1 = min(steps), max(steps)
+    t0 = float(result.impact_t[k0 - 1]) if k0 >= 1 and len(result.impact_t) >= k0 else 0.0
+    t1 = float(result.impact_t[k1]) if len(result.impact_t) > k1 else float(result.t[-1])
+    return t0, t1
+
+
+def plot_fig5(robot, panels, path, every: float = 0.07) -> Path:
+    """The paper's Fig. 5: per panel, stick figures of 3 steps walking under the ceiling or
+    past the obstacle (yellow), the head's path (blue) and, dashed, the head's path of a
+    baseline walk without barriers or crouched gaits (red), with the smallest clearance.
+
+    panels: [{"result", "scenario" (`walk.Scenario`), "steps" (step indices shown),
+    "title", "baseline" (a WalkResult or None), "clearance_m"}].
+    """
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 4.2), squeeze=False)
+    for ax, panel in zip(axes[0], panels):
+        result, scenario = panel["result"], panel["scenario"]
+        t0, t1 = step_window(result, panel["steps"])
+        ax.axhline(0.0, color="saddlebrown", lw=1.2)
+        _draw_head_constraints(ax, robot, result, scenario.ceiling, scenario.obstacle)
+        next_t = t0
+        for t, q, x in zip(result.t, result.q, result.stance_x):
+            if t0 <= t <= t1 and t >= next_t:
+                pts = {k: v + np.array([x, 0.0]) for k, v in robot.points(q).items()}
+                draw_robot(ax, pts, alpha=0.45, lw=1.2)
+                next_t += every
+        head = _head_track(robot, result, t0, t1)
+        ax.plot(head[:, 0], head[:, 1], color="tab:blue", lw=1.8,
+                label=f"head, clearance {100 * panel['clearance_m']:+.1f} cm")
+        if panel.get("baseline") is not None:
+            base = panel["baseline"]
+            b0, b1 = step_window(base, panel["steps"])
+            track = _head_track(robot, base, b0, b1)
+            ax.plot(track[:, 0], track[:, 1], color="tab:red", lw=1.2, ls="--",
+                    label=panel.get("baseline_label", "baseline head"))
+        ax.set_aspect("equal")
+        ax.set_xlim(head[:, 0].min() - 0.6, head[:, 0].max() + 0.5)
+        ax.set_ylim(-0.05, 1.75)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("z (m)")
+        ax.set_title(panel["title"], fontsize=10)
+        ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
 def plot_joints_and_torques(result, path, u_max: float) -> Path:
     fig, (ax_q, ax_u) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     for i, name in enumerate(st.Q_NAMES):
@@ -357,9 +415,8 @@ def walk_figures(robot, gait, result, out: Path, scenario=None, *, u_max: float)
     obstacle = getattr(scenario, "obstacle", None)
     if ceiling is not None or obstacle is not None:
         steps_shown = ceiling.steps if ceiling is not None else (2, 3, 4)
-        k0, k1 = max(0, min(steps_shown) - 1), max(steps_shown) + 1
-        t_start = result.impact_t[k0 - 1] if k0 >= 1 and len(result.impact_t) >= k0 else 0.0
-        t_end = (result.impact_t[k1] if len(result.impact_t) > k1 else result.t[-1])
+        t_start, t_end = step_window(result, (max(0, min(steps_shown) - 1),
+                                              max(steps_shown) + 1))
         written.append(plot_stick_walk(
             robot, result, out / "head_constraint.png", every=0.06, footholds=intervals,
             t_range=(t_start, t_end), ceiling=ceiling, obstacle=obstacle,

@@ -811,3 +811,40 @@ def foothold_runs(seeds, steps: int = 30, controller: str | ControllerSpec = "cl
             title=f"{summaries[0]['controller']} ({summaries[0]['gaits']} gaits): step length vs "
                   f"foothold, spacing [{p['min_step']}, {p['max_step']}] m, width {p['width']} m")
     return summaries
+
+
+def fig5_runs(out, steps: int = 10, progress=None) -> dict:
+    """Paper Fig. 5: the clf-cbf-qp (library gaits, crouched under the head constraints) under
+    the default ceiling and past the default obstacle, each against clf-qp with the paper's
+    nominal gait (no barriers, no crouching); `steps` steps per walk. Writes each walk's files
+    into out/<scenario>-<controller>/ and the two-panel figure out/fig5.png. Returns
+    {"ceiling": (summary, baseline summary), "obstacle": (...)}."""
+    from rabbit_cbf import plotting
+
+    out = Path(out)
+    robot, gait = Rabbit(), Gait.load()
+    panels, summaries = [], {}
+    for scenario in ("ceiling", "obstacle"):
+        runs = {}
+        for controller, gaits in (("clf-cbf-qp", "library"), ("clf-qp", "nominal")):
+            terrain = TerrainSpec(scenario)
+            result, summary = run_walk(terrain, ControllerSpec(controller, gaits), steps,
+                                       out=out / f"{scenario}-{controller}", robot=robot,
+                                       gait=gait, figures=False)
+            runs[controller] = (result, summary)
+            if progress:
+                progress(scenario, controller, summary)
+        (result, summary), (base, base_summary) = runs["clf-cbf-qp"], runs["clf-qp"]
+        scen = terrain.build(steps)
+        room = scen.head_room(steps)
+        shown = [k for k, r in enumerate(room) if r < math.inf][:3]
+        key = f"{scenario}_min_m"
+        panels.append({
+            "result": result, "scenario": scen, "steps": shown, "baseline": base,
+            "clearance_m": summary["clearance"][key],
+            "baseline_label": f"clf-qp, nominal gait: {100 * base_summary['clearance'][key]:+.1f} cm",
+            "title": f"{'low ceiling (eq. 35)' if scenario == 'ceiling' else 'overhead obstacle (eq. 38)'}: "
+                     f"clf-cbf-qp with crouched library gaits, steps {shown[0]}-{shown[-1]}"})
+        summaries[scenario] = (summary, base_summary)
+    plotting.plot_fig5(robot, panels, out / "fig5.png")
+    return summaries
