@@ -10,7 +10,7 @@ CODEGEN_INPUTS := $(filter-out codegen/gait_design.py codegen/gait_library.py co
 MANIFEST := generated/manifest.json
 OUT ?= out
 
-.PHONY: setup codegen gait gait-library crouch-library library-check campaigns demo figures test bench bench-model clean distclean
+.PHONY: setup codegen gait gait-library crouch-library library-check campaigns ceiling-campaigns demo figures test bench bench-model clean distclean
 
 ## setup: create the virtual environment in .venv/ and install rabbit_cbf (editable) with the
 ##        codegen and test extras (casadi pinned in pyproject.toml).
@@ -60,6 +60,15 @@ campaigns: codegen
 	-$(CAMPAIGN) --gaits library --width 0.02 --out $(OUT)/campaigns/library-width-0.02
 	-$(CAMPAIGN) --gaits library --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-0.15-0.75
 
+## ceiling-campaigns: footholds under a 1.39 m ceiling over 3 random steps, 20 seeds x 30 steps,
+##       with the library (crouched under the ceiling) and, for comparison, the nominal gait;
+##       writes $(OUT)/campaigns/ceiling-*/.
+CEILING_CAMPAIGN := $(VENV)/bin/rabbit-cbf campaign --scenario footholds --seeds 0-19 --steps 30 --jobs 2 --ceiling-height 1.39 --ceiling-steps random:3
+ceiling-campaigns: codegen
+	-$(CEILING_CAMPAIGN) --gaits library --out $(OUT)/campaigns/ceiling-library
+	-$(CEILING_CAMPAIGN) --gaits library --controller clf-qp --out $(OUT)/campaigns/ceiling-library-clf-qp
+	-$(CEILING_CAMPAIGN) --gaits nominal --out $(OUT)/campaigns/ceiling-nominal
+
 ## demo: the main demo: the CLF-CBF-QP with the gait library over 30 random 4 cm footholds
 ##       (seed 0, spacing [0.25, 0.60] m: Figs. 6-8, torques, barriers, GIF), Fig. 6 for seeds
 ##       0-2, and the paper's single-gait method on the same terrain for comparison (it ends
@@ -75,7 +84,7 @@ figures: codegen
 	$(VENV)/bin/rabbit-cbf walk --scenario footholds --steps 30 --seed 0 --out $(OUT)/figures/footholds
 	$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --out $(OUT)/figures/seeds
 	-$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --gaits nominal --out $(OUT)/figures/seeds-nominal
-	-$(VENV)/bin/rabbit-cbf walk --scenario ceiling --steps 8 --out $(OUT)/figures/ceiling
+	$(VENV)/bin/rabbit-cbf fig5 --steps 10 --out $(OUT)/figures/fig5
 	$(VENV)/bin/rabbit-cbf library-check --pairs 20 --out $(OUT)/figures/library
 	cp $(OUT)/figures/seeds/step_lengths_seeds.png docs/fig6_step_lengths.png
 	cp $(OUT)/figures/seeds-nominal/step_lengths_seeds.png docs/fig6_step_lengths_nominal.png
@@ -85,7 +94,7 @@ figures: codegen
 	cp $(OUT)/figures/footholds/joints_torques.png docs/footholds_torques_seed0.png
 	cp $(OUT)/figures/footholds/walk.gif docs/footholds_seed0.gif
 	cp $(OUT)/figures/library/library.png docs/gait_library.png
-	cp $(OUT)/figures/ceiling/head_constraint.png docs/fig5_ceiling.png
+	cp $(OUT)/figures/fig5/fig5.png docs/fig5.png
 
 ## test: run the whole test suite (builds what it needs first).
 test: codegen

@@ -422,8 +422,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="default: io-pd for nominal, clf-cbf-qp for the other scenarios")
         p.add_argument("--gaits", choices=GAIT_CHOICES, default=None,
                        help="the gait of each step: 'library' (the gait library, one-step "
-                            "preview of the next foothold) or 'nominal' (the paper's one gait "
-                            "for every step); default: library for footholds, else nominal; "
+                            "preview of the next foothold, crouched under a ceiling or an "
+                            "obstacle) or 'nominal' (the paper's one gait for every step); "
+                            "default: nominal for the nominal scenario, else library; "
                             "'library-periodic' (an ablation): the library's periodic gait "
                             "of the next step alone")
         p.add_argument("--barrier-gain", type=_gain, action="append", default=[],

@@ -144,8 +144,9 @@ class TerrainSpec:
     ceiling_height, ceiling_steps: scenarios ceiling and footholds: a ceiling at this height
         (m above the ground; default `DEFAULT_CEILING`'s 1.39) over these steps (0-based
         step indices, default (2, 3, 4); or "random:N", N consecutive steps at a position
-        drawn from the seed, with at least two steps before and after). A foothold walk has
-        a ceiling only if one of them is given.
+        drawn from the seed, with at least two steps before and after). Explicit steps
+        beyond the walk are refused; the default steps apply as far as the walk goes. A
+        foothold walk has a ceiling only if one of them is given.
     obstacle_center, obstacle_radius: scenarios obstacle and footholds: an overhead disc of
         this centre (x, z) (world, m) and radius (m) (default `DEFAULT_OBSTACLE`'s
         (1.39, 1.50) and 0.10); its lowest point must be above the ground.
@@ -277,7 +278,7 @@ class TerrainSpec:
             rng = np.random.default_rng([DEFAULT_SEED if self.seed is None else self.seed, 1])
             first = int(rng.integers(2, steps - count - 1))  # 2 .. steps - count - 2
             chosen = tuple(range(first, first + count))
-        elif steps is not None and max(chosen) >= steps:
+        elif steps is not None and self.ceiling_steps is not None and max(chosen) >= steps:
             raise ValueError(f"ceiling step {max(chosen)} is beyond the walk's {steps} steps "
                              f"(0..{steps - 1}); walk more steps or choose earlier ones")
         return Ceiling(height, tuple(chosen))

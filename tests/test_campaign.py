@@ -261,7 +261,9 @@ def test_campaign_record(campaign):
     assert record["status"] == "done" and record["runs_planned"] == 2
     assert record["spec"] == {"scenario": "footholds", "seeds": [0, 1], "steps": 3,
                               "min_step": 0.25, "max_step": 0.60, "width": 0.04,
-                              "with_obstacle": False, "controller": "clf-cbf-qp",
+                              "with_obstacle": False, "ceiling_height": None,
+                              "ceiling_steps": None, "obstacle_center": None,
+                              "obstacle_radius": None, "controller": "clf-cbf-qp",
                               "gaits": "nominal", "torque_limit": None, "reanchor": True,
                               "barrier_gains": dataclasses.asdict(NOMINAL_GAINS),
                               "foothold_barriers": True}
@@ -386,3 +388,22 @@ def test_options_that_would_change_nothing_are_refused():
         ControllerSpec(barrier_gains={"far_gamma_b": 50}).resolve("nominal")
     assert main(["walk", "--scenario", "nominal", "--no-reanchor", "--out",
                  "/tmp/never-written"]) == 2
+
+
+def test_a_campaign_under_a_random_ceiling_records_each_seeds_ceiling(tmp_path):
+    """Footholds with a ceiling over 3 random steps: each seed draws its own ceiling steps
+    (recorded per run, the same as `walk --seed S` with the options), and the totals carry
+    the smallest head clearance."""
+    spec = CampaignSpec((0, 3), steps=9, controller=ControllerSpec("clf-cbf-qp"),
+                        ceiling_height=1.39, ceiling_steps="random:3")
+    assert spec.record()["ceiling_steps"] == "random:3"
+    record = run_campaign(spec, tmp_path, jobs=1)
+    for run in record["runs"]:
+        expected = spec.terrain(run["seed"]).build(9).ceiling.steps
+        assert run["ceiling_steps"] == list(expected)
+        assert run["ceiling_min_m"] is not None
+    assert record["totals"]["ceiling_min_m"] == min(r["ceiling_min_m"] for r in record["runs"])
+    assert record["totals"]["runs_violating_a_constraint"] == sum(
+        1 for r in record["runs"] if r["constraint_violated"])
+    with pytest.raises(ValueError, match="lowest passable"):
+        CampaignSpec((0,), steps=9, ceiling_height=1.2, ceiling_steps=(3, 4))

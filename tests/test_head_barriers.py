@@ -129,6 +129,57 @@ def test_the_crouch_library_keeps_its_bounds(crouch):
         assert crouch.tables[h]["within"].converged.any()
 
 
+def test_crouched_grid_gaits_walk_their_step_under_the_clf_qp(robot, crouch):
+    """Each crouched grid gait that the 0.45 m scenarios use (L_prev or L_next = 0.45 m, every
+    level and table) from its exact start, one step under the CLF-QP on the full model: lands
+    within 5 mm of its step length, |u| <= 150 N m, stance foot pressed, |t/n| <= 0.6."""
+    from rabbit_cbf.controllers import ClfQp
+    from rabbit_cbf.gait import Gait
+    from rabbit_cbf.simulator import HybridSimulator
+    from rabbit_cbf.walk import contact_summary
+
+    ctrl, sim = ClfQp(robot, Gait.load()), HybridSimulator(robot)
+    bad, n = [], 0
+    for h in crouch.levels:
+        for table in ("enter", "within", "leave"):
+            for name, gait in crouch.tables[h][table].grid_gaits():
+                if "0.45" not in name:
+                    continue
+                ctrl.set_gait(gait)
+                result = sim.run(ctrl, gait.q_plus, gait.dq_plus, 1)
+                contact = contact_summary(robot, result)
+                n += 1
+                if not (result.completed
+                        and abs(result.steps[0].step_length - gait.step_length) <= 5e-3
+                        and np.abs(result.u).max() <= par.TORQUE_LIMIT
+                        and contact["min_normal_force_N"] > 0
+                        and contact["max_friction_ratio"] <= par.GROUND_FRICTION):
+                    bad.append((h, table, name, result.failure, contact))
+    assert n >= 3 * 3 * 10
+    assert not bad, f"{len(bad)}/{n} crouched grid gaits fail: {bad[:5]}"
+
+
+@pytest.mark.slow
+def test_make_crouch_library_reproduces_a_shipped_gait(crouch):
+    """Rebuild P_h(0.45) of the first level as `make crouch-library` does (warm-started from
+    the normal library's P(0.45)) and compare with the file."""
+    from dataclasses import replace
+
+    from codegen import gait_library as gl
+    from codegen.gait_design import StepNlp
+
+    level = crouch.record["levels"][0]
+    h = level["head_max"]
+    normal = {p["step_length"]: p for p in crouch.normal.record["periodic"]}
+    bounds = replace(gl.bounds_for("periodic"), head_max=h)
+    fresh = StepNlp(bounds, "periodic", n_grid=gl.N_GRID, expand=True,
+                    max_iter=gl.MAX_ITER).solve(0.45, guess=normal[0.45])
+    assert gl.converged(fresh)
+    shipped = next(p for p in level["periodic"] if p["step_length"] == 0.45)
+    assert np.allclose(fresh["alpha"], shipped["alpha"], atol=1e-6)
+    assert fresh["period"] == pytest.approx(shipped["period"], abs=1e-6)
+
+
 def test_families_enter_stay_and_leave(crouch):
     """A ceiling over steps 2-4 crouches the ends of steps 1-4: step 1 enters, 2-4 stay,
     5 leaves; two stretches of different height take the tighter level; too low is refused."""
@@ -268,3 +319,17 @@ def test_cli_with_obstacle_needs_footholds(tmp_path, capsys):
     assert main(["walk", "--scenario", "ceiling", "--with-obstacle", "--out",
                  str(tmp_path)]) == 2
     assert "--scenario footholds" in capsys.readouterr().err
+
+
+def test_fig5_command_draws_both_panels_from_its_runs(tmp_path, capsys):
+    from rabbit_cbf.cli import main
+
+    assert main(["fig5", "--steps", "6", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "fig5.png").stat().st_size > 20_000
+    out = capsys.readouterr().out
+    for scenario in ("ceiling", "obstacle"):
+        safe = json.loads((tmp_path / f"{scenario}-clf-cbf-qp" / "summary.json").read_text())
+        base = json.loads((tmp_path / f"{scenario}-clf-qp" / "summary.json").read_text())
+        assert safe["constraint_violated"] is None and safe["completed"]
+        assert base["constraint_violated"] and base["gaits"] == "nominal"
+        assert f"{scenario}, clf-qp (nominal gaits)" in out
