@@ -57,8 +57,8 @@ class BarrierGains:
 
 NOMINAL_GAINS = BarrierGains()
 """Tuned for the paper's method: one 0.45 m gait bent by the barriers over every foothold."""
-LIBRARY_GAINS = BarrierGains(far_gamma_b=100.0, clearance_gamma_b=100.0, ceiling_gamma=100.0,
-                             obstacle_gamma=100.0)
+LIBRARY_GAINS = BarrierGains(far_gamma_b=100.0, clearance_gamma_b=100.0,
+                             ceiling_gamma=1000.0, obstacle_gamma=1000.0)
 """With the gait library each planned step already lands on its foothold's centre (the CLF-QP
 alone lands seed 0's 30 steps within 0.6 mm); the barriers are the last centimetre of
 correction and must not bend a good plan. Measured (`rabbit-cbf campaign --seeds 0-9`,
@@ -69,12 +69,14 @@ with far_gamma_b = clearance_gamma_b = 100 1/s seeds 0-9 land 300/300 steps with
 QP tick (far 300 and near 300 as well: 300/300, one failed tick).
 
 Under a ceiling or past an obstacle the library plans crouched steps (`gait_library.
-CrouchLibrary`) whose head stays 1 cm or more below it; with the nominal ceiling gamma (1)
-the row dh/dt >= -gamma h^3 still binds at h ~ 0.5 (5 cm of clearance) and throttles the head
-as it rises after each impact: measured, the default ceiling walk's steps 3-5 then land
-2.7-4.4 cm short, with |u| at 150 N m and the stance foot at the contact rows' limits.
-With ceiling_gamma = obstacle_gamma = 100 the crouched gaits walk as planned (0.451 m steps,
-|u| <= 74 N m), and the barrier still keeps h >= 0 (any gamma > 0 does)."""
+CrouchLibrary`) whose head stays 1 cm or more below it. The row dh/dt >= -gamma h^3 binds
+where h^3 is small against the head's own dh/dt, i.e. the smaller gamma, the farther from the
+ceiling it bends the plan. Measured on the default ceiling walk (`rabbit-cbf walk --scenario
+ceiling --steps 10 --barrier-gain ceiling_gamma=G`): G = 1 (the nominal gains), with the
+1.35 m family (4 cm of clearance), steps 3-5 land 2.7-4.4 cm short with |u| at 150 N m and
+the stance foot at the contact rows' limits; G = 100 with the 1.38 m family (1 cm of
+clearance) lands steps 2-4 1.2-2.8 cm short, |u| at 150 N m for 5 ticks; G = 1000 walks the
+plan (0.4505 m steps, |u| <= 72 N m, clearance 1.0 cm). Any gamma > 0 keeps h >= 0."""
 
 
 def default_gains(gaits: str | None) -> BarrierGains:
