@@ -95,10 +95,11 @@ def test_without_barriers_or_crouching_the_head_hits_and_says_so(robot, gait, na
     assert violation["step"] == summary["clearance"][f"{key}_min_at"]["step"]
 
 
-def test_cli_reports_a_violation_and_exits_1(tmp_path, capsys):
+@pytest.mark.parametrize("controller", ["clf-qp", "io-pd"])
+def test_cli_reports_a_violation_and_exits_1(tmp_path, capsys, controller):
     from rabbit_cbf.cli import main
 
-    assert main(["walk", "--scenario", "ceiling", "--controller", "clf-qp", "--gaits",
+    assert main(["walk", "--scenario", "ceiling", "--controller", controller, "--gaits",
                  "nominal", "--steps", "6", "--out", str(tmp_path)]) == 1
     out = capsys.readouterr().out
     assert "CONSTRAINT VIOLATED: the head went" in out and "into the ceiling in step" in out
