@@ -134,7 +134,8 @@ class CampaignSpec:
                 "reanchor": self.controller.reanchor,
                 "barrier_gains": (dataclasses.asdict(self.controller.gains())
                                   if self.controller.name == "clf-cbf-qp" else None),
-                "foothold_barriers": self.controller.foothold_barriers}
+                "foothold_barriers": self.controller.foothold_barriers,
+                "qp_backend": self.controller.qp_backend or "clarabel"}
 
 
 # --- one run ---------------------------------------------------------------------------------

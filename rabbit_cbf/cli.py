@@ -111,7 +111,8 @@ def _controller_spec(args):
 
     return ControllerSpec(args.controller, args.gaits, reanchor=args.reanchor,
                           barrier_gains=args.barrier_gains,
-                          foothold_barriers=args.foothold_barriers)
+                          foothold_barriers=args.foothold_barriers,
+                          qp_backend=args.qp_backend)
 
 
 def _bad_input(command: str, exc: ValueError) -> int:
@@ -388,6 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     from rabbit_cbf.planner import GAIT_CHOICES
+    from rabbit_cbf.qp import BACKENDS as QP_BACKENDS
     from rabbit_cbf.walk import CONTROLLERS, DEFAULT_STEPS, SCENARIOS
 
     def terrain_options(p, with_seed: bool = True):
@@ -434,6 +436,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--no-foothold-barriers", action="store_false",
                        dest="foothold_barriers",
                        help="clf-cbf-qp: leave the foothold barrier rows out (an ablation)")
+        p.add_argument("--qp-backend", choices=QP_BACKENDS, default=None, dest="qp_backend",
+                       help="clf-qp, clf-cbf-qp: the QP solver (default clarabel; daqp: the "
+                            "dual active-set solver)")
         p.add_argument("--no-reanchor", action="store_false", dest="reanchor",
                        help="ablation: do not re-anchor each step's outputs on its actual "
                             "post-impact state")

@@ -4,9 +4,9 @@ IoPd (paper eq. 5-8): input-output linearisation of the virtual constraints plus
 linearised outputs, u = u* + LgLf_y^-1 mu with mu = -Kp y - Kd dy, then clipped to the torque
 limit (a real actuator saturates; summary.json counts the ticks at the limit).
 
-ClfQp (paper eq. 13-20): mu from the CLF-QP with torque saturation, solved by Clarabel every
-tick (`rabbit_cbf.qp`), u = u* + LgLf_y^-1 mu. A tick is one generated C call (all QP data),
-one solver data update, one solve.
+ClfQp (paper eq. 13-20): mu from the CLF-QP with torque saturation, solved every tick by a QP
+backend (`rabbit_cbf.qp`: Clarabel by default, or DAQP), u = u* + LgLf_y^-1 mu. A tick is one
+generated C call (all QP data), one solver data update, one solve.
 """
 
 from __future__ import annotations
@@ -105,6 +105,8 @@ class ClfQp:
     reanchor: at the start of every step, re-anchor the outputs on the actual initial state
         (`reanchor_outputs`), so an off-orbit impact leaves no output error to correct.
     torque_limit: u_max = -u_min, N m.
+    qp_backend: the QP solver, one of `rabbit_cbf.qp.BACKENDS` ("clarabel", the default, or
+        "daqp"). settings: Clarabel's settings for the reused solver (Clarabel only).
 
     Failure rule, per tick: if the reused solver's answer is not `Solved` (or fails the
     independent feasibility check of `rabbit_cbf.qp`), a freshly built solver solves the same
@@ -123,7 +125,8 @@ class ClfQp:
     def __init__(self, robot: Rabbit, gait: Gait, clf: ResClf | None = None,
                  slack_penalty: float = 1e6, relaxed: bool = True,
                  torque_limit: float = par.TORQUE_LIMIT, settings=None,
-                 reanchor: bool = False, output_weights=None):
+                 reanchor: bool = False, output_weights=None,
+                 qp_backend: str = qpmod.DEFAULT_BACKEND):
         if not (np.isfinite(torque_limit) and torque_limit > 0):
             raise ValueError(f"torque_limit must be a finite number > 0 N m, got {torque_limit}")
         self.clf = clf or ResClf()
@@ -149,8 +152,11 @@ class ClfQp:
         self.n_rows = self._b.size
         # The solver is built on a first problem with finite data: the gait's own start state.
         self._evaluate(gait.q_plus, gait.dq_plus)
-        self.qp = qpmod.ReusedQp(qpmod.cost_matrix(slack_penalty, output_weights), self.n_rows,
-                                 self._A.copy(), self._b.copy(), settings)
+        options = {} if settings is None else {"settings": settings}
+        if options and qp_backend != "clarabel":
+            raise ValueError(f"settings are Clarabel's; the {qp_backend} backend takes none")
+        self.qp = qpmod.make_backend(qp_backend, qpmod.cost_matrix(slack_penalty, output_weights),
+                                     self.n_rows, self._A.copy(), self._b.copy(), **options)
         self._bind_answer(robot)
         self._fallback_gain = self.clf.feedback_gain
         self.reset_records()
@@ -184,6 +190,7 @@ class ClfQp:
 
     def reset_records(self) -> None:
         self.outcome: list[int] = []
+        self.iterations: list[int] = []
         self.fresh_solves = 0
         self.slack: list[float] = []
         self.V: list[float] = []
@@ -252,6 +259,7 @@ class ClfQp:
             slack = float("nan")
         t4 = clock()
         self.outcome.append(outcome)
+        self.iterations.append(qp.iterations)
         self.slack.append(slack)
         self.V.append(self._V[0])
         self.eval_s.append(t1 - t0)
@@ -274,15 +282,19 @@ class ClfQp:
         counts = np.bincount(outcome, minlength=len(qpmod.OUTCOMES)) if outcome.size else \
             np.zeros(len(qpmod.OUTCOMES), dtype=np.int64)
         slack = np.array(self.slack, dtype=float)
+        iterations = np.array(self.iterations, dtype=np.int64)
         return {
+            "backend": self.qp.name,
             "ticks": int(outcome.size),
             "failures": int((outcome != qpmod.SOLVED).sum()),
             "fresh_solves": self.fresh_solves,
             "outcomes": {name: int(n) for name, n in zip(qpmod.OUTCOMES, counts) if n},
+            "iterations": ({"mean": float(iterations.mean()), "max": int(iterations.max())}
+                           if iterations.size else None),
             "solve_us": percentiles_us(self.solve_s),
             "tick_us": percentiles_us(self.tick_s),
             "max_slack": float(np.nanmax(slack)) if np.isfinite(slack).any() else None,
-            "per_tick": {"qp_outcome": outcome, "qp_slack": slack,
+            "per_tick": {"qp_outcome": outcome, "qp_iterations": iterations, "qp_slack": slack,
                          "clf_V": np.array(self.V, dtype=float)},
         }
 
@@ -392,27 +404,24 @@ class ClfCbfQp(ClfQp):
     def soft_barrier_torque(self) -> np.ndarray | None:
         """Solve this tick's QP with the barrier rows relaxed by one more slack d2,
         penalised by `SOFT_BARRIER_PENALTY` d2^2 (torque and contact rows stay hard), with a
-        freshly built robust solver. None if that fails or the data is not finite."""
-        import clarabel
-        from scipy import sparse
-
+        fresh solver of the controller's backend. None if that fails or the data is not
+        finite."""
         A_data, b = self._A, self._b
-        if not qpmod.ReusedQp.data_finite(A_data, b):
+        if not qpmod.data_finite(A_data, b):
             return None
-        A = self.qp.A_matrix(A_data).toarray()
+        A = self.qp.A_dense(A_data)
         relax = np.zeros((self.n_rows, 1))
         first = 1 + 0  # barrier rows follow the CLF row (state.CLF_CBF_QP_ROWS)
         relax[first:first + len(st.BARRIERS), 0] = -1.0
-        H = sparse.block_diag([self.qp.H, sparse.csc_matrix([[2.0 * SOFT_BARRIER_PENALTY]])],
-                              format="csc")
-        solver = clarabel.DefaultSolver(H, np.zeros(st.N_QP_VARIABLES + 1),
-                                        sparse.csc_matrix(np.hstack([A, relax])), np.array(b),
-                                        [clarabel.NonnegativeConeT(self.n_rows)],
-                                        qpmod.robust_settings())
-        solution = solver.solve()
-        if solution.status != clarabel.SolverStatus.Solved:
+        n = st.N_QP_VARIABLES
+        H = np.zeros((n + 1, n + 1))
+        H[:n, :n] = np.asarray(self.qp.H.toarray() if hasattr(self.qp.H, "toarray")
+                               else self.qp.H)
+        H[n, n] = 2.0 * SOFT_BARRIER_PENALTY
+        x = self.qp.solve_relaxed(H, np.hstack([A, relax]), np.array(b))
+        if x is None:
             return None
-        x = np.array(solution.x)
+        x = np.array(x)
         u = self._u_star + self._LgLf_inv @ x[:st.N_U]
         if not np.all(np.isfinite(u)):
             return None

@@ -25,14 +25,13 @@ import os
 import platform
 import time
 
-import clarabel
 import numpy as np
-from scipy import sparse
 
 from rabbit_cbf import state as st
 from rabbit_cbf.clf import transverse_dynamics
 from rabbit_cbf.controllers import ClfQp
 from rabbit_cbf.gait import Gait
+from rabbit_cbf.qp import clarabel_backend
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.simulator import HybridSimulator
 from rabbit_cbf.timing import percentiles_us
@@ -80,8 +79,6 @@ class NaiveClfQp:
         self.slack_coefficient = -1.0 if reference.relaxed else 0.0
         self.u_max = reference.torque_limit
         self.H = reference.qp.H
-        self.settings = clarabel.DefaultSettings()
-        self.settings.verbose = False
         self.n_rows = 1 + 2 * st.N_U
         self.eval_s: list[float] = []
         self.build_s: list[float] = []
@@ -107,13 +104,11 @@ class NaiveClfQp:
         A[0, :n], A[0, n] = LgV, self.slack_coefficient
         A[1:1 + n, :n], A[1 + n:, :n] = L_inv, -L_inv
         b = np.concatenate([[-LfV - self.rate * V], self.u_max - u_star, u_star + self.u_max])
-        solver = clarabel.DefaultSolver(self.H, np.zeros(st.N_QP_VARIABLES),
-                                        sparse.csc_matrix(A), b,
-                                        [clarabel.NonnegativeConeT(self.n_rows)], self.settings)
+        solver = clarabel_backend.naive_solver(self.H, A, b)
         t2 = clock()
         solution = solver.solve()
         t3 = clock()
-        if solution.status == clarabel.SolverStatus.Solved:
+        if clarabel_backend.is_solved(solution):
             u = np.clip(u_star + L_inv @ np.array(solution.x)[:n], -self.u_max, self.u_max)
         else:
             self.failures += 1
@@ -224,6 +219,6 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
             "ratio_min": baseline["median"] / tick["median"] >= TARGETS["ratio_min"]},
         "machine": {"platform": platform.platform(), "processor": platform.machine(),
                     "cpus": os.cpu_count(), "python": platform.python_version(),
-                    "clarabel": clarabel.__version__, "numpy": np.__version__},
+                    "clarabel": clarabel_backend.VERSION, "numpy": np.__version__},
     }
     return result

@@ -355,6 +355,9 @@ class ControllerSpec:
     foothold_barriers: bool = True
     """clf-cbf-qp: False leaves the foothold barrier rows out (the contact, clearance and
     torque rows stay; the simulator still checks every landing)."""
+    qp_backend: str | None = None
+    """clf-qp, clf-cbf-qp: the QP solver, one of `rabbit_cbf.qp.BACKENDS` (None: the default,
+    Clarabel)."""
 
     def __post_init__(self):
         if self.name is not None and self.name not in CONTROLLERS:
@@ -375,6 +378,15 @@ class ControllerSpec:
                              f"clf-cbf-qp controller, not of {self.name} (with no controller "
                              f"given, a scenario's default: io-pd for nominal); choose "
                              f"clf-cbf-qp or drop them")
+        if self.qp_backend is not None:
+            from rabbit_cbf.qp import BACKENDS
+
+            if self.qp_backend not in BACKENDS:
+                raise ValueError(f"unknown QP backend {self.qp_backend!r}; choose from "
+                                 f"{list(BACKENDS)}")
+            if self.name == "io-pd":
+                raise ValueError("io-pd solves no QP: a QP backend (--qp-backend) is an option "
+                                 "of clf-qp and clf-cbf-qp")
         self.gains()  # unknown names or bad values are refused now
 
     def gains(self):
@@ -409,7 +421,8 @@ class ControllerSpec:
             raise ValueError("ControllerSpec.build needs a controller name; call "
                              "resolve(scenario) first")
         return make_controller(self.name, robot, gait, scenario, self.torque_limit,
-                               self.reanchor, self.gains(), self.foothold_barriers)
+                               self.reanchor, self.gains(), self.foothold_barriers,
+                               self.qp_backend)
 
 
 def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dict:
@@ -467,15 +480,18 @@ def describe_violations(violations: list[dict]) -> str:
 
 def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | None = None,
                     torque_limit: float | None = None, reanchor: bool = True, gains=None,
-                    foothold_barriers: bool = True):
+                    foothold_barriers: bool = True, qp_backend: str | None = None):
     """The named controller; clf-cbf-qp gets the scenario's barriers. torque_limit: N m, or
     None for the controller's default. reanchor: False switches the clf-cbf-qp's output
     re-anchoring off (the other controllers never re-anchor themselves). gains: the
     clf-cbf-qp's `BarrierGains` (None: the defaults); foothold_barriers: False leaves its
-    foothold rows out."""
+    foothold rows out. qp_backend: the QP solver of clf-qp and clf-cbf-qp
+    (`rabbit_cbf.qp.BACKENDS`; None: the default, Clarabel)."""
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
     options = {} if torque_limit is None else {"torque_limit": torque_limit}
+    if qp_backend is not None and name != "io-pd":
+        options["qp_backend"] = qp_backend
     if name == "clf-cbf-qp" and scenario is not None:
         options.update(footholds=scenario.footholds if foothold_barriers else None,
                        ceiling=scenario.ceiling, obstacle=scenario.obstacle)
@@ -506,7 +522,9 @@ def qp_summary(report: dict, u: np.ndarray, u_max: float | None) -> dict:
     clipped it (null if u_max is not known)."""
     return {"ticks": int(report.get("ticks", 0)), "failures": int(report.get("failures", 0)),
             "fresh_solves": int(report.get("fresh_solves", 0)),
+            "backend": report.get("backend"),
             "outcomes": dict(report.get("outcomes", {})),
+            "iterations": report.get("iterations"),
             "solve_us": report.get("solve_us", NO_TIMING),
             "tick_us": report.get("tick_us", NO_TIMING),
             "max_slack": report.get("max_slack"),
@@ -730,12 +748,15 @@ def run_walk(terrain: TerrainSpec | str | None = None,
         defaults = ControllerSpec()
         if controller.name not in (None, ctrl.name) or controller.torque_limit not in (
                 None, ctrl.torque_limit) or (controller.barrier_gains, controller.reanchor,
-                                             controller.foothold_barriers) != (
-                defaults.barrier_gains, defaults.reanchor, defaults.foothold_barriers):
+                                             controller.foothold_barriers,
+                                             controller.qp_backend) != (
+                defaults.barrier_gains, defaults.reanchor, defaults.foothold_barriers,
+                defaults.qp_backend):
             raise ValueError(f"ctrl= is a ready {ctrl.name} controller (torque limit "
                              f"{ctrl.torque_limit} N m); the controller spec asks for "
                              f"{controller.name} with limit {controller.torque_limit} N m "
-                             f"(and its barrier, re-anchoring and foothold-barrier options "
+                             f"(and its barrier, re-anchoring, foothold-barrier and QP "
+                             f"backend options "
                              f"must be the defaults, they cannot reach a built controller): "
                              f"give one or the other")
         controller = dataclasses.replace(controller, name=ctrl.name)

@@ -10,6 +10,7 @@ import pytest
 
 from rabbit_cbf import parameters as par
 from rabbit_cbf import qp as qpmod
+from rabbit_cbf.qp import clarabel_backend
 from rabbit_cbf import state as st
 from rabbit_cbf.clf import ResClf, transverse_dynamics
 from rabbit_cbf.controllers import ClfQp, VirtualConstraints
@@ -121,7 +122,9 @@ def test_every_clarabel_status_is_mapped():
                if not n.startswith("_")]
     statuses = [m for m in members if isinstance(m, clarabel.SolverStatus)]
     assert len(statuses) >= 12
-    assert set(statuses) == set(qpmod.STATUS_NAMES)
+    assert set(statuses) == set(clarabel_backend.STATUS_NAMES)
+    assert set(clarabel_backend.STATUS_MAP) == set(clarabel_backend.STATUS_NAMES.values())
+    assert set(clarabel_backend.STATUS_MAP.values()) <= set(range(len(qpmod.OUTCOMES)))
     assert len(set(qpmod.OUTCOMES)) == len(qpmod.OUTCOMES)
 
 
@@ -131,11 +134,11 @@ def test_reused_qp_refuses_what_clarabel_would_mishandle(robot, gait):
     bad = A.copy()
     bad[3] = np.nan
     with pytest.raises(ValueError, match="finite data"):
-        qpmod.ReusedQp(ctrl.qp.H, 9, bad, b)
-    settings = qpmod.solver_settings()
+        clarabel_backend.ClarabelQp(ctrl.qp.H, 9, bad, b)
+    settings = clarabel_backend.solver_settings()
     settings.presolve_enable = True
     with pytest.raises(ValueError, match="presolve_enable"):
-        qpmod.ReusedQp(ctrl.qp.H, 9, A, b, settings)
+        clarabel_backend.ClarabelQp(ctrl.qp.H, 9, A, b, settings)
     assert ctrl.qp.update(bad, b) is False  # non-finite data never reaches the solver
     with pytest.raises(ValueError, match="slack_penalty"):
         qpmod.cost_matrix(0.0)
@@ -238,7 +241,8 @@ def test_infeasible_qp_gives_the_fallback_and_a_failed_tick(robot, gait):
     u = ctrl(q, dq)
     report = ctrl.report()
     assert report["failures"] == 1 and report["fresh_solves"] == 1
-    assert report["outcomes"] == {"primal_infeasible": 1}
+    assert report["outcomes"] == {"infeasible": 1}
+    assert ctrl.qp.raw_status == "primal_infeasible"
     vc = VirtualConstraints(robot, gait).evaluate(q, dq)
     eta = np.r_[vc["y"], vc["dy"]]
     expected = np.clip(vc["u_star"] + np.linalg.solve(vc["LgLf_y"], -ctrl.clf.feedback_gain @ eta),
@@ -260,7 +264,7 @@ def test_failed_ticks_reach_the_walk_summary(robot, gait):
     summary = summarize(result, scenario="nominal", controller="clf-qp", seed=None,
                         wall_time=1.0)
     assert summary["qp"]["failures"] >= 1
-    assert summary["qp"]["outcomes"]["primal_infeasible"] >= 1
+    assert summary["qp"]["outcomes"]["infeasible"] >= 1
     assert np.abs(result.u).max() <= U_MAX
 
 

@@ -1,0 +1,131 @@
+"""The QP seam: every backend's statuses mapped, DAQP against a fresh Clarabel solve on every
+tick of a real library walk, and the KKT conditions of DAQP's answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rabbit_cbf import qp as qpmod
+from rabbit_cbf import state as st
+from rabbit_cbf.qp import clarabel_backend, daqp_backend
+from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+
+
+
+def tight_settings():
+    """Clarabel's robust settings with its tolerances at 1e-12 (reduced ones 1e-10)."""
+    settings = clarabel_backend.robust_settings(200)
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-12
+    settings.tol_ktratio = 1e-10
+    settings.reduced_tol_gap_abs = settings.reduced_tol_gap_rel = 1e-10
+    settings.reduced_tol_feas = 1e-10
+    return settings
+
+
+def test_every_daqp_exit_flag_is_mapped():
+    assert set(daqp_backend.STATUS_MAP) == set(daqp_backend.STATUS_NAMES.values())
+    assert set(daqp_backend.STATUS_NAMES) == {1, 2, 4, -1, -2, -3, -4, -5, -6, -7, -8}
+    assert daqp_backend.STATUS_MAP["optimal"] == qpmod.SOLVED
+    assert [k for k, v in daqp_backend.STATUS_MAP.items() if v == qpmod.SOLVED] == ["optimal"]
+    assert daqp_backend.status_name(-99) == "unknown_-99"
+    backend = object.__new__(daqp_backend.DaqpQp)  # the mapping step only, no solver
+    backend.checker = None
+    assert qpmod.QpBackend._accept(backend, "unknown_-99", None, None, 0) == qpmod.OTHER
+
+
+def test_unknown_backend_is_refused():
+    with pytest.raises(ValueError, match="unknown QP backend 'osqp'"):
+        ControllerSpec("clf-cbf-qp", qp_backend="osqp")
+    with pytest.raises(ValueError, match="io-pd solves no QP"):
+        ControllerSpec("io-pd", qp_backend="daqp")
+
+
+@pytest.fixture(scope="module")
+def compared(robot):
+    """A 30-step clf-cbf-qp library walk over random footholds (seed 3) on DAQP; on every tick
+    the same QP data is also solved by a freshly built Clarabel solver, and DAQP's answer and
+    multipliers are kept for the KKT checks."""
+    from rabbit_cbf.gait import Gait
+
+    gait = Gait.load()
+    terrain = TerrainSpec("footholds", seed=3)
+    spec = ControllerSpec("clf-cbf-qp", qp_backend="daqp").resolve("footholds")
+    ctrl = spec.build(robot, gait, terrain.build(30))
+    ref = clarabel_backend.ClarabelQp(ctrl.qp.H, ctrl.n_rows, ctrl._A.copy(), ctrl._b.copy())
+    tight = clarabel_backend.ClarabelQp(ctrl.qp.H, ctrl.n_rows, ctrl._A.copy(), ctrl._b.copy())
+    tight.fresh_settings = tight_settings()
+    rows = []
+    solve = ctrl.__class__.__call__
+
+    def tick(q, dq):
+        u = solve(ctrl, q, dq)
+        code = ctrl.outcome[-1]
+        x = ctrl.qp.x if code == qpmod.SOLVED else None
+        lam = ctrl.qp.z if code == qpmod.SOLVED else None
+        A, b = ctrl.qp.A_dense(ctrl._A), ctrl._b.copy()
+        answers = []
+        for reference in (ref, tight):
+            reference.update(ctrl._A.copy(), ctrl._b.copy())
+            ref_code = reference.solve_fresh()
+            answers += [ref_code, None if ref_code != qpmod.SOLVED else np.clip(
+                ctrl._u_star + ctrl._LgLf_inv @ reference.x[: st.N_U], -ctrl.torque_limit,
+                ctrl.torque_limit)]
+        rows.append((code, u.copy(), x, lam, A, b, *answers))
+        return u
+
+    class Calling:  # the simulator calls controller(q, dq); route it through `tick`
+        def __getattr__(self, name):
+            return getattr(ctrl, name)
+
+        def __call__(self, q, dq):
+            return tick(q, dq)
+
+    _, summary = run_walk(terrain, ControllerSpec(gaits="library"), 30, robot=robot,
+                          gait=gait, figures=False, ctrl=Calling())
+    return summary, rows
+
+
+def test_daqp_equals_a_fresh_clarabel_solve_on_every_tick(compared):
+    """Every tick, DAQP against two freshly built Clarabel solvers on the same data.
+
+    Measured (seed 3, 28,436 ticks): DAQP solved every tick. Clarabel with the controllers'
+    robust settings (tolerances 1e-9) is `solved` on 26,960 ticks, where the torques differ by
+    at most 1.9e-5 N m (99.9th percentile 8.6e-8), and only `inaccurate` (1,456) or
+    `numerical_error` (20) on the rest, never infeasible. With 1e-12 tolerances Clarabel
+    reaches them on 12,447 ticks, and there the two agree to 1.8e-8 N m. So the 1e-5 N m
+    differences are Clarabel's tolerance, not DAQP's: DAQP's answers meet the KKT conditions
+    to 1e-9 on every tick (the next test)."""
+    summary, rows = compared
+    assert summary["completed"] and len(rows) > 20_000
+    default_diff, tight_diff, tight_solved = [], [], 0
+    for code, u, _, _, _, _, ref_code, u_ref, tight_code, u_tight in rows:
+        assert code == qpmod.SOLVED
+        assert ref_code in (qpmod.SOLVED, qpmod.INACCURATE, qpmod.NUMERICAL_ERROR)
+        if ref_code == qpmod.SOLVED:
+            default_diff.append(float(np.abs(u - u_ref).max()))
+        if tight_code == qpmod.SOLVED:
+            tight_solved += 1
+            tight_diff.append(float(np.abs(u - u_tight).max()))
+    assert len(default_diff) > 0.9 * len(rows) and max(default_diff) <= 5e-5
+    assert np.percentile(default_diff, 99.9) <= 1e-6
+    assert tight_solved > 0.3 * len(rows) and max(tight_diff) <= 1e-6
+
+
+def test_kkt_conditions_of_daqp_answers_on_every_tick(compared):
+    """min 1/2 x^T H x s.t. A x <= b: A x <= b + 1e-9, lam >= -1e-9, |lam_i s_i| <= 1e-7,
+    |H x + A^T lam| <= 1e-8 max(1, |H x|) (DAQP's multipliers: lam >= 0 at upper bounds)."""
+    _, rows = compared
+    H = qpmod.cost_matrix(1e6)  # the controllers' default slack penalty
+    active = 0
+    for code, _, x, lam, A, b, *_ in rows:
+        if code != qpmod.SOLVED:
+            continue
+        s = b - A @ x
+        assert s.min() >= -1e-9
+        assert lam.min() >= -1e-9
+        assert np.abs(lam * s).max() <= 1e-7 * max(1.0, float(np.abs(b).max()))
+        Hx = H @ x
+        assert np.abs(Hx + A.T @ lam).max() <= 1e-8 * max(1.0, float(np.abs(Hx).max()))
+        active += int((lam > 1e-9).any())
+    assert active > 1000  # the rows do bind: the check is not vacuous
