@@ -358,7 +358,8 @@ def _cmd_bench(args) -> int:
     if args.ticks < MIN_TICKS:
         print(f"bench: note: {args.ticks} ticks is a quick check; DESIGN.md's figures use "
               f">= {MIN_TICKS}", flush=True)
-    result = bench_control_tick(n_ticks=args.ticks, progress=lambda m: print(m, flush=True))
+    result = bench_control_tick(n_ticks=args.ticks, progress=lambda m: print(m, flush=True),
+                                qp_backend=args.qp_backend)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
@@ -380,6 +381,13 @@ def _cmd_bench(args) -> int:
           f" us)")
     print(f"fast vs baseline torque: max difference "
           f"{result['max_torque_difference_fast_vs_baseline']:.1e} N m")
+    for backend, record in result["backends"].items():
+        for name, r in record.items():
+            print(f"{backend:9s} {name:11s} tick median {r['tick_us']['median']:6.1f} us, p99 "
+                  f"{r['tick_us']['p99']:6.1f}, max {r['tick_us']['max']:7.1f} ({r['n_ticks']} "
+                  f"ticks, {r['iterations']['mean']:.1f} iterations a tick, baseline / tick "
+                  f"{r['ratio_baseline_over_tick']:.1f}x, walk {r['real_time_factor']:.1f}x "
+                  f"real time)")
     print(f"wrote {out / 'bench.json'}")
     return EXIT_OK
 
@@ -507,6 +515,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path, help="output directory (bench.json)")
     p.add_argument("--ticks", type=_positive_int, default=10_000,
                    help="at least this many ticks of a real walk (default 10000)")
+    p.add_argument("--qp-backend", choices=QP_BACKENDS, default="clarabel", dest="qp_backend",
+                   help="the QP solver of the top-level figures (the backends record times "
+                        "every backend)")
     p.set_defaults(run=_cmd_bench)
     p = sub.add_parser("bench-model", help="time each generated function called from Python")
     p.add_argument("--out", required=True, type=Path, help="output directory")

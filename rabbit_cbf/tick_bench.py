@@ -153,13 +153,59 @@ def bench_barrier_tick(n_ticks: int, robot: Rabbit, gait: Gait, progress=print) 
             "in_walk_tick_us": walker.report()["tick_us"], "failures": report["failures"]}
 
 
+BACKEND_TERRAIN_SEED = 0
+"""The backends' clf-cbf-qp walk: the library over random footholds of this seed."""
+
+
+def bench_backends(n_ticks: int, robot: Rabbit, gait: Gait, baseline_median_us: float,
+                   progress=print) -> dict:
+    """bench.json's `backends`: for every QP backend, the clf-qp tick (the benchmark walk from
+    `bench_start`) and the clf-cbf-qp tick (a library walk over random footholds, seed
+    `BACKEND_TERRAIN_SEED`), each timed by the controller inside a real walk of at least
+    `n_ticks` ticks: tick_us (median, p99, max), n_ticks, the solver's iterations per tick,
+    the walk's real-time factor, and the naive baseline's median over the tick median."""
+    from rabbit_cbf.qp import BACKENDS
+    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+
+    out = {}
+    dt = HybridSimulator(robot).config.control_dt
+    q0, dq0 = bench_start(gait)
+    for backend in BACKENDS:
+        progress(f"bench: {backend} backend: clf-qp walk ...")
+        walker = ClfQp(robot, gait, qp_backend=backend)
+        start = time.perf_counter()
+        walk = HybridSimulator(robot).run(walker, q0, dq0, _steps_for(n_ticks, gait, dt))
+        wall = time.perf_counter() - start
+        report = walker.report()
+        clf_qp = {"tick_us": report["tick_us"], "n_ticks": report["ticks"],
+                  "iterations": report["iterations"], "failures": report["failures"],
+                  "completed": walk.completed,
+                  "real_time_factor": float(walk.t[-1] - walk.t[0]) / wall,
+                  "ratio_baseline_over_tick": baseline_median_us / report["tick_us"]["median"]}
+        steps = _steps_for(n_ticks, gait, dt)
+        progress(f"bench: {backend} backend: clf-cbf-qp library walk, {steps} steps ...")
+        _, summary = run_walk(TerrainSpec("footholds", seed=BACKEND_TERRAIN_SEED),
+                              ControllerSpec("clf-cbf-qp", qp_backend=backend), steps,
+                              robot=robot, gait=gait, figures=False)
+        qp = summary["qp"]
+        clf_cbf_qp = {"tick_us": qp["tick_us"], "n_ticks": qp["ticks"],
+                      "iterations": qp["iterations"], "failures": qp["failures"],
+                      "completed": summary["completed"],
+                      "real_time_factor": summary["real_time_factor"],
+                      "ratio_baseline_over_tick": baseline_median_us / qp["tick_us"]["median"]}
+        out[backend] = {"clf_qp": clf_qp, "clf_cbf_qp": clf_cbf_qp}
+    return out
+
+
 def _steps_for(n_ticks: int, gait: Gait, control_dt: float) -> int:
     return math.ceil(1.25 * n_ticks * control_dt / gait.period) + 1
 
 
 def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
-                       gait: Gait | None = None, progress=print) -> dict:
-    """Run the benchmark (module docstring) and return the bench.json record."""
+                       gait: Gait | None = None, progress=print,
+                       qp_backend: str = "clarabel") -> dict:
+    """Run the benchmark (module docstring) and return the bench.json record. qp_backend:
+    the QP solver of the top-level fast path (`backends` always times every backend)."""
     if n_ticks < 1:
         raise ValueError(f"n_ticks must be >= 1, got {n_ticks}")
     robot = robot or Rabbit()
@@ -167,7 +213,7 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
     sim = HybridSimulator(robot)
     q0, dq0 = bench_start(gait)
 
-    walker = ClfQp(robot, gait)
+    walker = ClfQp(robot, gait, qp_backend=qp_backend)
     n_steps = _steps_for(n_ticks, gait, sim.config.control_dt)
     progress(f"bench: walking clf-qp for up to {n_steps} steps (>= {n_ticks} ticks) ...")
     walk = sim.run(walker, q0, dq0, n_steps)
@@ -179,7 +225,7 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
     states = list(zip(walk.q[:n], walk.dq[:n]))
 
     progress(f"bench: fast path on the {n} recorded states ...")
-    fast = ClfQp(robot, gait)
+    fast = ClfQp(robot, gait, qp_backend=qp_backend)
     u_fast = np.array([fast(q, dq) for q, dq in states])
     progress(f"bench: naive baseline on the same {n} states ...")
     naive = NaiveClfQp(robot, gait, fast)
@@ -191,6 +237,7 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
     outcome = report["outcomes"]
     result = {
         "n_ticks": n,
+        "qp_backend": qp_backend,
         "walk": {"controller": fast.name, "steps": len(walk.steps),
                  "start": f"gait post-impact state, torso +{TORSO_TILT} rad, velocities "
                           f"x{VELOCITY_SCALE}",
@@ -212,6 +259,7 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
         "fast_fresh_solves": report["fresh_solves"],
         "baseline_failures": naive.failures,
         "clf_cbf_qp": bench_barrier_tick(n_ticks, robot, gait, progress),
+        "backends": bench_backends(n_ticks, robot, gait, baseline["median"], progress),
         "targets": TARGETS,
         "targets_met": {
             "tick_median_us": tick["median"] <= TARGETS["tick_median_us"],
