@@ -129,3 +129,46 @@ def test_kkt_conditions_of_daqp_answers_on_every_tick(compared):
         assert np.abs(Hx + A.T @ lam).max() <= 1e-8 * max(1.0, float(np.abs(Hx).max()))
         active += int((lam > 1e-9).any())
     assert active > 1000  # the rows do bind: the check is not vacuous
+
+
+def test_clarabel_without_far_rows_equals_a_fresh_solve_of_the_true_qp(robot):
+    """The reused Clarabel solver gets rows with b > FAR_ROW as 0 x <= 1
+    (`clarabel_backend.FAR_ROW`); on every tick of a 10-step library walk over footholds its
+    torque equals a freshly built solver's on the true rows (both at Clarabel's 1e-9), and
+    such rows do occur. (The fresh solver, on the true rows, stops short of 1e-9 on some
+    ticks: `almost_solved` or `numerical_error`; those ticks are not compared.)"""
+    from rabbit_cbf.gait import Gait
+
+    gait = Gait.load()
+    terrain = TerrainSpec("footholds", seed=1)
+    spec = ControllerSpec("clf-cbf-qp").resolve("footholds")
+    ctrl = spec.build(robot, gait, terrain.build(10))
+    ref = clarabel_backend.ClarabelQp(ctrl.qp.H, ctrl.n_rows, ctrl._A.copy(), ctrl._b.copy())
+    worst, far_ticks, n, unsolved = 0.0, 0, 0, []
+    solve = ctrl.__class__.__call__
+
+    class Calling:
+        def __getattr__(self, name):
+            return getattr(ctrl, name)
+
+        def __call__(self, q, dq):
+            nonlocal worst, far_ticks, n
+            u = solve(ctrl, q, dq)
+            far_ticks += bool((ctrl._b > clarabel_backend.FAR_ROW).any())
+            ref.update(ctrl._A.copy(), ctrl._b.copy())
+            assert ctrl.outcome[-1] == qpmod.SOLVED
+            n += 1
+            if ref.solve_fresh() != qpmod.SOLVED:  # the true rows' bad scaling, see above
+                unsolved.append(ref.raw_status)
+                return u
+            u_ref = np.clip(ctrl._u_star + ctrl._LgLf_inv @ ref.x[: st.N_U],
+                            -ctrl.torque_limit, ctrl.torque_limit)
+            worst = max(worst, float(np.abs(u - u_ref).max()))
+            return u
+
+    _, summary = run_walk(terrain, ControllerSpec(gaits="library"), 10, robot=robot,
+                          gait=gait, figures=False, ctrl=Calling())
+    assert summary["completed"] and summary["qp"]["fresh_solves"] == 0
+    assert far_ticks > n // 2
+    assert len(unsolved) <= n // 10, set(unsolved)  # measured: see the assertion message
+    assert worst <= 1e-4, worst

@@ -41,6 +41,16 @@ TOLERANCE = 1e-9
 MAX_ITER = 50
 """Interior-point iterations per solve (a well-posed tick takes 5-10)."""
 
+FAR_ROW = 1e4
+"""Rows with b > FAR_ROW are handed to the reused solver as 0 x <= 1. Every row has unit norm,
+so a x <= |x|, and a row this far from binding cannot bind at any answer of the size these
+QPs have; the barrier rows' b reaches 1e8-1e9 far from their boundary (gamma h^3 with gamma
+up to 8e4), and an interior-point method pays for such badly scaled slacks in iterations:
+measured on a 4-step library walk over footholds, 23.0 interior-point iterations a tick with
+them and 11.0 without. Dropping a row only relaxes the QP, so the independent answer check
+(on the true rows) still catches the case where it should have bound, and the fresh retry
+solves the true problem."""
+
 STATUS_NAMES = {
     clarabel.SolverStatus.Solved: "solved",
     clarabel.SolverStatus.AlmostSolved: "almost_solved",
@@ -151,6 +161,13 @@ class ClarabelQp(base.QpBackend):
                                       self._cones, settings or self.settings)
 
     def _load(self, A_data, b) -> None:
+        far = b > FAR_ROW
+        if far.any():  # rows that cannot bind: given to the solver as 0 x <= 1 (see FAR_ROW)
+            A_data = A_data.copy()
+            A_data[: st.N_U * self.n_rows].reshape(st.N_U, self.n_rows)[:, far] = 0.0
+            if far[st.CLF_ROW]:
+                A_data[-1] = 0.0
+            b = np.where(far, 1.0, b)
         # Python lists cross into Clarabel about twice as fast as numpy arrays (measured
         # 2.3 us against 4.6 us for this problem's 37 + 9 numbers).
         self.solver.update(A=A_data.tolist(), b=b.tolist())
