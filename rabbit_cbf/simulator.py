@@ -16,6 +16,7 @@ non-finite state or torque.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -133,10 +134,15 @@ class HybridSimulator:
         self._rk4 = lib.bind("rk4_step")
         self._rk4.inputs[4][:] = robot.model_params
         self._swing = lib.bind("swing_foot")
+        # The hot loop's guard reads the RK4 step's result in place (no copies per substep).
+        self._swing_after = lib.bind("swing_foot")
+        self._swing_after.share_input(0, self._rk4.outputs[0])
+        self._swing_after.share_input(1, self._rk4.outputs[1])
         self._points = lib.bind("points")
         self._ddq = lib.bind("stance_dynamics")
         self._ddq.inputs[3][:] = robot.model_params
         self._force = lib.bind("stance_force")
+        self._force.share_input(2, self._ddq.outputs[0])  # F from the ddq just computed
 
     # --- the hybrid pieces -------------------------------------------------------------------
     def flow(self, q, dq, u, h):
@@ -176,9 +182,8 @@ class HybridSimulator:
         return hi, q_td, dq_td
 
     def _stance_check(self, q, dq, u):
-        """Reason the state is not a valid walking state, or None."""
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
-            return "non-finite state"
+        """Reason the state (finite: `run` checks that first) is not a valid walking state, or
+        None."""
         pts = self._points(q)
         if pts[1, 2] < MIN_HIP_HEIGHT:
             return f"fall: hip height {pts[1, 2]:.3f} m < {MIN_HIP_HEIGHT} m"
@@ -188,8 +193,12 @@ class HybridSimulator:
         if pts[1, 5] < -SWING_FOOT_PENETRATION:
             return (f"scuff: swing foot {-pts[1, 5] * 1000:.1f} mm below the ground without a "
                     f"touchdown (it crossed the ground moving up, or started below it)")
-        ddq = self._ddq(q, dq, u)
-        force = self._force(q, dq, ddq)
+        self._ddq(q, dq, u)
+        force_fn = self._force
+        force_fn.inputs[0][:] = q
+        force_fn.inputs[1][:] = dq
+        force_fn.call()
+        force = force_fn.outputs[0]
         if force[1] <= 0:
             return f"stance foot lifts off: normal force {force[1]:.1f} N"
         if abs(force[0]) > par.GROUND_FRICTION * force[1]:
@@ -249,12 +258,18 @@ class HybridSimulator:
         k = 0
         limits = footholds(0, stance_x) if footholds else (None, None)
         self._start_step(controller, planner, 0, stance_x, q, dq, None, limits)
+        rk4, swing = self._rk4, self._swing_after
+        q_in, dq_in, u_in, h_in = rk4.inputs[:4]
+        q_out, dq_out = rk4.outputs
+        p_sw, v_sw = swing.outputs[0], swing.outputs[1]
+        isfinite = math.isfinite
         while k < n_steps and failure is None:
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            # One sum instead of two isfinite passes: a NaN or inf anywhere makes it non-finite.
+            if not isfinite(q.sum() + dq.sum()):
                 failure = "non-finite state"
                 break  # never recorded: every recorded array is finite
             u = np.asarray(controller(q, dq), dtype=float)
-            if u.shape != (st.N_U,) or not np.all(np.isfinite(u)):
+            if u.shape != (st.N_U,) or not isfinite(u.sum()):
                 failure = f"controller returned a non-finite or mis-shaped torque {u!r}"
                 break
             failure = self._stance_check(q, dq, u)
@@ -263,10 +278,18 @@ class HybridSimulator:
                 break
             impacted = False
             z0 = self.guard(q, dq)[0]
+            # The substeps run on the RK4 buffers: its inputs hold the substep's start, its
+            # outputs (read in place by the guard) the end; the same arithmetic as `flow`.
+            q_in[:] = q
+            dq_in[:] = dq
             for _ in range(cfg.substeps):
-                q1, dq1 = self.flow(q, dq, u, h)
-                z1, vz1, _ = self.guard(q1, dq1)
+                u_in[:] = u
+                h_in[0] = h
+                rk4.call()
+                swing.call()
+                z1, vz1 = p_sw[1], v_sw[1]
                 if z0 > 0 and z1 <= 0 and vz1 < 0:
+                    q, dq = q_in.copy(), dq_in.copy()  # the substep's start
                     dt, q_m, dq_m = self._locate_touchdown(q, dq, u, h)
                     t += dt
                     x_sw = self.guard(q_m, dq_m)[2]
@@ -298,8 +321,12 @@ class HybridSimulator:
                         limits = footholds(k, stance_x) if footholds else (None, None)
                         self._start_step(controller, planner, k, stance_x, q, dq, x_sw, limits)
                     break
-                q, dq, z0 = q1, dq1, z1  # the next substep starts where this one ended
+                q_in[:] = q_out  # the next substep starts where this one ended
+                dq_in[:] = dq_out
+                z0 = z1
                 t += h
+            if not impacted:
+                q, dq = q_in.copy(), dq_in.copy()
             if failure is None and not impacted and t - t_step > cfg.max_step_duration:
                 failure = (f"theta not progressing: step {k} lasted {t - t_step:.2f} s "
                            f"> {cfg.max_step_duration} s")

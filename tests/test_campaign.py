@@ -283,7 +283,9 @@ def test_campaign_record(campaign):
     assert failed["failing_step"]["target_spacing"] == failed["target_spacings"][k]
     for run in runs:
         assert run["u_max"] == 150.0 and 0 < run["max_abs_torque"] <= 150.0
-        assert run["min_normal_force_N"] > 0 and run["max_friction_ratio"] > 0
+        # A run that ends because the stance foot lifts off records that tick (F_n <= 0).
+        lifted = run["failure_reason"] == "stance foot lifts off"
+        assert (run["min_normal_force_N"] <= 0) == lifted and run["max_friction_ratio"] > 0
         assert isinstance(run["failed_qp_ticks"], int) and run["sim_time_s"] > 0.5
         assert len(run["step_lengths"]) == len(run["targets"])
     totals = record["totals"]
