@@ -31,7 +31,7 @@ from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
 
 CAMPAIGN_SCENARIOS = ("footholds",)
 """A campaign counts the steps that land on their footholds, so it needs footholds."""
-TIMING_FIELDS = ("wall_time_s",)
+TIMING_FIELDS = ("wall_time_s", "real_time_factor")
 """The fields of campaign.json (top level and per run) that are not a function of the spec."""
 _SEED_ITEM = re.compile(r"^(\d+)(?:-(\d+))?$")
 
@@ -308,10 +308,15 @@ def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None
 
     def record(status: str) -> dict:
         ordered = sorted(runs, key=lambda r: r["seed"])
+        wall = time.perf_counter() - start
+        simulated = sum(r["sim_time_s"] for r in ordered)
         return {"command": command, "spec": spec.record(), "status": status,
                 "runs_planned": len(spec.seeds), "runs": ordered,
                 "totals": totals(ordered, spec.steps),
-                "wall_time_s": time.perf_counter() - start}
+                "wall_time_s": wall,
+                # simulated seconds of every run over the campaign's wall time (workers'
+                # start-up and model loading included)
+                "real_time_factor": simulated / wall if wall > 0 else None}
 
     def finished(run: dict) -> None:
         runs.append(run)

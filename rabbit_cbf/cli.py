@@ -203,7 +203,8 @@ def _cmd_campaign(args) -> int:
                     for name in ("ceiling", "obstacle") if t[f"{name}_min_m"] is not None)
           + (f"; {t['runs_violating_a_constraint']} runs with the head through the ceiling or "
              f"the obstacle" if t["runs_violating_a_constraint"] else "")
-          + f"; wrote {Path(args.out) / 'campaign.json'}, {Path(args.out) / 'campaign.png'}")
+          + f"; {record['wall_time_s']:.1f} s wall, {record['real_time_factor']:.1f}x real "
+            f"time; wrote {Path(args.out) / 'campaign.json'}, {Path(args.out) / 'campaign.png'}")
     return (EXIT_OK if t["runs_completed"] == t["runs"] and not t["runs_violating_a_constraint"]
             else EXIT_FAILED)
 

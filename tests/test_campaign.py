@@ -31,8 +31,11 @@ def gait():
 
 
 def _without_timing(record: dict) -> dict:
+    from rabbit_cbf.campaign import TIMING_FIELDS
+
     record = json.loads(json.dumps(record))
-    record.pop("wall_time_s")
+    for field in TIMING_FIELDS:
+        record.pop(field, None)
     for run in record["runs"]:
         run.pop("wall_time_s")
     return record
