@@ -174,7 +174,7 @@ def _entry(rec: dict, L: float, c: float, Ln: float) -> dict:
 def _assemble(levels: list, normal: dict, wall: float, jobs: int) -> dict:
     import casadi as ca
 
-    from rabbit_cbf.generated import hash_codegen_inputs
+    from rabbit_cbf.generated import hash_model_inputs
 
     return {
         "name": "crouch",
@@ -186,7 +186,7 @@ def _assemble(levels: list, normal: dict, wall: float, jobs: int) -> dict:
             "command": "make crouch-library (python -m codegen.crouch_library)",
             "method": "codegen.gait_design.StepNlp with a head-height bound at every grid "
                       "point; the normal library's bounds, grid resolution and speed band",
-            "model_hash": hash_codegen_inputs()[0],
+            "model_hash": hash_model_inputs(),
             "normal_library_date": normal["made_by"]["date"],
             "normal_library_cache_keys": normal["made_by"]["cache_keys"],
             "casadi_version": ca.__version__,

@@ -97,9 +97,9 @@ def bounds_for(kind: str) -> StepBounds:
 def cache_key(kind: str) -> str:
     """Hash of everything a cached solve of `kind` depends on: the model, the NLP's code,
     its bounds and grid (and, for transitions, the periodic gaits' key and the speed band)."""
-    from rabbit_cbf.generated import hash_codegen_inputs
+    from rabbit_cbf.generated import hash_model_inputs
 
-    parts = {"model": hash_codegen_inputs()[0], "bounds": asdict(bounds_for(kind)),
+    parts = {"model": hash_model_inputs(), "bounds": asdict(bounds_for(kind)),
              "max_iter": MAX_ITER, "n_grid": N_GRID,
              "design": (REPO / "codegen" / "gait_design.py").read_text()}
     if kind == "transition":
@@ -352,7 +352,7 @@ def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs:
     """The library file: grid, gaits, provenance."""
     import casadi as ca
 
-    from rabbit_cbf.generated import hash_codegen_inputs
+    from rabbit_cbf.generated import hash_model_inputs
 
     entries = []
     for L in STEP_GRID:
@@ -383,7 +383,7 @@ def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs:
             "method": "codegen.gait_design.StepNlp: zero-dynamics RK4 in theta, IPOPT "
                       "(CasADi Opti, expanded to SX), exact Hessian; transitions with fixed "
                       "boundary poses and a free outgoing speed factor",
-            "model_hash": hash_codegen_inputs()[0],
+            "model_hash": hash_model_inputs(),
             "cache_keys": [cache_key("periodic"), cache_key("transition")],
             "casadi_version": ca.__version__,
             "n_grid": N_GRID,

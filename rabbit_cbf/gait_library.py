@@ -93,7 +93,8 @@ class GaitLibrary:
     @classmethod
     def load(cls, path: Path | str | None = None, check_model: bool = True) -> GaitLibrary:
         """Load a library file (default: the shipped one). check_model: refuse a library
-        built for another model (its `made_by.model_hash` against the codegen inputs now)."""
+        built for another model (its `made_by.model_hash` against
+        `generated.hash_model_inputs()` now)."""
         path = Path(path) if path is not None else LIBRARY_FILE
         if not path.is_file():
             raise GaitLibraryError(f"gait library {path} does not exist; run: make gait-library")
@@ -104,9 +105,9 @@ class GaitLibrary:
             raise GaitLibraryError(f"gait library {path} is malformed ({exc!r}); run: make "
                                    f"gait-library") from None
         if check_model:
-            from rabbit_cbf.generated import REPO_ROOT, hash_codegen_inputs
+            from rabbit_cbf.generated import REPO_ROOT, hash_model_inputs
 
-            if (REPO_ROOT / "codegen").is_dir() and built_for != hash_codegen_inputs()[0]:
+            if (REPO_ROOT / "codegen").is_dir() and built_for != hash_model_inputs():
                 raise GaitLibraryError(f"gait library {path} was built for another model "
                                        f"(model hash {built_for[:12]}...); run: make "
                                        f"gait-library")
@@ -258,9 +259,9 @@ class CrouchLibrary:
             raise GaitLibraryError(f"crouch library {path} is malformed ({exc!r}); run: make "
                                    f"crouch-library") from None
         if check_model:
-            from rabbit_cbf.generated import REPO_ROOT, hash_codegen_inputs
+            from rabbit_cbf.generated import REPO_ROOT, hash_model_inputs
 
-            if (REPO_ROOT / "codegen").is_dir() and built_for != hash_codegen_inputs()[0]:
+            if (REPO_ROOT / "codegen").is_dir() and built_for != hash_model_inputs():
                 raise GaitLibraryError(f"crouch library {path} was built for another model "
                                        f"(model hash {built_for[:12]}...); run: make "
                                        f"crouch-library")

@@ -65,6 +65,22 @@ def hash_codegen_inputs(repo_root: Path = REPO_ROOT) -> tuple[str, dict[str, str
     return combined, per_file
 
 
+MODEL_INPUTS = ("codegen/model.py", "codegen/outputs.py", "rabbit_cbf/parameters.py",
+                "rabbit_cbf/state.py")
+"""The files that define the model a designed gait is valid for: the dynamics, the virtual
+constraints' Bezier outputs, RABBIT's numbers and the coordinates. The gait libraries record
+their hash (`hash_model_inputs`) and refuse to load under another: unlike
+`hash_codegen_inputs`, adding a generated function (a new codegen file or an emit change)
+does not invalidate them."""
+
+
+def hash_model_inputs(repo_root: Path = REPO_ROOT) -> str:
+    """sha256 over `MODEL_INPUTS` (names and contents)."""
+    root = Path(repo_root)
+    text = "".join(f"{name}\0{file_sha256(root / name)}\n" for name in MODEL_INPUTS)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 class CompiledFunction:
     """One generated C function bound through ctypes with preallocated buffers.
 

@@ -25,9 +25,9 @@ def test_library_covers_the_terrain_and_records_its_provenance(library):
     made = rec["made_by"]
     for key in ("model_hash", "casadi_version", "n_grid", "bounds", "build_wall_time_s"):
         assert key in made
-    from rabbit_cbf.generated import hash_codegen_inputs
+    from rabbit_cbf.generated import hash_model_inputs
 
-    assert made["model_hash"] == hash_codegen_inputs()[0], \
+    assert made["model_hash"] == hash_model_inputs(), \
         "the library was built for another model: run make gait-library"
     bounds = made["bounds"]
     for entry in [*rec["periodic"], *[e for e in rec["transitions"] if e["converged"]]]:
@@ -178,3 +178,31 @@ def test_fig6_seeds_land_every_step_without_a_failed_tick(robot, seed):
     assert sum(s["in_range"] for s in summary["steps"]) == 30
     assert summary["qp"]["failures"] == 0
     assert summary["max_abs_torque"] <= par.TORQUE_LIMIT
+
+
+def test_libraries_are_tied_to_the_model_not_to_every_codegen_file(tmp_path):
+    """A library built for another model is refused with the command that fixes it; the hash
+    covers the model's inputs only, so a new generated function leaves the libraries valid."""
+    import json
+    import shutil
+
+    from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.gait_library import CROUCH_FILE, LIBRARY_FILE, CrouchLibrary
+    from rabbit_cbf.generated import MODEL_INPUTS, REPO_ROOT, hash_model_inputs
+
+    for name in MODEL_INPUTS:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(REPO_ROOT / name, tmp_path / name)
+    (tmp_path / "codegen" / "new_generated_function.py").write_text("# more C\n")
+    assert hash_model_inputs(tmp_path) == hash_model_inputs()
+    (tmp_path / "codegen" / "model.py").write_text("# another model\n")
+    assert hash_model_inputs(tmp_path) != hash_model_inputs()
+    for source, load, command in ((LIBRARY_FILE, GaitLibrary.load, "make gait-library"),
+                                  (CROUCH_FILE, lambda p: CrouchLibrary.load(
+                                      GaitLibrary.load(), p), "make crouch-library")):
+        record = json.loads(source.read_text())
+        record["made_by"]["model_hash"] = "0" * 64
+        path = tmp_path / source.name
+        path.write_text(json.dumps(record))
+        with pytest.raises(GaitLibraryError, match=f"built for another model.*{command}"):
+            load(path)
