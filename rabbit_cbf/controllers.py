@@ -121,6 +121,9 @@ class ClfQp:
 
     name = "clf-qp"
     qp_function = "clf_qp_data"
+    far_rows = False
+    """Whether the QP has rows far from binding for Clarabel to leave out
+    (`clarabel_backend.FAR_ROW`): the CLF-CBF-QP's barrier rows; the CLF-QP's never are."""
 
     def __init__(self, robot: Rabbit, gait: Gait, clf: ResClf | None = None,
                  slack_penalty: float = 1e6, relaxed: bool = True,
@@ -155,6 +158,8 @@ class ClfQp:
         options = {} if settings is None else {"settings": settings}
         if options and qp_backend != "clarabel":
             raise ValueError(f"settings are Clarabel's; the {qp_backend} backend takes none")
+        if qp_backend == "clarabel":
+            options["drop_far_rows"] = self.far_rows
         self.qp = qpmod.make_backend(qp_backend, qpmod.cost_matrix(slack_penalty, output_weights),
                                      self.n_rows, self._A.copy(), self._b.copy(), **options)
         self._bind_answer(robot)
@@ -332,6 +337,7 @@ class ClfCbfQp(ClfQp):
 
     name = "clf-cbf-qp"
     qp_function = "clf_cbf_qp_data"
+    far_rows = True
 
     def __init__(self, robot: Rabbit, gait: Gait, footholds=None, ceiling=None, obstacle=None,
                  gains=None,

@@ -125,7 +125,9 @@ class ClarabelQp(base.QpBackend):
     """One Clarabel solver for a QP of fixed structure, updated and solved every tick.
 
     H: (5, 5) CSC cost (`cost_matrix`); the other arguments as `base.QpBackend`; settings:
-    the reused solver's (default `solver_settings`). `solution` is Clarabel's raw result of
+    the reused solver's (default `solver_settings`); drop_far_rows: hand rows with b >
+    `FAR_ROW` to the reused solver as 0 x <= 1 (the CLF-CBF-QP's barrier rows; the CLF-QP has
+    none, and skips the check's 1.5 us). `solution` is Clarabel's raw result of
     the last solve.
     """
 
@@ -133,8 +135,9 @@ class ClarabelQp(base.QpBackend):
     STATUS_MAP = STATUS_MAP
 
     def __init__(self, H: sparse.csc_matrix, n_rows: int, A_data: np.ndarray, b: np.ndarray,
-                 settings: clarabel.DefaultSettings | None = None):
+                 settings: clarabel.DefaultSettings | None = None, drop_far_rows: bool = True):
         super().__init__(sparse.csc_matrix(H), n_rows, A_data, b)
+        self.drop_far_rows = bool(drop_far_rows)
         self.indptr, self.indices = (np.array(a, dtype=np.int64) for a in st.qp_sparsity(n_rows))
         self.settings = settings or solver_settings()
         if self.settings.presolve_enable or self.settings.input_sparse_dropzeros:
@@ -161,8 +164,8 @@ class ClarabelQp(base.QpBackend):
                                       self._cones, settings or self.settings)
 
     def _load(self, A_data, b) -> None:
-        far = b > FAR_ROW
-        if far.any():  # rows that cannot bind: given to the solver as 0 x <= 1 (see FAR_ROW)
+        if self.drop_far_rows and b.max() > FAR_ROW:  # rows that cannot bind: 0 x <= 1
+            far = b > FAR_ROW
             A_data = A_data.copy()
             A_data[: st.N_U * self.n_rows].reshape(st.N_U, self.n_rows)[:, far] = 0.0
             if far[st.CLF_ROW]:
@@ -174,7 +177,13 @@ class ClarabelQp(base.QpBackend):
 
     def _result(self, solution):
         self.solution = solution
-        return STATUS_NAMES[solution.status], solution.x, solution.z, solution.iterations
+        # z is read on demand (`z`): fetching it from the solver costs a microsecond a tick.
+        return STATUS_NAMES[solution.status], solution.x, None, solution.iterations
+
+    @property
+    def z(self) -> np.ndarray:
+        """Multipliers (n_rows,) of the last solve (>= 0 at an optimum)."""
+        return np.array(self.solution.z, dtype=float)
 
     def _solve(self):
         return self._result(self.solver.solve())
