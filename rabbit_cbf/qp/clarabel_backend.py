@@ -144,7 +144,7 @@ class ClarabelQp(base.QpBackend):
             # Clarabel only refuses updates once presolve has actually removed a row, i.e. on
             # the first tick with an infinite b; refuse the settings up front instead.
             raise ValueError("a reused QP needs presolve_enable = False and "
-                             "input_sparse_dropzeros = False (see rabbit_cbf.qp)")
+                             "input_sparse_dropzeros = False (see rabbit_cbf.qp.clarabel_backend)")
         self.fresh_settings = robust_settings(self.settings.max_iter)
         self._q = np.zeros(st.N_QP_VARIABLES)
         self._cones = [clarabel.NonnegativeConeT(n_rows)]
