@@ -29,12 +29,10 @@ the levels are built one after the other and the file is rewritten after each.
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import hashlib
 import json
 import multiprocessing as mp
-import os
 import sys
 import time
 from dataclasses import asdict, replace
@@ -103,7 +101,7 @@ def build(cache_root: Path, jobs: int, normal: dict, out: Path | None = None) ->
             levels.append(_build_level(pool, root, h, grid, P_normal, normal_speeds, started))
             record = _assemble(levels, normal, time.perf_counter() - started, jobs)
             if out is not None:
-                _write(record, out)
+                gl.write_library(record, out)
                 _log(f"h = {h} m: {levels[-1]['converged']}; wrote {out}")
     return record
 
@@ -157,13 +155,6 @@ def _build_level(pool, root: Path, h: float, grid: tuple, P_normal: dict,
     }
 
 
-def _write(record: dict, out: Path) -> None:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record, indent=1) + "\n")
-    os.replace(tmp, out)  # atomic: a reader never sees half a library
-
-
 def _entry(rec: dict, L: float, c: float, Ln: float) -> dict:
     return {"L_prev": L, "c_in": c, "L_next": Ln, "converged": gl.converged(rec),
             "alpha": rec["alpha"], "theta_bounds": rec["theta_bounds"],
@@ -204,18 +195,11 @@ def _assemble(levels: list, normal: dict, wall: float, jobs: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m codegen.crouch_library",
-                                     description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser = gl.library_parser("python -m codegen.crouch_library", __doc__, DEFAULT_OUT,
+                               DEFAULT_CACHE)
     parser.add_argument("--normal", type=Path, default=gl.DEFAULT_OUT,
                         help="the normal gait library the families enter from and leave to")
-    parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE,
-                        help="directory of finished solves (a rerun reuses them)")
-    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error(f"--jobs must be >= 1, got {args.jobs}")
     normal = json.loads(args.normal.read_text())
     library = build(args.cache, args.jobs, normal, args.out)
     for level in library["levels"]:

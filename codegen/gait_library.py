@@ -400,21 +400,38 @@ def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m codegen.gait_library", description=__doc__,
+def write_library(record: dict, out: Path) -> None:
+    """Write a library file through a temporary name: a reader never sees half a library."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    os.replace(tmp, out)
+
+
+def library_parser(prog: str, doc: str, out: Path, cache: Path) -> argparse.ArgumentParser:
+    """The command line of a library builder: --out, --cache, --jobs (checked: >= 1)."""
+
+    def jobs(text: str) -> int:
+        value = int(text)
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"--jobs must be >= 1, got {value}")
+        return value
+
+    parser = argparse.ArgumentParser(prog=prog, description=doc,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE,
+    parser.add_argument("--out", type=Path, default=out)
+    parser.add_argument("--cache", type=Path, default=cache,
                         help="directory of finished solves (a rerun reuses them)")
-    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--jobs", type=jobs, default=os.cpu_count() or 1)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = library_parser("python -m codegen.gait_library", __doc__, DEFAULT_OUT,
+                            DEFAULT_CACHE)
     args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error(f"--jobs must be >= 1, got {args.jobs}")
     library = build(args.cache, args.jobs)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(library, indent=1) + "\n")
-    os.replace(tmp, args.out)
+    write_library(library, args.out)
     _log(f"{library['made_by']['converged']} converged, "
          f"{library['made_by']['build_wall_time_s']} s; wrote {args.out}")
     return 0

@@ -36,6 +36,27 @@ covers the head between them, the interpolation between grid gaits and the track
 and leaves the barrier room to act."""
 
 
+def _read_library(path: Path, what: str, command: str, check_model: bool) -> dict:
+    """The record of library file `path` ("gait library" / "crouch library", rebuilt by
+    `command`), or a GaitLibraryError naming that command if it is missing, malformed or
+    (check_model) built for another model: its `made_by.model_hash` against
+    `generated.hash_model_inputs()` now."""
+    if not path.is_file():
+        raise GaitLibraryError(f"{what} {path} does not exist; run: {command}")
+    try:
+        record = json.loads(path.read_text())
+        built_for = record["made_by"]["model_hash"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise GaitLibraryError(f"{what} {path} is malformed ({exc!r}); run: {command}") from None
+    if check_model:
+        from rabbit_cbf.generated import REPO_ROOT, hash_model_inputs
+
+        if (REPO_ROOT / "codegen").is_dir() and built_for != hash_model_inputs():
+            raise GaitLibraryError(f"{what} {path} was built for another model (model hash "
+                                   f"{built_for[:12]}...); run: {command}")
+    return record
+
+
 def _bracket(grid: np.ndarray, x: float) -> tuple[int, int, float, bool]:
     """(i, j, w, clamped): x ~ (1 - w) grid[i] + w grid[j] with j = i + 1 (or i = j at an
     edge); clamped is True if x lay outside the grid."""
@@ -96,22 +117,7 @@ class GaitLibrary:
         built for another model (its `made_by.model_hash` against
         `generated.hash_model_inputs()` now)."""
         path = Path(path) if path is not None else LIBRARY_FILE
-        if not path.is_file():
-            raise GaitLibraryError(f"gait library {path} does not exist; run: make gait-library")
-        try:
-            record = json.loads(path.read_text())
-            built_for = record["made_by"]["model_hash"]
-        except (ValueError, KeyError, TypeError) as exc:
-            raise GaitLibraryError(f"gait library {path} is malformed ({exc!r}); run: make "
-                                   f"gait-library") from None
-        if check_model:
-            from rabbit_cbf.generated import REPO_ROOT, hash_model_inputs
-
-            if (REPO_ROOT / "codegen").is_dir() and built_for != hash_model_inputs():
-                raise GaitLibraryError(f"gait library {path} was built for another model "
-                                       f"(model hash {built_for[:12]}...); run: make "
-                                       f"gait-library")
-        return cls(record, path)
+        return cls(_read_library(path, "gait library", "make gait-library", check_model), path)
 
     def speed_factor(self, L_prev: float, dtheta: float) -> float:
         """c: the post-impact theta rate dtheta (rad/s) over P(L_prev)'s."""
@@ -249,22 +255,7 @@ class CrouchLibrary:
         """Load a crouch library file (default: the shipped one) over the normal library
         `normal`; refuse one built for another model (as `GaitLibrary.load`)."""
         path = Path(path) if path is not None else CROUCH_FILE
-        if not path.is_file():
-            raise GaitLibraryError(f"crouch library {path} does not exist; run: make "
-                                   f"crouch-library")
-        try:
-            record = json.loads(path.read_text())
-            built_for = record["made_by"]["model_hash"]
-        except (ValueError, KeyError, TypeError) as exc:
-            raise GaitLibraryError(f"crouch library {path} is malformed ({exc!r}); run: make "
-                                   f"crouch-library") from None
-        if check_model:
-            from rabbit_cbf.generated import REPO_ROOT, hash_model_inputs
-
-            if (REPO_ROOT / "codegen").is_dir() and built_for != hash_model_inputs():
-                raise GaitLibraryError(f"crouch library {path} was built for another model "
-                                       f"(model hash {built_for[:12]}...); run: make "
-                                       f"crouch-library")
+        record = _read_library(path, "crouch library", "make crouch-library", check_model)
         return cls(record, normal, path)
 
     @property

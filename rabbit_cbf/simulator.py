@@ -263,6 +263,7 @@ class HybridSimulator:
         q_out, dq_out = rk4.outputs
         p_sw, v_sw = swing.outputs[0], swing.outputs[1]
         isfinite = math.isfinite
+        z0 = None  # the swing foot's height at the current state, once known
         while k < n_steps and failure is None:
             # One sum instead of two isfinite passes: a NaN or inf anywhere makes it non-finite.
             if not isfinite(q.sum() + dq.sum()):
@@ -277,7 +278,8 @@ class HybridSimulator:
             if failure:
                 break
             impacted = False
-            z0 = self.guard(q, dq)[0]
+            if z0 is None:  # else: the last substep's swing height, the height of this state
+                z0 = self.guard(q, dq)[0]
             # The substeps run on the RK4 buffers: its inputs hold the substep's start, its
             # outputs (read in place by the guard) the end; the same arithmetic as `flow`.
             q_in[:] = q
@@ -317,6 +319,7 @@ class HybridSimulator:
                     t_step = t
                     k += 1
                     impacted = True
+                    z0 = None  # a new stance leg: its swing foot is measured afresh
                     if k < n_steps and failure is None:
                         limits = footholds(k, stance_x) if footholds else (None, None)
                         self._start_step(controller, planner, k, stance_x, q, dq, x_sw, limits)
