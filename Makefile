@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup codegen gait gait-library crouch-library library-check campaigns ceiling-campaigns robustness-campaigns demo figures test bench bench-model clean distclean
+.PHONY: setup codegen gait gait-library gait-library-wide crouch-library library-check campaigns ceiling-campaigns robustness-campaigns demo figures test bench bench-model clean distclean
 
 ## setup: create the virtual environment in .venv/ and install rabbit_cbf (editable) with the
 ##        codegen, test and mujoco extras (casadi and mujoco pinned in pyproject.toml).
@@ -36,6 +36,13 @@ gait: codegen
 gait-library: codegen
 	$(PY) -m codegen.gait_library --jobs 2 --cache $(OUT)/gait-library-cache --out rabbit_cbf/gaits/library.json
 
+## gait-library-wide: the same library over 0.15-0.75 m (terrain beyond the paper's; walk and
+##       campaign --library wide); reuses gait-library's cached solves where the grids share
+##       them; JOBS=1 to leave a core free.
+JOBS ?= 2
+gait-library-wide: codegen
+	$(PY) -m codegen.gait_library --jobs $(JOBS) --grid 0.15:0.75 --cache $(OUT)/gait-library-cache --out rabbit_cbf/gaits/library-wide.json
+
 ## crouch-library: rebuild the crouched gait families (walking under a ceiling or an
 ##       obstacle; IPOPT on 2 cores, about 45 min; resumable, cached in
 ##       $(OUT)/crouch-library-cache/); needs the gait library it enters from and leaves to.
@@ -58,6 +65,7 @@ campaigns: codegen
 	-$(CAMPAIGN) --gaits library-periodic --out $(OUT)/campaigns/library-periodic
 	-$(CAMPAIGN) --gaits library --width 0.02 --out $(OUT)/campaigns/library-width-0.02
 	-$(CAMPAIGN) --gaits library --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-0.15-0.75
+	-$(CAMPAIGN) --gaits library --library wide --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-wide-0.15-0.75
 
 ## ceiling-campaigns: footholds under a 1.39 m ceiling over 3 random steps, 20 seeds x 30 steps,
 ##       with the library (crouched under the ceiling) and, for comparison, the nominal gait;

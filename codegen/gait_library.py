@@ -49,7 +49,12 @@ DEFAULT_OUT = REPO / "rabbit_cbf" / "gaits" / "library.json"
 DEFAULT_CACHE = REPO / "out" / "gait-library-cache"
 
 STEP_GRID = tuple(round(0.20 + 0.05 * i, 2) for i in range(10))
-"""m: the library's step lengths, 0.20-0.65 (the random terrain spans 0.25-0.60)."""
+"""m: the shipped library's step lengths, 0.20-0.65 (the paper's terrain spans 0.25-0.60)."""
+WIDE_GRID = tuple(round(0.15 + 0.05 * i, 2) for i in range(13))
+"""m: the wide library's step lengths, 0.15-0.75 (`make gait-library-wide`, for terrain
+beyond the paper's: spacings in [0.15, 0.75] m)."""
+CHAIN_SPLIT = 0.45
+"""m: the periodic gaits are solved in two warm-started chains, outwards from here."""
 N_GRID = 30
 """RK4 steps in theta per step (the nominal gait uses 60; 30 keeps every solve under ~15 s,
 and each library gait is checked in simulation by the tests)."""
@@ -283,11 +288,11 @@ def _run(pool, fn, tasks, what: str, started: float, log=None) -> list:
     return results
 
 
-def speed_grid(transitions: dict) -> dict:
-    """Per step length L: N_SPEEDS c_in values spanning the c_out of the converged
-    transitions into L (padded by SPEED_PAD)."""
+def speed_grid(transitions: dict, step_grid: tuple = STEP_GRID) -> dict:
+    """Per step length L in `step_grid`: N_SPEEDS c_in values spanning the c_out of the
+    converged transitions into L (padded by SPEED_PAD)."""
     grid = {}
-    for L in STEP_GRID:
+    for L in step_grid:
         c = [r["speed_factor"] for r in transitions.values()
              if r["index"]["L_next"] == L and converged(r)]
         lo, hi = (min(c) - SPEED_PAD, max(c) + SPEED_PAD) if c else (1 - SPEED_PAD,
@@ -296,13 +301,16 @@ def speed_grid(transitions: dict) -> dict:
     return grid
 
 
-def build(cache_root: Path, jobs: int) -> dict:
+def build(cache_root: Path, jobs: int, grid: tuple = STEP_GRID) -> dict:
+    """Every solve of a library over step lengths `grid` (m, ascending), from the cache where
+    it holds them (a solve is named by its own (L_prev, c_in, L_next), so a wider grid reuses
+    a narrower one's), and the assembled library record."""
     started = time.perf_counter()
     ctx = mp.get_context("spawn")
     with ctx.Pool(jobs) as pool:
-        _log(f"periodic gaits P(L), L in {list(STEP_GRID)} m")
-        chains = [tuple(L for L in STEP_GRID if L <= 0.45)[::-1],
-                  tuple(L for L in STEP_GRID if L > 0.45)]
+        _log(f"periodic gaits P(L), L in {list(grid)} m")
+        chains = [tuple(L for L in grid if L <= CHAIN_SPLIT)[::-1],
+                  tuple(L for L in grid if L > CHAIN_SPLIT)]
         periodic_dir = Path(cache_root) / cache_key("periodic")
         transition_dir = Path(cache_root) / cache_key("transition")
         periodic_list = _run(pool, _periodic_chain,
@@ -312,19 +320,19 @@ def build(cache_root: Path, jobs: int) -> dict:
         missing = [n for n, r in periodic_list if not converged(r)]
         if missing:
             raise RuntimeError(f"periodic gaits did not converge: {missing}")
-        periodic = {L: periodic_recs[periodic_name(L)] for L in STEP_GRID}
-        _log(f"pass 1: transitions with c_in = 1, {len(STEP_GRID)}^2 solves")
-        tasks = [RowTask(L, 1.0, periodic, periodic, transition_dir, {}) for L in STEP_GRID]
+        periodic = {L: periodic_recs[periodic_name(L)] for L in grid}
+        _log(f"pass 1: transitions with c_in = 1, {len(grid)}^2 solves")
+        tasks = [RowTask(L, 1.0, periodic, periodic, transition_dir, {}, grid) for L in grid]
         pass1 = dict(_run(pool, _transition_row, tasks, "pass 1 row", started))
-        speeds = speed_grid(pass1)
+        speeds = speed_grid(pass1, grid)
         _log(f"speed-factor grid (c_in per L): {speeds}")
         tasks = []
-        for L in STEP_GRID:
+        for L in grid:
             for c in speeds[L]:
-                seeds = {Ln: pass1[transition_name(L, 1.0, Ln)] for Ln in STEP_GRID
+                seeds = {Ln: pass1[transition_name(L, 1.0, Ln)] for Ln in grid
                          if converged(pass1[transition_name(L, 1.0, Ln)])}
-                tasks.append(RowTask(L, c, periodic, periodic, transition_dir, seeds))
-        _log(f"pass 2: {len(tasks)} rows of {len(STEP_GRID)} transitions")
+                tasks.append(RowTask(L, c, periodic, periodic, transition_dir, seeds, grid))
+        _log(f"pass 2: {len(tasks)} rows of {len(grid)} transitions")
         pass2 = dict(_run(pool, _transition_row, tasks, "pass 2 row", started))
         failed = [(n, r) for n, r in pass2.items() if not converged(r)]
         if failed:
@@ -339,7 +347,7 @@ def build(cache_root: Path, jobs: int) -> dict:
                 tasks.append((name, L, c, Ln, periodic, transition_dir, neighbours))
             pass2.update(_run(pool, _repair, tasks, "repair", started))
     wall = time.perf_counter() - started
-    return assemble(periodic, speeds, pass2, wall, jobs)
+    return assemble(periodic, speeds, pass2, wall, jobs, grid)
 
 
 def _summary(rec: dict) -> dict:
@@ -348,16 +356,17 @@ def _summary(rec: dict) -> dict:
                                 "ipopt_status", "iterations", "wall_time_s")}
 
 
-def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs: int) -> dict:
-    """The library file: grid, gaits, provenance."""
+def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs: int,
+             grid: tuple = STEP_GRID) -> dict:
+    """The library file over step lengths `grid`: grid, gaits, provenance."""
     import casadi as ca
 
     from rabbit_cbf.generated import hash_model_inputs
 
     entries = []
-    for L in STEP_GRID:
+    for L in grid:
         for c in speeds[L]:
-            for Ln in STEP_GRID:
+            for Ln in grid:
                 rec = transitions[transition_name(L, c, Ln)]
                 entries.append({
                     "L_prev": L, "c_in": c, "L_next": Ln, "converged": converged(rec),
@@ -366,20 +375,24 @@ def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs:
                     **_summary(rec)})
     n_ok = sum(e["converged"] for e in entries)
     return {
-        "name": "library",
+        "name": "library" if tuple(grid) == STEP_GRID else f"library {grid[0]:.2f}-{grid[-1]:.2f} m",
         "description": "step-to-step gait library of RABBIT: transitions T(L_prev, c_in, "
                        "L_next) between the touchdown poses of periodic gaits P(L)",
         "bezier_degree": 5,
-        "step_grid": list(STEP_GRID),
-        "speed_grid": {f"{L:.2f}": speeds[L] for L in STEP_GRID},
+        "step_grid": list(grid),
+        "speed_grid": {f"{L:.2f}": speeds[L] for L in grid},
         "periodic": [{"step_length": L, "alpha": periodic[L]["alpha"],
                       "theta_bounds": periodic[L]["theta_bounds"],
                       **{k: periodic[L][k] for k in ("q_minus", "dq_minus", "q_plus",
                                                      "dq_plus", "impulse", "zeta")},
-                      **_summary(periodic[L])} for L in STEP_GRID],
+                      **_summary(periodic[L])} for L in grid],
         "transitions": entries,
         "made_by": {
-            "command": "make gait-library (python -m codegen.gait_library)",
+            "command": ("make gait-library (python -m codegen.gait_library)"
+                        if tuple(grid) == STEP_GRID else
+                        "make gait-library-wide (python -m codegen.gait_library --grid "
+                        f"{grid[0]:.2f}:{grid[-1]:.2f})" if tuple(grid) == WIDE_GRID else
+                        f"python -m codegen.gait_library --grid {grid[0]:.2f}:{grid[-1]:.2f}"),
             "method": "codegen.gait_design.StepNlp: zero-dynamics RK4 in theta, IPOPT "
                       "(CasADi Opti, expanded to SX), exact Hessian; transitions with fixed "
                       "boundary poses and a free outgoing speed factor",
@@ -392,7 +405,7 @@ def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs:
             "max_iter": MAX_ITER,
             "speed_band": list(SPEED_BAND),
             "speed_pad": SPEED_PAD,
-            "converged": f"{n_ok}/{len(entries)} transitions, {len(STEP_GRID)} periodic",
+            "converged": f"{n_ok}/{len(entries)} transitions, {len(grid)} periodic",
             "build_wall_time_s": round(wall, 1),
             "jobs": jobs,
             "date": _dt.date.today().isoformat(),
@@ -426,11 +439,34 @@ def library_parser(prog: str, doc: str, out: Path, cache: Path) -> argparse.Argu
     return parser
 
 
+GRID_SPACING = 0.05
+"""m: the spacing of a `--grid A:B` step-length grid."""
+
+
+def step_grid_arg(text: str) -> tuple:
+    """`--grid A:B` (m): every GRID_SPACING from A to B, e.g. 0.15:0.75 (`WIDE_GRID`)."""
+    try:
+        lo, hi = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--grid takes A:B in m (e.g. 0.15:0.75), got "
+                                         f"{text!r}") from None
+    n = round((hi - lo) / GRID_SPACING)
+    if not (0.05 <= lo < hi <= 1.0) or abs(lo + n * GRID_SPACING - hi) > 1e-9:
+        raise argparse.ArgumentTypeError(
+            f"--grid {text}: need 0.05 <= A < B <= 1.0 m with B - A a multiple of "
+            f"{GRID_SPACING} m")
+    return tuple(round(lo + GRID_SPACING * i, 2) for i in range(n + 1))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = library_parser("python -m codegen.gait_library", __doc__, DEFAULT_OUT,
                             DEFAULT_CACHE)
+    parser.add_argument("--grid", type=step_grid_arg, default=STEP_GRID,
+                        help="step lengths A:B in m, every 0.05 (default: the shipped "
+                             f"library's {STEP_GRID[0]:.2f}:{STEP_GRID[-1]:.2f}; "
+                             f"make gait-library-wide: {WIDE_GRID[0]:.2f}:{WIDE_GRID[-1]:.2f})")
     args = parser.parse_args(argv)
-    library = build(args.cache, args.jobs)
+    library = build(args.cache, args.jobs, args.grid)
     write_library(library, args.out)
     _log(f"{library['made_by']['converged']} converged, "
          f"{library['made_by']['build_wall_time_s']} s; wrote {args.out}")

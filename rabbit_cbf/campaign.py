@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rabbit_cbf.outputs import RunDirectory, write_json_atomically
+from rabbit_cbf.planner import LIBRARY_GAITS
 from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
 
 CAMPAIGN_SCENARIOS = ("footholds",)
@@ -150,6 +151,8 @@ class CampaignSpec:
                                     else list(self.obstacle_center)),
                 "obstacle_radius": self.obstacle_radius, "controller": self.controller.name,
                 "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit,
+                "library": (self.controller.library or "standard"
+                            if self.controller.gaits in LIBRARY_GAITS else None),
                 "reanchor": self.controller.reanchor,
                 "barrier_gains": (dataclasses.asdict(self.controller.gains())
                                   if self.controller.name == "clf-cbf-qp" else None),

@@ -125,7 +125,7 @@ def _controller_spec(args):
     return ControllerSpec(args.controller, args.gaits, reanchor=args.reanchor,
                           barrier_gains=args.barrier_gains,
                           foothold_barriers=args.foothold_barriers,
-                          qp_backend=args.qp_backend)
+                          qp_backend=args.qp_backend, library=args.library)
 
 
 def _model_error(args):
@@ -305,18 +305,23 @@ def _cmd_library_check(args) -> int:
         print(f"rabbit-cbf library-check: error: --width must be in (0, 0.25) m, got "
               f"{args.width}", file=sys.stderr)
         return EXIT_BAD_ARGS
-    library = GaitLibrary.load()
+    low, high = args.min_step, args.max_step
+    if not (np.isfinite(low) and np.isfinite(high) and args.width < low < high):
+        print(f"rabbit-cbf library-check: error: need --width < --min-step < --max-step, "
+              f"got {args.width}, {low}, {high} m", file=sys.stderr)
+        return EXIT_BAD_ARGS
+    library = GaitLibrary.load(args.library)
     out = Path(args.out)
     RunDirectory(out).release()  # --out checked before the minutes of walking
     made = library.record["made_by"]
-    print(f"library-check: {library.record['made_by']['converged']} (built in "
-          f"{made['build_wall_time_s']} s); {args.pairs} random pairs in [0.25, 0.60]^2 m, "
-          f"seed {args.seed}", flush=True)
+    print(f"library-check: {library.describe()['file']}, {made['converged']} (built in "
+          f"{made['build_wall_time_s']} s); {args.pairs} random pairs in [{low:.2f}, "
+          f"{high:.2f}]^2 m, seed {args.seed}", flush=True)
     figure = plot_library(library, out / "library.png")
     robot = Rabbit()
     results, start = [], time.perf_counter()
-    for k, (a, b) in enumerate(random_pairs(args.pairs, args.seed), 1):
-        r = check_pair(a, b, width=args.width, robot=robot)
+    for k, (a, b) in enumerate(random_pairs(args.pairs, args.seed, low, high), 1):
+        r = check_pair(a, b, width=args.width, robot=robot, library=args.library)
         results.append(r)
         err = r["clf_qp"]["landing_error_m"]
         eta = (time.perf_counter() - start) / k * (args.pairs - k)
@@ -325,6 +330,7 @@ def _cmd_library_check(args) -> int:
               f"{'in' if r['clf_cbf_qp']['in_foothold'] else 'NOT in'} the foothold "
               f"(ETA {eta:.0f} s)", flush=True)
     summary = {"command": args.command_line, "seed": args.seed, "width": args.width,
+               "library": library.describe(), "min_step": low, "max_step": high,
                **summarize_pairs(results), "pairs_detail": results}
     write_json_atomically(out / "library_check.json", summary)
     e = summary["clf_qp_landing_error_m"]
@@ -539,6 +545,11 @@ def build_parser() -> argparse.ArgumentParser:
                             "default: nominal for the nominal scenario, else library; "
                             "'library-periodic' (an ablation): the library's periodic gait "
                             "of the next step alone")
+        p.add_argument("--library", default=None, metavar="NAME|PATH",
+                       help="library gaits: the gait library, 'standard' (step lengths "
+                            "0.20-0.65 m, the default) or 'wide' (0.15-0.75 m, for spacings "
+                            "beyond the paper's), or a library file built by python -m "
+                            "codegen.gait_library --grid A:B --out PATH")
         p.add_argument("--barrier-gain", type=_gain, action="append", default=[],
                        dest="barrier_gains", metavar="NAME=VALUE",
                        help="clf-cbf-qp: override one BarrierGains field (repeatable), e.g. "
@@ -611,6 +622,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("library-check", help="the gait library's figure and an interpolation "
                        "check over random off-grid step pairs")
     p.add_argument("--pairs", type=_positive_int, default=200)
+    p.add_argument("--library", default=None, metavar="NAME|PATH",
+                   help="the gait library to check: 'standard' (default), 'wide', or a file")
+    p.add_argument("--min-step", type=float, default=0.25, dest="min_step",
+                   help="m, the pairs' lower end (0.15 for the wide library's terrain)")
+    p.add_argument("--max-step", type=float, default=0.60, dest="max_step",
+                   help="m, the pairs' upper end (0.75 for the wide library's terrain)")
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--width", type=float, default=0.04, help="foothold width, m")
     p.add_argument("--out", required=True, type=Path, help="output directory")

@@ -26,6 +26,12 @@ from rabbit_cbf.errors import GaitLibraryError
 from rabbit_cbf.gait import GAITS_DIR, Gait, poses_on_gait, reanchored
 
 LIBRARY_FILE = GAITS_DIR / "library.json"
+LIBRARY_FILES = {"standard": (LIBRARY_FILE, "make gait-library"),
+                 "wide": (GAITS_DIR / "library-wide.json", "make gait-library-wide")}
+"""The shipped gait libraries by name, with the command that rebuilds each: standard (step
+lengths 0.20-0.65 m, for the paper's 0.25-0.60 m terrain; the default) and wide (0.15-0.75 m,
+for terrain beyond the paper's)."""
+DEFAULT_LIBRARY = "standard"
 CROUCH_FILE = GAITS_DIR / "crouch.json"
 DEFAULT_START_STEP = 0.45
 """m: a walk starts as if it had just landed a step of this length (the paper's nominal)."""
@@ -55,6 +61,15 @@ def _read_library(path: Path, what: str, command: str, check_model: bool) -> dic
             raise GaitLibraryError(f"{what} {path} was built for another model (model hash "
                                    f"{built_for[:12]}...); run: {command}")
     return record
+
+
+def library_file(library: Path | str | None) -> tuple[Path, str]:
+    """(path, the command that rebuilds it) of `library`: a name of `LIBRARY_FILES`, a path to
+    a library file (built by `python -m codegen.gait_library --grid A:B --out PATH`), or None
+    (`DEFAULT_LIBRARY`)."""
+    if library is None or str(library) in LIBRARY_FILES:
+        return LIBRARY_FILES[str(library or DEFAULT_LIBRARY)]
+    return Path(library), f"python -m codegen.gait_library --grid A:B --out {library}"
 
 
 def _bracket(grid: np.ndarray, x: float) -> tuple[int, int, float, bool]:
@@ -113,11 +128,17 @@ class GaitLibrary:
 
     @classmethod
     def load(cls, path: Path | str | None = None, check_model: bool = True) -> GaitLibrary:
-        """Load a library file (default: the shipped one). check_model: refuse a library
-        built for another model (its `made_by.model_hash` against
-        `generated.hash_model_inputs()` now)."""
-        path = Path(path) if path is not None else LIBRARY_FILE
-        return cls(_read_library(path, "gait library", "make gait-library", check_model), path)
+        """Load a library: a name of `LIBRARY_FILES` ("standard", "wide"), a library file's
+        path, or None (the standard one). check_model: refuse a library built for another
+        model (its `made_by.model_hash` against `generated.hash_model_inputs()` now)."""
+        path, command = library_file(path)
+        return cls(_read_library(path, "gait library", command, check_model), path)
+
+    def describe(self) -> dict:
+        """summary.json's `library`: the file, its name and its step-length range (m)."""
+        return {"file": None if self.path is None else Path(self.path).name,
+                "name": self.record.get("name"),
+                "step_grid_m": [float(self.step_grid[0]), float(self.step_grid[-1])]}
 
     def speed_factor(self, L_prev: float, dtheta: float) -> float:
         """c: the post-impact theta rate dtheta (rad/s) over P(L_prev)'s."""

@@ -22,13 +22,15 @@ def random_pairs(n: int, seed: int = 0, low: float = 0.25, high: float = 0.60) -
     return np.random.default_rng(seed).uniform(low, high, (n, 2))
 
 
-def check_pair(L_prev: float, L_next: float, width: float = 0.04, robot=None) -> dict:
+def check_pair(L_prev: float, L_next: float, width: float = 0.04, robot=None,
+               library: str | None = None) -> dict:
     """One pair: step 1's landing error without barriers, and with barriers whether it
-    landed inside its foothold (and how far from the centre)."""
+    landed inside its foothold (and how far from the centre), planned from `library` (a
+    `GaitLibrary.load` name or path; None: the standard one)."""
     out = {"L_prev": float(L_prev), "L_next": float(L_next)}
     terrain = TerrainSpec("footholds", spacings=(float(L_prev), float(L_next)), width=width)
     for key, controller in (("clf_qp", "clf-qp"), ("clf_cbf_qp", "clf-cbf-qp")):
-        _, summary = run_walk(terrain, ControllerSpec(controller, "library"), 2, robot=robot,
+        _, summary = run_walk(terrain, ControllerSpec(controller, "library", library=library), 2, robot=robot,
                               figures=False)
         steps = summary["steps"]
         # Each step's error against its own foothold's centre (relative to its stance foot,

@@ -70,13 +70,15 @@ class NominalPlanner:
 
 
 def make_planner(gaits: str, gait: Gait | None = None, reanchor: bool = True,
-                 head_room=()):
+                 head_room=(), library=None):
     """The planner for `--gaits`: "nominal" (the paper's single gait, `gait` or the shipped
     0.45 m one), "library" (the shipped gait library, `rabbit_cbf.gait_library`) or
     "library-periodic" (its periodic gaits only). reanchor: the library planners re-anchor
     each step's gait on the actual post-impact state (False: the ablation). head_room: (n,)
     m per step, the lowest thing over the head (inf: nothing): the library planners crouch
-    under it (`LibraryPlanner`); the nominal gait walks as it is."""
+    under it (`LibraryPlanner`); the nominal gait walks as it is. library: the gait library
+    of the library planners (`rabbit_cbf.gait_library.GaitLibrary.load`: "standard", "wide",
+    a file's path, or None: the standard one)."""
     if gaits not in GAIT_CHOICES:
         raise ValueError(f"unknown gaits {gaits!r}; choose from {list(GAIT_CHOICES)}")
     if gaits == "nominal":
@@ -84,5 +86,5 @@ def make_planner(gaits: str, gait: Gait | None = None, reanchor: bool = True,
     from rabbit_cbf.gait_library import GaitLibrary, LibraryPlanner
 
     mode = "periodic" if gaits == "library-periodic" else "transitions"
-    return LibraryPlanner(GaitLibrary.load(), mode=mode, reanchor=reanchor,
+    return LibraryPlanner(GaitLibrary.load(library), mode=mode, reanchor=reanchor,
                           head_room=head_room)

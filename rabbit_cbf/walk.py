@@ -364,6 +364,10 @@ class ControllerSpec:
     qp_backend: str | None = None
     """clf-qp, clf-cbf-qp: the QP solver, one of `rabbit_cbf.qp.BACKENDS` (None: the default,
     Clarabel)."""
+    library: str | None = None
+    """Library gaits: the gait library, a name of `rabbit_cbf.gait_library.LIBRARY_FILES`
+    ("standard": 0.20-0.65 m, "wide": 0.15-0.75 m) or a library file's path; None: the
+    standard one."""
 
     def __post_init__(self):
         if self.name is not None and self.name not in CONTROLLERS:
@@ -393,6 +397,12 @@ class ControllerSpec:
             if self.name == "io-pd":
                 raise ValueError("io-pd solves no QP: a QP backend (--qp-backend) is an option "
                                  "of clf-qp and clf-cbf-qp")
+        if self.library is not None:
+            object.__setattr__(self, "library", str(self.library))
+            if self.gaits is not None and self.gaits not in LIBRARY_GAITS:
+                raise ValueError(f"a gait library (--library {self.library}) is an option of "
+                                 f"the library gaits {list(LIBRARY_GAITS)}, not of "
+                                 f"{self.gaits}; drop it")
         self.gains()  # unknown names or bad values are refused now
 
     def gains(self):
@@ -416,6 +426,10 @@ class ControllerSpec:
             raise ValueError(f"reanchor=False (--no-reanchor) changes nothing for {spec.name} "
                              f"with {spec.gaits} gaits (only the library planners and the "
                              f"clf-cbf-qp re-anchor); drop it")
+        if spec.library is not None and spec.gaits not in LIBRARY_GAITS:
+            raise ValueError(f"a gait library (--library {spec.library}) is an option of the "
+                             f"library gaits {list(LIBRARY_GAITS)}, not of {spec.gaits} (the "
+                             f"{scenario} scenario's default); give --gaits library or drop it")
         if not spec.foothold_barriers and scenario != "footholds":
             raise ValueError(f"foothold_barriers=False (--no-foothold-barriers) is for the "
                              f"footholds scenario; {scenario} has no footholds")
@@ -729,7 +743,7 @@ def check_walk(terrain: TerrainSpec, controller: ControllerSpec, steps: int,
     scen = terrain.build(check_steps(steps, streamed))
     if controller.gaits in LIBRARY_GAITS:
         make_planner(controller.gaits, None, controller.reanchor,
-                     head_room=scen.head_room(steps))
+                     head_room=scen.head_room(steps), library=controller.library)
     return scen
 
 
@@ -894,7 +908,7 @@ def run_walk(terrain: TerrainSpec | str | None = None,
     if ctrl is None:
         ctrl = controller.build(robot, gait, scen)
     planner = make_planner(controller.gaits, gait, controller.reanchor,
-                           head_room=scen.head_room(steps))
+                           head_room=scen.head_room(steps), library=controller.library)
     sim = make_simulator(simulator, robot, config, model_error)
     start_q, start_dq = planner.start_state()  # the planned gaits' own periodic start
     q0 = start_q if q0 is None else q0
@@ -996,6 +1010,8 @@ def _walk_summary(result, terrain, controller, ctrl, robot, scen, planner, seed,
     error = getattr(sim, "model_error", None)
     summary["model_error"] = None if error is None or error.is_nominal else error.record()
     summary["gaits"] = controller.gaits
+    library = getattr(planner, "library", None)
+    summary["library"] = None if library is None else library.describe()
     summary["planner"] = planner.record() if planner_record is None else planner_record
     summary["contact"] = contact_summary(robot, result)
     summary["clearance"] = head_clearance(robot, result, scen)
