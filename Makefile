@@ -37,8 +37,8 @@ gait-library: codegen
 	$(PY) -m codegen.gait_library --jobs 2 --cache $(OUT)/gait-library-cache --out rabbit_cbf/gaits/library.json
 
 ## gait-library-wide: the same library over 0.15-0.75 m (terrain beyond the paper's; walk and
-##       campaign --library wide); reuses gait-library's cached solves where the grids share
-##       them; JOBS=1 to leave a core free.
+##       campaign --library wide) and writes rabbit_cbf/gaits/library-wide.json; about 75 min
+##       with JOBS=1 (leaves a core free), resumable in the same cache.
 JOBS ?= 2
 gait-library-wide: codegen
 	$(PY) -m codegen.gait_library --jobs $(JOBS) --grid 0.15:0.75 --cache $(OUT)/gait-library-cache --out rabbit_cbf/gaits/library-wide.json

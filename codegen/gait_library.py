@@ -6,7 +6,8 @@ plans every step instead, as the paper's follow-ups did (gait library + CBF, one
 
 What it holds (all steps designed by `codegen.gait_design.StepNlp` with `LIBRARY_BOUNDS`):
 
-1. Periodic gaits P(L) for every L in `STEP_GRID` (0.20-0.65 m): their touchdown poses and
+1. Periodic gaits P(L) for every L of the grid (`STEP_GRID`, 0.20-0.65 m, for the shipped
+   library; `--grid A:B` for another, e.g. `WIDE_GRID`, 0.15-0.75 m): their touchdown poses and
    velocity directions are the library's step ends, their post-impact states its step starts.
 2. Transitions T(L_prev, c_in, L_next): a step that starts exactly at P(L_prev)'s post-impact
    pose with c_in times its velocity, and ends exactly at P(L_next)'s touchdown pose with c_out
@@ -450,11 +451,14 @@ def step_grid_arg(text: str) -> tuple:
     except ValueError:
         raise argparse.ArgumentTypeError(f"--grid takes A:B in m (e.g. 0.15:0.75), got "
                                          f"{text!r}") from None
-    n = round((hi - lo) / GRID_SPACING)
-    if not (0.05 <= lo < hi <= 1.0) or abs(lo + n * GRID_SPACING - hi) > 1e-9:
+
+    def on_grid(x: float) -> bool:  # a multiple of GRID_SPACING
+        return abs(x / GRID_SPACING - round(x / GRID_SPACING)) < 1e-9
+
+    if not (0.05 <= lo < hi <= 1.0 and on_grid(lo) and on_grid(hi)):
         raise argparse.ArgumentTypeError(
-            f"--grid {text}: need 0.05 <= A < B <= 1.0 m with B - A a multiple of "
-            f"{GRID_SPACING} m")
+            f"--grid {text}: need 0.05 <= A < B <= 1.0 m, both multiples of {GRID_SPACING} m")
+    n = round((hi - lo) / GRID_SPACING)
     return tuple(round(lo + GRID_SPACING * i, 2) for i in range(n + 1))
 
 

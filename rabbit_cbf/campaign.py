@@ -139,6 +139,15 @@ class CampaignSpec:
                            obstacle_center=self.obstacle_center,
                            obstacle_radius=self.obstacle_radius)
 
+    def library_record(self) -> dict | None:
+        """The spec's gait library (`GaitLibrary.describe`: file, name, grid, sha256), or None
+        for the nominal gait."""
+        if self.controller.gaits not in LIBRARY_GAITS:
+            return None
+        from rabbit_cbf.gait_library import GaitLibrary
+
+        return GaitLibrary.load(self.controller.library).describe()
+
     def record(self) -> dict:
         """campaign.json's `spec`: every terrain and controller option, defaults filled in."""
         return {"scenario": self.scenario, "seeds": list(self.seeds), "steps": self.steps,
@@ -151,8 +160,7 @@ class CampaignSpec:
                                     else list(self.obstacle_center)),
                 "obstacle_radius": self.obstacle_radius, "controller": self.controller.name,
                 "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit,
-                "library": (self.controller.library or "standard"
-                            if self.controller.gaits in LIBRARY_GAITS else None),
+                "library": self.library_record(),
                 "reanchor": self.controller.reanchor,
                 "barrier_gains": (dataclasses.asdict(self.controller.gains())
                                   if self.controller.name == "clf-cbf-qp" else None),
@@ -323,6 +331,13 @@ def resumed_runs(spec: CampaignSpec, out: Path) -> list[dict]:
         raise ValueError(f"--resume: {path} is not a campaign record ({exc}); start afresh "
                          f"in another directory") from None
     now = spec.record()
+    if "library" not in earlier_spec and now["library"] is not None:
+        # Recorded before a walk could choose its library: there was only the standard one.
+        from rabbit_cbf.gait_library import GaitLibrary
+
+        standard = GaitLibrary.load().describe()
+        earlier_spec["library"] = (now["library"] if now["library"]["file"] == standard["file"]
+                                   else standard)
     differ = sorted(k for k in set(now) | set(earlier_spec) if now.get(k) != earlier_spec.get(k))
     if differ:
         raise ValueError(f"--resume: {path} was run with other options ({', '.join(differ)} "

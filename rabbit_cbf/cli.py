@@ -271,13 +271,15 @@ def _cmd_fig5(args) -> int:
 
 
 def _cmd_step_lengths(args) -> int:
-    from rabbit_cbf.walk import TerrainSpec, foothold_runs
+    from rabbit_cbf.walk import TerrainSpec, check_walk, foothold_runs
+
+    from rabbit_cbf.errors import GaitLibraryError
 
     terrain = {k: getattr(args, k) for k in ("min_step", "max_step", "width")}
     try:
-        TerrainSpec("footholds", **terrain).build(args.steps)
-        _controller_spec(args)
-    except ValueError as exc:
+        check_walk(TerrainSpec("footholds", **terrain),
+                   _controller_spec(args).resolve("footholds"), args.steps, streamed=False)
+    except (ValueError, GaitLibraryError) as exc:
         return _bad_input("step-lengths", exc)
 
     def progress(summary):
@@ -310,7 +312,18 @@ def _cmd_library_check(args) -> int:
         print(f"rabbit-cbf library-check: error: need --width < --min-step < --max-step, "
               f"got {args.width}, {low}, {high} m", file=sys.stderr)
         return EXIT_BAD_ARGS
-    library = GaitLibrary.load(args.library)
+    from rabbit_cbf.errors import GaitLibraryError
+
+    try:
+        library = GaitLibrary.load(args.library)
+    except GaitLibraryError as exc:
+        return _bad_input("library-check", exc)
+    grid = library.step_grid
+    if low < grid[0] - 1e-9 or high > grid[-1] + 1e-9:
+        return _bad_input("library-check", ValueError(
+            f"[--min-step, --max-step] = [{low}, {high}] m reaches beyond the library's grid "
+            f"[{grid[0]:.2f}, {grid[-1]:.2f}] m, where its plans are clamped, not "
+            f"interpolated; choose a range inside it (or --library wide)"))
     out = Path(args.out)
     RunDirectory(out).release()  # --out checked before the minutes of walking
     made = library.record["made_by"]

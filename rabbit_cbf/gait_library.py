@@ -16,6 +16,7 @@ the indices are clamped to its edge (recorded in the plan).
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -48,12 +49,16 @@ def _read_library(path: Path, what: str, command: str, check_model: bool) -> dic
     (check_model) built for another model: its `made_by.model_hash` against
     `generated.hash_model_inputs()` now."""
     if not path.is_file():
-        raise GaitLibraryError(f"{what} {path} does not exist; run: {command}")
+        raise GaitLibraryError(f"{what} {path} does not exist (or is not a file); run: "
+                               f"{command}")
     try:
         record = json.loads(path.read_text())
         built_for = record["made_by"]["model_hash"]
     except (ValueError, KeyError, TypeError) as exc:
         raise GaitLibraryError(f"{what} {path} is malformed ({exc!r}); run: {command}") from None
+    grid = record.get("step_grid") if isinstance(record, dict) else None
+    if "A:B" in command and isinstance(grid, list) and grid:  # a user's file: its own grid
+        command = command.replace("A:B", f"{grid[0]:.2f}:{grid[-1]:.2f}")
     if check_model:
         from rabbit_cbf.generated import REPO_ROOT, hash_model_inputs
 
@@ -66,10 +71,15 @@ def _read_library(path: Path, what: str, command: str, check_model: bool) -> dic
 def library_file(library: Path | str | None) -> tuple[Path, str]:
     """(path, the command that rebuilds it) of `library`: a name of `LIBRARY_FILES`, a path to
     a library file (built by `python -m codegen.gait_library --grid A:B --out PATH`), or None
-    (`DEFAULT_LIBRARY`)."""
+    (`DEFAULT_LIBRARY`). Anything else that is not a .json path (a misspelled name) is
+    refused (GaitLibraryError)."""
     if library is None or str(library) in LIBRARY_FILES:
         return LIBRARY_FILES[str(library or DEFAULT_LIBRARY)]
-    return Path(library), f"python -m codegen.gait_library --grid A:B --out {library}"
+    path = Path(library)
+    if path.suffix != ".json":
+        raise GaitLibraryError(f"unknown gait library {str(library)!r}; choose one of "
+                               f"{list(LIBRARY_FILES)} or give a library file's path (.json)")
+    return path, f"python -m codegen.gait_library --grid A:B --out {library}"
 
 
 def _bracket(grid: np.ndarray, x: float) -> tuple[int, int, float, bool]:
@@ -95,8 +105,10 @@ class GaitLibrary:
     """The shipped library: step_grid (n,) m, speed_grid (n, k) per L_prev, and the
     transition table (n, k, n) of alpha (4, 6), theta bounds (2,), c_out, converged."""
 
-    def __init__(self, record: dict, path: Path | None = None):
-        self.record, self.path = record, path
+    def __init__(self, record: dict, path: Path | None = None,
+                 command: str = "make gait-library"):
+        self.record, self.path, self.command = record, path, command
+        self.sha256 = None  # of the file, set by `load`
         self.step_grid = np.array(record["step_grid"], dtype=float)
         n = len(self.step_grid)
         self.speed_grid = np.array([record["speed_grid"][f"{L:.2f}"] for L in self.step_grid])
@@ -124,7 +136,7 @@ class GaitLibrary:
         if empty.size:
             raise GaitLibraryError(f"gait library {path or '(record)'}: no transition from "
                                    f"L_prev = {self.step_grid[empty].tolist()} m converged; "
-                                   f"run: make gait-library")
+                                   f"run: {command}")
 
     @classmethod
     def load(cls, path: Path | str | None = None, check_model: bool = True) -> GaitLibrary:
@@ -132,13 +144,20 @@ class GaitLibrary:
         path, or None (the standard one). check_model: refuse a library built for another
         model (its `made_by.model_hash` against `generated.hash_model_inputs()` now)."""
         path, command = library_file(path)
-        return cls(_read_library(path, "gait library", command, check_model), path)
+        library = cls(_read_library(path, "gait library", command, check_model), path, command)
+        library.sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
+        return library
 
     def describe(self) -> dict:
-        """summary.json's `library`: the file, its name and its step-length range (m)."""
-        return {"file": None if self.path is None else Path(self.path).name,
+        """summary.json's `library` (and a campaign spec's): the file (its name if shipped,
+        else its absolute path), the library's name, its step-length range (m) and the file's
+        sha256 (a rebuilt file is another library)."""
+        path = None if self.path is None else Path(self.path)
+        shipped = path is not None and path.resolve().parent == GAITS_DIR.resolve()
+        return {"file": None if path is None else path.name if shipped else str(path.resolve()),
                 "name": self.record.get("name"),
-                "step_grid_m": [float(self.step_grid[0]), float(self.step_grid[-1])]}
+                "step_grid_m": [float(self.step_grid[0]), float(self.step_grid[-1])],
+                "sha256": self.sha256}
 
     def speed_factor(self, L_prev: float, dtheta: float) -> float:
         """c: the post-impact theta rate dtheta (rad/s) over P(L_prev)'s."""

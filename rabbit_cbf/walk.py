@@ -400,9 +400,11 @@ class ControllerSpec:
         if self.library is not None:
             object.__setattr__(self, "library", str(self.library))
             if self.gaits is not None and self.gaits not in LIBRARY_GAITS:
+                # (resolve() comes here too, with a scenario's default gaits filled in.)
                 raise ValueError(f"a gait library (--library {self.library}) is an option of "
                                  f"the library gaits {list(LIBRARY_GAITS)}, not of "
-                                 f"{self.gaits}; drop it")
+                                 f"{self.gaits} gaits (nominal is the nominal scenario's "
+                                 f"default); give --gaits library, or drop --library")
         self.gains()  # unknown names or bad values are refused now
 
     def gains(self):
@@ -426,10 +428,6 @@ class ControllerSpec:
             raise ValueError(f"reanchor=False (--no-reanchor) changes nothing for {spec.name} "
                              f"with {spec.gaits} gaits (only the library planners and the "
                              f"clf-cbf-qp re-anchor); drop it")
-        if spec.library is not None and spec.gaits not in LIBRARY_GAITS:
-            raise ValueError(f"a gait library (--library {spec.library}) is an option of the "
-                             f"library gaits {list(LIBRARY_GAITS)}, not of {spec.gaits} (the "
-                             f"{scenario} scenario's default); give --gaits library or drop it")
         if not spec.foothold_barriers and scenario != "footholds":
             raise ValueError(f"foothold_barriers=False (--no-foothold-barriers) is for the "
                              f"footholds scenario; {scenario} has no footholds")
