@@ -336,6 +336,15 @@ def build(cache_root: Path, jobs: int, grid: tuple = STEP_GRID) -> dict:
         _log(f"pass 2: {len(tasks)} rows of {len(grid)} transitions")
         pass2 = dict(_run(pool, _transition_row, tasks, "pass 2 row", started))
         failed = [(n, r) for n, r in pass2.items() if not converged(r)]
+        # A start below the speed band is never reached by chaining the library's own steps
+        # (each leaves at c_out >= SPEED_BAND[0]): its row only widens the interpolation, and
+        # a failed corner there is replaced by its nearest converged one at run time. Repairs
+        # of such starts never converged in the standard build (12 of 12) and cost ~1 min each.
+        unreachable = [n for n, r in failed if r["index"]["c_in"] < SPEED_BAND[0]]
+        failed = [(n, r) for n, r in failed if n not in unreachable]
+        if unreachable:
+            _log(f"repair: {len(unreachable)} failed transitions start below the speed band "
+                 f"(c_in < {SPEED_BAND[0]}), unreachable by chained steps: not repaired")
         if failed:
             _log(f"repair: {len(failed)} failed transitions, warm-started from their "
                  f"neighbours in c_in")
