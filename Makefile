@@ -65,6 +65,7 @@ campaigns: codegen
 	-$(CAMPAIGN) --gaits library-periodic --out $(OUT)/campaigns/library-periodic
 	-$(CAMPAIGN) --gaits library --width 0.02 --out $(OUT)/campaigns/library-width-0.02
 	-$(CAMPAIGN) --gaits library --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-0.15-0.75
+	-$(CAMPAIGN) --gaits library --library wide --out $(OUT)/campaigns/library-wide
 	-$(CAMPAIGN) --gaits library --library wide --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-wide-0.15-0.75
 
 ## ceiling-campaigns: footholds under a 1.39 m ceiling over 3 random steps, 20 seeds x 30 steps,

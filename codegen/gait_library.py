@@ -250,22 +250,30 @@ def _transition_row(task: RowTask) -> list[tuple[str, dict]]:
 
 
 def _repair(args) -> list[tuple[str, dict]]:
-    """Retry one failed transition from its converged neighbours in c_in (same L_prev and
-    L_next): the continuation in speed that the row-wise warm starts did not try."""
-    name, L_prev, c_in, L_next, periodic, cache_dir, neighbours = args
+    """Retry one failed transition from its converged neighbours (name, record): first in c_in
+    (same L_prev and L_next: the continuation in speed that the row-wise warm starts did not
+    try), then in L_prev (the same speed index, the next step lengths). A guess already tried
+    is never tried again (`repair_guesses_tried`; `repair_tried`: an earlier build's mark that
+    the c_in neighbours were tried)."""
+    name, L_prev, c_in, L_next, periodic, cache_dir, by_speed, by_length = args
     cache = Cache(cache_dir)
     rec = cache.get(name)
+    tried = set(rec.get("repair_guesses_tried", []))
     if rec.get("repair_tried"):
+        tried |= {n for n, _ in by_speed}
+    todo = [(n, g) for n, g in [*by_speed, *by_length] if n not in tried]
+    if converged(rec) or not todo:
         return [(name, rec)]
     nlp = _nlp("transition")
     start, end = _boundaries(periodic[L_prev], c_in, periodic[L_next])
-    for guess in neighbours:
+    for guess_name, guess in todo:
+        tried.add(guess_name)
         fresh = nlp.solve(L_next, start=start, end=end, guess=guess)
         if converged(fresh):
             rec = fresh
             break
     rec["index"] = {"L_prev": L_prev, "c_in": c_in, "L_next": L_next}
-    rec["repair_tried"] = True
+    rec["repair_guesses_tried"] = sorted(tried)
     cache.put(name, rec)
     return [(name, rec)]
 
@@ -347,14 +355,19 @@ def build(cache_root: Path, jobs: int, grid: tuple = STEP_GRID) -> dict:
                  f"(c_in < {SPEED_BAND[0]}), unreachable by chained steps: not repaired")
         if failed:
             _log(f"repair: {len(failed)} failed transitions, warm-started from their "
-                 f"neighbours in c_in")
+                 f"neighbours in c_in, then in L_prev")
             tasks = []
             for name, rec in failed:
                 L, c, Ln = (rec["index"][k] for k in ("L_prev", "c_in", "L_next"))
                 near = sorted((abs(c2 - c), transition_name(L, c2, Ln)) for c2 in speeds[L]
                               if c2 != c)
-                neighbours = [pass2[n] for _, n in near if converged(pass2[n])]
-                tasks.append((name, L, c, Ln, periodic, transition_dir, neighbours))
+                by_speed = [(n, pass2[n]) for _, n in near if converged(pass2[n])]
+                i, j = grid.index(L), speeds[L].index(c)
+                rows = sorted((abs(k - i), grid[k]) for k in range(len(grid)) if 0 < abs(k - i) <= 2)
+                by_length = [(n, pass2[n]) for _, L2 in rows
+                             for n in [transition_name(L2, speeds[L2][j], Ln)]
+                             if converged(pass2[n])]
+                tasks.append((name, L, c, Ln, periodic, transition_dir, by_speed, by_length))
             pass2.update(_run(pool, _repair, tasks, "repair", started))
     wall = time.perf_counter() - started
     return assemble(periodic, speeds, pass2, wall, jobs, grid)

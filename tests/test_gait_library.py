@@ -14,14 +14,32 @@ from rabbit_cbf.simulator import HybridSimulator
 from rabbit_cbf.walk import contact_summary
 
 
+TERRAIN = {"standard": (0.25, 0.60), "wide": (0.15, 0.75)}
+"""m: the spacings each shipped library is for (the grid reaches 0.05 m beyond the standard
+one's; the wide one's ends are its terrain's ends)."""
+REACHABLE_FAILURES = {"standard": set(),
+                      "wide": {(0.55, 2, 0.15), (0.60, 2, 0.15)}}
+"""(L_prev, speed index, L_next) of the transitions inside each library's terrain that a walk
+can reach (c_in inside the speed band) and IPOPT did not solve, even warm-started from every
+neighbour in c_in and L_prev: the wide library's fastest starts after 0.55 and 0.60 m into
+0.15 m (the planner substitutes the nearest converged corner, and says so)."""
+
+
 @pytest.fixture(scope="module")
 def library():
     return GaitLibrary.load()
 
 
-def test_library_covers_the_terrain_and_records_its_provenance(library):
+@pytest.fixture(scope="module", params=list(TERRAIN))
+def each_library(request):
+    return request.param, GaitLibrary.load(request.param)
+
+
+def test_library_covers_the_terrain_and_records_its_provenance(each_library):
+    name, library = each_library
+    lo, hi = TERRAIN[name]
     rec = library.record
-    assert library.step_grid[0] <= 0.20 and library.step_grid[-1] >= 0.65
+    assert library.step_grid[0] <= lo + 1e-9 and library.step_grid[-1] >= hi - 1e-9
     made = rec["made_by"]
     for key in ("model_hash", "casadi_version", "n_grid", "bounds", "build_wall_time_s"):
         assert key in made
@@ -37,16 +55,20 @@ def test_library_covers_the_terrain_and_records_its_provenance(library):
         assert entry["impact_friction_ratio"] <= bounds["impact_friction_ratio"] + 1e-6
     # Every start a library walk can reach (c_in >= the band's lower end, since every
     # transition leaves at c_out >= it) reaches every L_next of the random terrain's range.
-    inside = (library.step_grid >= 0.25 - 1e-9) & (library.step_grid <= 0.60 + 1e-9)
+    inside = (library.step_grid >= lo - 1e-9) & (library.step_grid <= hi + 1e-9)
     band_low = made["speed_band"][0]
     reachable = library.speed_grid >= band_low - 1e-9
-    assert library.converged[reachable][:, inside].all(), "a reachable transition failed"
+    failed = {(round(float(library.step_grid[i]), 2), int(j), round(float(library.step_grid[m]), 2))
+              for i, j, m in np.argwhere(~library.converged)
+              if reachable[i, j] and inside[m]}
+    assert failed == REACHABLE_FAILURES[name], "reachable transitions that failed"
 
 
-def test_every_grid_gait_walks_its_step_under_the_clf_qp(robot, library):
+def test_every_grid_gait_walks_its_step_under_the_clf_qp(robot, each_library):
     """Library validity: each grid gait from its exact start state, one step under the
     CLF-QP on the full model: lands within 5 mm of its step length, |u| <= 150 N m, the
     stance foot pressed down and |t/n| <= 0.6 at every tick."""
+    _, library = each_library
     nominal = Gait.load()
     ctrl = ClfQp(robot, nominal)
     sim = HybridSimulator(robot)
@@ -174,6 +196,7 @@ def test_fig6_seeds_land_every_step_without_a_failed_tick(robot, seed):
     _, summary = run_walk(TerrainSpec("footholds", seed=seed), ControllerSpec(), 30,
                           robot=robot, figures=False)
     assert summary["gaits"] == "library" and summary["controller"] == "clf-cbf-qp"
+    assert summary["library"]["file"] == "library.json"  # the standard library by default
     assert summary["completed"], summary["failure"]
     assert sum(s["in_range"] for s in summary["steps"]) == 30
     assert summary["qp"]["failures"] == 0
@@ -197,7 +220,8 @@ def test_libraries_are_tied_to_the_model_not_to_every_codegen_file(tmp_path):
     assert hash_model_inputs(tmp_path) == hash_model_inputs()
     (tmp_path / "codegen" / "model.py").write_text("# another model\n")
     assert hash_model_inputs(tmp_path) != hash_model_inputs()
-    for source, load, command in ((LIBRARY_FILE, GaitLibrary.load, "make gait-library"),
+    for source, load, command in ((LIBRARY_FILE, GaitLibrary.load,
+                                   "codegen.gait_library --grid 0.20:0.65 --out"),
                                   (CROUCH_FILE, lambda p: CrouchLibrary.load(
                                       GaitLibrary.load(), p), "make crouch-library")):
         record = json.loads(source.read_text())
@@ -206,3 +230,54 @@ def test_libraries_are_tied_to_the_model_not_to_every_codegen_file(tmp_path):
         path.write_text(json.dumps(record))
         with pytest.raises(GaitLibraryError, match=f"built for another model.*{command}"):
             load(path)
+
+
+def test_a_walk_chooses_its_gait_library_by_name_or_path(tmp_path, capsys):
+    """--library: "standard" (the default), "wide", or a file's path; refused for the nominal
+    gait and for an unknown name; a missing file names the command that builds it, before
+    anything runs (exit 2); the choice is recorded and its grid is the one planned on."""
+    import argparse
+
+    from codegen.gait_library import STEP_GRID, WIDE_GRID, step_grid_arg
+    from rabbit_cbf.cli import EXIT_BAD_ARGS, main
+    from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.gait import GAITS_DIR
+    from rabbit_cbf.gait_library import LIBRARY_FILE, library_file
+    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+
+    assert library_file(None) == library_file("standard") == (LIBRARY_FILE, "make gait-library")
+    assert library_file("wide") == (GAITS_DIR / "library-wide.json", "make gait-library-wide")
+    assert library_file(tmp_path / "mine.json")[0] == tmp_path / "mine.json"
+    with pytest.raises(GaitLibraryError, match="does not exist.*--grid A:B --out"):
+        GaitLibrary.load(tmp_path / "mine.json")
+    with pytest.raises(GaitLibraryError, match="unknown gait library 'wdie'"):
+        GaitLibrary.load("wdie")
+    with pytest.raises(ValueError, match="give --gaits library"):
+        ControllerSpec("clf-cbf-qp", "nominal", library="wide")
+    with pytest.raises(ValueError, match="give --gaits library"):
+        ControllerSpec(library="wide").resolve("nominal")  # the nominal scenario: nominal gaits
+    for command in (["walk", "--scenario", "footholds"], ["campaign", "--seeds", "0"],
+                    ["library-check"], ["step-lengths"]):
+        out = tmp_path / command[0]
+        assert main([*command, "--library", str(tmp_path / "nope.json"), "--out",
+                     str(out)]) == EXIT_BAD_ARGS
+        assert "nope.json does not exist" in capsys.readouterr().err and not out.exists()
+    assert main(["library-check", "--min-step", "0.15", "--out", str(tmp_path / "lc")]) == \
+        EXIT_BAD_ARGS
+    assert "beyond the library's grid" in capsys.readouterr().err
+    assert step_grid_arg("0.15:0.75") == WIDE_GRID and step_grid_arg("0.2:0.65") == STEP_GRID
+    for bad in ("0.15-0.75", "0.75:0.15", "0.15:0.77", "0:0.5", "0.125:0.725", "0.15:inf"):
+        with pytest.raises(argparse.ArgumentTypeError, match="--grid"):
+            step_grid_arg(bad)
+    # Both outside the standard grid, inside the wide one. The CLF-QP (no barriers) shows
+    # what the plan alone does: planned on the wide grid, each step lands on its centre.
+    spacings = (0.72, 0.16)
+    _, summary = run_walk(TerrainSpec("footholds", spacings=spacings),
+                          ControllerSpec("clf-qp", "library", library="wide"), figures=False)
+    described = summary["library"]
+    assert (described["file"], described["name"], described["step_grid_m"]) == (
+        "library-wide.json", "library 0.15-0.75 m", [0.15, 0.75])
+    assert described["sha256"] == GaitLibrary.load("wide").sha256
+    assert summary["completed"], summary["failure"]
+    assert not any({"L_prev", "L_next"} & set(p["clamped"]) for p in summary["planner"])
+    assert [s["step_length"] for s in summary["steps"]] == pytest.approx(spacings, abs=3e-3)
