@@ -267,7 +267,8 @@ def test_campaign_record(campaign):
                               "with_obstacle": False, "ceiling_height": None,
                               "ceiling_steps": None, "obstacle_center": None,
                               "obstacle_radius": None, "controller": "clf-cbf-qp",
-                              "gaits": "nominal", "torque_limit": None, "reanchor": True,
+                              "gaits": "nominal", "library": None, "torque_limit": None,
+                              "reanchor": True,
                               "barrier_gains": dataclasses.asdict(NOMINAL_GAINS),
                               "foothold_barriers": True, "qp_backend": "clarabel",
                               "simulator": "hybrid", "model_error": None}
