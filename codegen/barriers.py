@@ -30,7 +30,12 @@ Geometry (stance foot at the origin, x forward, z up; `state.BARRIER_PARAM_NAMES
   arriving the way the gait lands it runs tangent to the boundary.
 - foothold_near (eq. 42, g_ST2): F outside the circle of centre (l_min/2, -R2) through (0, 0)
   and (l_min, 0): |F - (l_min/2, -R2)| - sqrt(R2^2 + l_min^2/4) >= 0, so it cannot touch the
-  ground in (0, l_min).
+  ground in (0, l_min). Only while the foot is short of l_min (l_f < l_min): beyond it the
+  circle runs on just below the ground at the shallow angle atan(l_min / (2 R2)) (5 degrees
+  for a 0.15 m step), where it has nothing left to keep out, but a foot descending onto the
+  foothold makes g small and dg/dt large and negative, and the row would brake the landing
+  (measured: seed 25 over [0.15, 0.75] m, 0.15 m step, every joint at +-150 N m in the last
+  2 ms and a touchdown impulse of |t/n| 0.56 against 0.24 without the row).
 - ceiling (eq. 35): the head H (torso top) below z = ceiling_height.
 - obstacle (eq. 37-38): H outside the circle of radius R centred (obstacle_x, obstacle_z + R),
   i.e. above the obstacle's lowest point (obstacle_x, obstacle_z).
@@ -71,7 +76,7 @@ def position_constraints(q, barrier_params) -> list[tuple]:
     on = p("foothold_on")
     return [
         (g_far, on, p("far_gamma_b"), p("far_gamma")),
-        (g_near, on, p("near_gamma_b"), p("near_gamma")),
+        (g_near, on * (l_f < l_min), p("near_gamma_b"), p("near_gamma")),
         (g_ceiling, p("ceiling_on"), p("ceiling_gamma_b"), p("ceiling_gamma")),
         (g_obstacle, p("obstacle_on"), p("obstacle_gamma_b"), p("obstacle_gamma")),
         (h_f, p("clearance_on") * (l_f < 0), p("clearance_gamma_b"), p("clearance_gamma")),

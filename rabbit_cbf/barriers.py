@@ -58,7 +58,7 @@ class BarrierGains:
 NOMINAL_GAINS = BarrierGains()
 """Tuned for the paper's method: one 0.45 m gait bent by the barriers over every foothold."""
 LIBRARY_GAINS = BarrierGains(far_gamma_b=100.0, clearance_gamma_b=100.0,
-                             ceiling_gamma=1000.0, obstacle_gamma=1000.0)
+                             ceiling_gamma=1000.0, obstacle_gamma=1000.0, far_tilt=0.0)
 """With the gait library each planned step already lands on its foothold's centre (the CLF-QP
 alone lands seed 0's 30 steps within 0.6 mm); the barriers are the last centimetre of
 correction and must not bend a good plan. Measured (`rabbit-cbf campaign --seeds 0-9`,

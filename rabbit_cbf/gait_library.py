@@ -36,6 +36,10 @@ DEFAULT_LIBRARY = "standard"
 CROUCH_FILE = GAITS_DIR / "crouch.json"
 DEFAULT_START_STEP = 0.45
 """m: a walk starts as if it had just landed a step of this length (the paper's nominal)."""
+SUBSTITUTE_SCALE = (0.05, 0.05)
+"""(m, dimensionless): the distance of (L_prev, c_in, L_next) corners for substituting a
+transition that did not converge (`GaitLibrary._nearest_converged`): one grid spacing of
+step length weighs as much as 0.05 of speed factor."""
 HEAD_MARGIN = 0.01
 """m: a gait family whose head stays below h serves head room (a ceiling, an obstacle's lowest
 point) of h + HEAD_MARGIN or more. The bound holds at the NLP's 31 grid points; the margin
@@ -109,6 +113,7 @@ class GaitLibrary:
                  command: str = "make gait-library"):
         self.record, self.path, self.command = record, path, command
         self.sha256 = None  # of the file, set by `load`
+        self._substitutes = None  # (N, 3) converged (i, j, m), built on the first need
         self.step_grid = np.array(record["step_grid"], dtype=float)
         n = len(self.step_grid)
         self.speed_grid = np.array([record["speed_grid"][f"{L:.2f}"] for L in self.step_grid])
@@ -204,15 +209,24 @@ class GaitLibrary:
             self._head_peak = peak
         return self._head_peak
 
-    def _nearest_converged(self, i: int, j: int, m: int) -> tuple[int, int]:
-        """The converged transition from L_prev index i nearest (j, m): the nearest L_next in
-        the same speed row, or, for a row with none (a start too slow for any step, e.g.
-        0.25 m at c_in 0.75), the nearest converged speed row."""
-        rows = [jj for jj in np.argsort(np.abs(np.arange(self.converged.shape[1]) - j),
-                                        kind="stable") if self.converged[i, jj].any()]
-        jj = int(rows[0])
-        ok = np.flatnonzero(self.converged[i, jj])
-        return jj, int(ok[np.argmin(np.abs(ok - m))])
+    def _nearest_converged(self, i: int, j: int, m: int) -> tuple[int, int, int]:
+        """The converged transition nearest the corner (i, j, m) that did not converge, by
+        SUBSTITUTE_SCALE: |dL_prev| / 0.05 m + |dc_in| / 0.05 + |dL_next| / 0.05 m. The speed
+        counts as much as the step lengths: a start too slow for any step from L_prev (the
+        whole row, e.g. 0.25 m at c_in 0.75) takes the neighbouring L_prev's transition at
+        its own slow speed rather than L_prev's own at a speed 20% higher (measured: seed 43
+        over [0.25, 0.60] m, a 0.256 m step at c_in 0.787 into 0.29 m, planned from
+        T(0.25, 0.905, .) the robot rolled back and slipped)."""
+        if self._substitutes is None:
+            self._substitutes = np.argwhere(self.converged)
+        cand = self._substitutes
+        L, c = self.step_grid, self.speed_grid
+        scale_L, scale_c = SUBSTITUTE_SCALE
+        cost = (np.abs(L[cand[:, 0]] - L[i]) / scale_L
+                + np.abs(c[cand[:, 0], cand[:, 1]] - c[i, j]) / scale_c
+                + np.abs(L[cand[:, 2]] - L[m]) / scale_L)
+        best = cand[int(np.argmin(cost))]
+        return int(best[0]), int(best[1]), int(best[2])
 
     def interpolate(self, L_prev: float, c_in: float, L_next: float):
         """Multilinear interpolation over the (up to) eight neighbouring transitions.
@@ -234,13 +248,13 @@ class GaitLibrary:
             for j, w_j in _weighted(j0, j1, wj):
                 for m, w_m in _weighted(m0, m1, wm):
                     w = w_i * w_j * w_m
-                    jj, mm = ((j, m) if self.converged[i, j, m]
-                              else self._nearest_converged(i, j, m))
-                    substituted += (jj, mm) != (j, m)
-                    alpha += w * self.alpha[i, jj, mm]
-                    tb += w * self.theta_bounds[i, jj, mm]
-                    c_out += w * self.c_out[i, jj, mm]
-                    corners.append([int(i), int(jj), int(mm), round(float(w), 6)])
+                    ii, jj, mm = ((i, j, m) if self.converged[i, j, m]
+                                  else self._nearest_converged(i, j, m))
+                    substituted += (ii, jj, mm) != (i, j, m)
+                    alpha += w * self.alpha[ii, jj, mm]
+                    tb += w * self.theta_bounds[ii, jj, mm]
+                    c_out += w * self.c_out[ii, jj, mm]
+                    corners.append([int(ii), int(jj), int(mm), round(float(w), 6)])
         plan = {"L_prev": float(L_prev), "c_in": float(c_in), "L_next": float(L_next),
                 "c_out_planned": float(c_out), "corners": corners,
                 "clamped": [name for name, c in (("L_prev", clamp_prev), ("c_in", clamp_speed),
