@@ -86,6 +86,31 @@ def test_far_circle_tilt_is_the_gaits_touchdown_direction(robot, gait):
     assert BarrierGains().far_tilt == pytest.approx(np.arctan2(v[0], -v[1]), abs=0.01)
 
 
+def test_near_circle_keeps_the_foot_out_only_short_of_l_min(robot, gait):
+    """The near foothold barrier is on while the swing foot is short of l_min and off beyond
+    it (codegen/barriers.py: there the circle runs on just under the ground and would brake a
+    foot descending onto the foothold); the far barrier stays on."""
+    ctrl = ClfCbfQp(robot, gait)
+    foot_x = robot.swing_foot(gait.q_minus, gait.dq_minus)[0][0]  # about 0.45 m ahead
+    far, near = st.BARRIERS.index("foothold_far"), st.BARRIERS.index("foothold_near")
+    for l_min, near_on in ((foot_x - 0.01, False), (foot_x + 0.01, True)):
+        ctrl.barriers.set_foothold(l_min, l_min + 0.04)
+        ctrl._evaluate(gait.q_minus, gait.dq_minus)
+        assert np.isfinite(ctrl._h[far])
+        assert np.isfinite(ctrl._h[near]) == near_on, (l_min, foot_x)
+
+
+def test_library_gains_use_the_papers_far_circle():
+    """The library's far circle is the paper's (tilt 0: a near-vertical wall at l_max). A
+    circle tilted to the nominal gait's touchdown direction (1.14 rad) cuts across the path
+    of a library step that comes down more steeply (0.61 rad from the vertical at 0.70 m)
+    or flattens out just before touchdown, and lands it short (barriers.LIBRARY_GAINS)."""
+    from rabbit_cbf.barriers import LIBRARY_GAINS, NOMINAL_GAINS, default_gains
+
+    assert default_gains("library") is LIBRARY_GAINS and LIBRARY_GAINS.far_tilt == 0.0
+    assert default_gains("nominal") is NOMINAL_GAINS and NOMINAL_GAINS.far_tilt == 1.14
+
+
 def test_barrier_parameters_are_checked():
     params = BarrierParams()
     with pytest.raises(ValueError, match="0 < l_min < l_max"):

@@ -124,6 +124,39 @@ def test_planner_reanchors_on_the_actual_state(library):
     assert np.array_equal(unanchored.alpha, raw)
 
 
+def test_a_start_too_slow_for_its_row_is_planned_at_its_own_speed(library):
+    """No transition from 0.25 m at c_in 0.75 converged (the whole speed row). A corner there
+    is substituted by the nearest converged one in (L_prev, c_in, L_next), speed weighted like
+    step length: a neighbouring L_prev at its slowest speed, not 0.25 m's own at 0.905."""
+    i = int(np.argmin(np.abs(library.step_grid - 0.25)))
+    assert not library.converged[i, 0].any()
+    ii, jj, mm = library._nearest_converged(i, 0, i + 1)
+    assert (ii, mm) != (i, i + 1) and abs(ii - i) == 1 and mm == i + 1
+    assert abs(library.speed_grid[ii, jj] - library.speed_grid[i, 0]) <= 0.05
+    _, _, plan = library.interpolate(0.256, 0.787, 0.291)  # seed 43's step 26
+    assert plan["substituted"] == 2
+    planned_from = sum(w * library.speed_grid[a, b] for a, b, _, w in plan["corners"])
+    assert planned_from == pytest.approx(0.787, abs=0.01)  # 0.89 with 0.25 m's own row
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("terrain", [
+    {"spacings": (0.70, 0.70)},  # a long first step: a tilted far circle landed it 2 cm short
+    {"seed": 25, "min_step": 0.15, "max_step": 0.75},  # 0.15 m then 0.28 m: the near circle
+])                                                     # braked both touchdowns (a slip)
+def test_the_wide_library_walks_the_long_and_short_ends(robot, terrain):
+    """Two cases the barriers broke over [0.15, 0.75] m (`codegen/barriers.py`, far circle
+    of `barriers.LIBRARY_GAINS`), now landing inside every foothold."""
+    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+
+    steps = len(terrain.get("spacings", ())) or 4
+    _, summary = run_walk(TerrainSpec("footholds", **terrain),
+                          ControllerSpec("clf-cbf-qp", "library", library="wide"), steps,
+                          robot=robot, figures=False)
+    assert summary["completed"], summary["failure"]
+    assert all(s["in_range"] and s["valid"] for s in summary["steps"])
+
+
 @pytest.mark.slow
 def test_off_grid_pairs_land(robot):
     """A sample of the interpolation check (`rabbit-cbf library-check` runs 200 pairs)."""
