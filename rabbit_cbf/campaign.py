@@ -426,3 +426,49 @@ def _run_campaign(spec, out, jobs, keep_runs, command, progress, figure, resume)
         plot_campaign(final, tmp)
         os.replace(tmp, out / "campaign.png")
     return final
+
+
+TABLE_HEADER = ("| campaign | steps landed | runs completed | max \\|u\\| (N m) | min F_n (N) | "
+                "max \\|t/n\\| | failed QP ticks | ended by | wall (s) |\n"
+                "|---|---|---|---|---|---|---|---|---|")
+"""The README's campaign table header (`table_row` writes its rows)."""
+
+
+def read_campaign(path: Path | str) -> dict:
+    """A finished campaign's record: `path` is its directory or its campaign.json. Refused
+    (ValueError, naming the file) if missing, unreadable or not finished ("done")."""
+    path = Path(path)
+    file = path / "campaign.json" if path.is_dir() else path
+    if not file.is_file():
+        raise ValueError(f"{file}: no campaign.json there; run rabbit-cbf campaign --out "
+                         f"{path} first")
+    try:
+        record = json.loads(file.read_text())
+        status = record["status"]
+        record["runs"], record["totals"], record["spec"]["steps"]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{file}: not a campaign record ({exc})") from None
+    if status != "done":
+        raise ValueError(f"{file}: the campaign is '{status}', not done; finish it with "
+                         f"rabbit-cbf campaign ... --resume --out {file.parent}")
+    return record
+
+
+def table_row(record: dict, label: str) -> str:
+    """One markdown row of `TABLE_HEADER` from a campaign record: steps landed of runs x
+    steps, runs completed, the worst |u|, F_n and |t/n| over every tick of every run
+    (including the tick a failing run ended on), the failed QP ticks, the failures by reason
+    (most frequent first) and the campaign's wall time."""
+    runs, t = record["runs"], record["totals"]
+    planned = len(runs) * record["spec"]["steps"]
+    ended = sorted(t["failures_by_reason"].items(), key=lambda kv: (-kv[1], kv[0]))
+    cells = [label,
+             f"{t['steps_landed']}/{planned} ({100.0 * t['steps_landed'] / planned:.1f}%)",
+             f"{t['runs_completed']}/{len(runs)}",
+             f"{max(r['max_abs_torque'] for r in runs):.1f}",
+             f"{min(r['min_normal_force_N'] for r in runs):.0f}",
+             f"{max(r['max_friction_ratio'] for r in runs):.2f}",
+             f"{sum(r['failed_qp_ticks'] for r in runs)}",
+             ", ".join(f"{reason} {n}" for reason, n in ended) or "-",
+             f"{record['wall_time_s']:.0f}"]
+    return "| " + " | ".join(cells) + " |"

@@ -208,6 +208,21 @@ def _cmd_walk(args) -> int:
     return EXIT_OK if summary["completed"] and not violated else EXIT_FAILED
 
 
+def _cmd_campaign_table(args) -> int:
+    from rabbit_cbf.campaign import TABLE_HEADER, read_campaign, table_row
+
+    rows = []
+    for item in args.campaigns:
+        path, _, label = item.partition("=")
+        try:
+            rows.append(table_row(read_campaign(path), label or Path(path).name))
+        except ValueError as exc:
+            return _bad_input("campaign-table", exc)
+    print(TABLE_HEADER)
+    print("\n".join(rows))
+    return 0
+
+
 def _cmd_campaign(args) -> int:
     from rabbit_cbf.campaign import CampaignSpec, resumed_runs, run_campaign
     from rabbit_cbf.errors import GaitLibraryError
@@ -617,6 +632,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path,
                    help="output directory (campaign.json, campaign.png)")
     p.set_defaults(run=_cmd_campaign)
+    p = sub.add_parser("campaign-table",
+                       help="print finished campaigns as the README's markdown table")
+    p.add_argument("campaigns", nargs="+", metavar="DIR[=LABEL]",
+                   help="a campaign's --out directory (or its campaign.json), optionally "
+                        "with the row's label after '=' (default: the directory's name)")
+    p.set_defaults(run=_cmd_campaign_table)
     p = sub.add_parser("step-lengths", help="foothold walks for several seeds (paper Fig. 6)")
     p.add_argument("--seeds", type=_non_negative_int, nargs="+", default=[0, 1, 2])
     p.add_argument("--steps", type=_positive_int, default=30)

@@ -303,6 +303,29 @@ def test_campaign_record(campaign):
     assert not (out / "runs").exists() and not (out / "campaign.json.tmp").exists()
 
 
+def test_campaign_table_prints_the_readme_row(campaign, tmp_path, capsys):
+    """`rabbit-cbf campaign-table DIR=LABEL` prints the header and one row per campaign from
+    its campaign.json; a missing or unfinished campaign is refused with exit 2."""
+    (record, _), _, out = campaign
+    assert main(["campaign-table", f"{out}=my row"]) == 0
+    header, rule, row = capsys.readouterr().out.strip().splitlines()
+    cells = [c.strip() for c in row.strip("|").split(" | ")]
+    runs, t = record["runs"], record["totals"]
+    planned = len(runs) * record["spec"]["steps"]
+    assert cells[0] == "my row" and len(cells) == header.count(" | ") + 1
+    assert cells[1] == f"{t['steps_landed']}/{planned} ({100 * t['steps_landed'] / planned:.1f}%)"
+    assert cells[2] == f"{t['runs_completed']}/{len(runs)}"
+    assert float(cells[3]) == pytest.approx(max(r["max_abs_torque"] for r in runs), abs=0.05)
+    assert int(cells[6]) == sum(r["failed_qp_ticks"] for r in runs)
+    assert cells[7] == ", ".join(f"{k} {n}" for k, n in t["failures_by_reason"].items())
+    unfinished = tmp_path / "unfinished"
+    unfinished.mkdir()
+    (unfinished / "campaign.json").write_text(json.dumps({**record, "status": "running"}))
+    for bad, message in ((unfinished, "not done"), (tmp_path / "none", "no campaign.json")):
+        assert main(["campaign-table", str(bad)]) == 2
+        assert message in capsys.readouterr().err
+
+
 def test_campaign_run_equals_walk(campaign, robot, gait):
     """A campaign's run is `walk --seed S` with the same options."""
     (record, _), _, _ = campaign
