@@ -24,7 +24,9 @@ Geometry (stance foot at the origin, x forward, z up; `state.BARRIER_PARAM_NAMES
   the direction `far_tilt` (beta) below the horizontal: c = (l_max - rho cos beta,
   -rho sin beta), g = rho - |F - c| >= 0, so the foot reaches the ground at or before l_max.
   beta = 0 is the paper's circle, centred (-R1, 0), whose boundary is vertical at l_max: the
-  h-form then allows a touchdown near l_max only with almost no forward foot speed. A
+  h-form then allows a touchdown near l_max only with a forward foot speed below gamma_b
+  times the distance left (at the single gait's 26 1/s, almost none; the library's 100 1/s
+  lands a foot at 1 m/s 1 cm short of l_max, `rabbit_cbf.barriers.LIBRARY_GAINS`). A
   beta > 0 tilts the boundary at (l_max, 0) to descend forward at angle beta from the
   vertical. With beta set to the gait's touchdown direction (`BarrierGains.far_tilt`), a foot
   arriving the way the gait lands it runs tangent to the boundary.

@@ -68,6 +68,17 @@ the far barrier (gamma_b 26 1/s) lands long steps 1-2 cm short, and seed 0 ends 
 with far_gamma_b = clearance_gamma_b = 100 1/s seeds 0-9 land 300/300 steps with no failed
 QP tick (far 300 and near 300 as well: 300/300, one failed tick).
 
+The far circle is the paper's (far_tilt 0: a near-vertical wall at l_max). The nominal tilt
+(1.14 rad, the 0.45 m gait's touchdown direction) cuts across the path of library steps that
+come down more steeply (0.61 rad from the vertical at 0.70 m) or flatten out just before
+touchdown (a 0.28 m step after a 0.15 m one): it landed 0.70 m steps 2 cm short. At gamma_b
+100 1/s the vertical wall binds only on a foot that would overshoot l_max. Measured (`rabbit-cbf
+campaign --seeds 0-49 --steps 30 --jobs 2 --gaits library --library wide --min-step 0.15
+--max-step 0.75`, with the near circle only short of l_min, codegen/barriers.py): tilt 1.14
+885/1500 steps, 1.0 1457, 0.5 1448, 0 1449 (1492 with the slow-start substitution of
+`gait_library.GaitLibrary._nearest_converged`); the standard library over [0.25, 0.60] m
+lands 1500/1500 with 0 and with 1.14.
+
 Under a ceiling or past an obstacle the library plans crouched steps (`gait_library.
 CrouchLibrary`) whose head stays 1 cm or more below it. The row dh/dt >= -gamma h^3 binds
 where h^3 is small against the head's own dh/dt, i.e. the smaller gamma, the farther from the
