@@ -55,7 +55,8 @@ library-check: codegen
 	$(VENV)/bin/rabbit-cbf library-check --pairs 200 --out $(OUT)/library-check
 
 ## campaigns: the README's foothold tables: 50 seeds x 30 steps per row, 2 worker processes
-##       (about 3 min per row); writes $(OUT)/campaigns/<row>/campaign.json and .png.
+##       (about 1-3 min per row); writes $(OUT)/campaigns/<row>/campaign.json and .png, then
+##       prints the README's table (rabbit-cbf campaign-table).
 CAMPAIGN := $(VENV)/bin/rabbit-cbf campaign --scenario footholds --seeds 0-49 --steps 30 --jobs 2
 campaigns: codegen
 	-$(CAMPAIGN) --gaits nominal --out $(OUT)/campaigns/nominal
@@ -67,6 +68,16 @@ campaigns: codegen
 	-$(CAMPAIGN) --gaits library --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-0.15-0.75
 	-$(CAMPAIGN) --gaits library --library wide --out $(OUT)/campaigns/library-wide
 	-$(CAMPAIGN) --gaits library --library wide --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-wide-0.15-0.75
+	$(VENV)/bin/rabbit-cbf campaign-table \
+	  '$(OUT)/campaigns/nominal=paper'"'"'s method: one 0.45 m gait bent by the barriers (`--gaits nominal`)' \
+	  '$(OUT)/campaigns/library-no-barriers=library, no foothold barriers (`--no-foothold-barriers`)' \
+	  '$(OUT)/campaigns/library=**library with barriers** (the default)' \
+	  '$(OUT)/campaigns/library-no-reanchor=ablation: no re-anchoring (`--no-reanchor`)' \
+	  '$(OUT)/campaigns/library-periodic=ablation: periodic gaits only, by the next step (`--gaits library-periodic`)' \
+	  '$(OUT)/campaigns/library-width-0.02=library with barriers, 2 cm footholds (`--width 0.02`)' \
+	  '$(OUT)/campaigns/library-0.15-0.75=library with barriers, spacing [0.15, 0.75] m' \
+	  '$(OUT)/campaigns/library-wide=wide library (`--library wide`, grid 0.15-0.75 m), the paper'"'"'s [0.25, 0.60] m' \
+	  '$(OUT)/campaigns/library-wide-0.15-0.75=**wide library, spacing [0.15, 0.75] m**'
 
 ## ceiling-campaigns: footholds under a 1.39 m ceiling over 3 random steps, 20 seeds x 30 steps,
 ##       with the library (crouched under the ceiling) and, for comparison, the nominal gait;
