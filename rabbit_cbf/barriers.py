@@ -58,7 +58,7 @@ class BarrierGains:
 NOMINAL_GAINS = BarrierGains()
 """Tuned for the paper's method: one 0.45 m gait bent by the barriers over every foothold."""
 LIBRARY_GAINS = BarrierGains(far_gamma_b=100.0, clearance_gamma_b=100.0,
-                             ceiling_gamma=1000.0, obstacle_gamma=1000.0, far_tilt=0.0)
+                             ceiling_gamma=1000.0, obstacle_gamma=1000.0, far_tilt=1.0)
 """With the gait library each planned step already lands on its foothold's centre (the CLF-QP
 alone lands seed 0's 30 steps within 0.6 mm); the barriers are the last centimetre of
 correction and must not bend a good plan. Measured (`rabbit-cbf campaign --seeds 0-9`,
@@ -68,16 +68,28 @@ the far barrier (gamma_b 26 1/s) lands long steps 1-2 cm short, and seed 0 ends 
 with far_gamma_b = clearance_gamma_b = 100 1/s seeds 0-9 land 300/300 steps with no failed
 QP tick (far 300 and near 300 as well: 300/300, one failed tick).
 
-The far circle is the paper's (far_tilt 0: a near-vertical wall at l_max). The nominal tilt
-(1.14 rad, the 0.45 m gait's touchdown direction) cuts across the path of library steps that
-come down more steeply (0.61 rad from the vertical at 0.70 m) or flatten out just before
-touchdown (a 0.28 m step after a 0.15 m one): it landed 0.70 m steps 2 cm short. At gamma_b
-100 1/s the vertical wall binds only on a foot that would overshoot l_max. Measured (`rabbit-cbf
-campaign --seeds 0-49 --steps 30 --jobs 2 --gaits library --library wide --min-step 0.15
---max-step 0.75`, with the near circle only short of l_min, codegen/barriers.py): tilt 1.14
-885/1500 steps, 1.0 1457, 0.5 1448, 0 1449 (1492 with the slow-start substitution of
-`gait_library.GaitLibrary._nearest_converged`); the standard library over [0.25, 0.60] m
-lands 1500/1500 with 0 and with 1.14.
+The far circle is tilted 1.0 rad (the nominal gait's 1.14 less 0.14), chosen by measurement
+over five campaigns (`rabbit-cbf campaign --scenario footholds --steps 30 --jobs 2
+--barrier-gain far_tilt=T`; wide: `--seeds 0-49 --gaits library --library wide --min-step
+0.15 --max-step 0.75`; mass: `--seeds 0-19 --mass-scale S`; delay: `--seeds 0-19
+--delay-ticks 1`; standard: `--seeds 0-49`; all with the near circle only short of l_min,
+codegen/barriers.py, and the slow-start substitution of `GaitLibrary._nearest_converged`):
+
+    tilt (rad)   wide [0.15, 0.75]   mass 0.9   mass 1.1   delay 1   standard
+    0            1492/1500           83/600     556/600    441/600   1500/1500
+    0.8          1492                600        404        567       1500
+    0.9          1492                600        393        567       1500
+    1.0          1500                600        429        567       1500
+    1.14         828                 600        561        567       1500
+
+Tilted further than a step's own touchdown direction (0.99 rad for the 0.15 m gait, 1.11 for
+0.20 m, 0.61 for 0.70 m) the circle cuts across the planned descent and lands it short: 1.14
+fails the short steps of the wide terrain. The paper's circle (0, a vertical wall at l_max)
+lets an overshooting foot (the lighter robot of mass 0.9) run on until the last millisecond,
+where the row brakes it with every joint at 150 N m and the stance foot slips. A per-step
+tilt from each plan's steepest descent (an experiment, removed) did worse: 243, 1491, 452,
+551, 1500. The heavier robot (mass 1.1) is the one campaign that 1.0 does worse on than 1.14:
+its long steps land 1-2 cm long and the steps after them fail.
 
 Under a ceiling or past an obstacle the library plans crouched steps (`gait_library.
 CrouchLibrary`) whose head stays 1 cm or more below it. The row dh/dt >= -gamma h^3 binds

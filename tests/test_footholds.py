@@ -100,15 +100,20 @@ def test_near_circle_keeps_the_foot_out_only_short_of_l_min(robot, gait):
         assert np.isfinite(ctrl._h[near]) == near_on, (l_min, foot_x)
 
 
-def test_library_gains_use_the_papers_far_circle():
-    """The library's far circle is the paper's (tilt 0: a near-vertical wall at l_max). A
-    circle tilted to the nominal gait's touchdown direction (1.14 rad) cuts across the path
-    of a library step that comes down more steeply (0.61 rad from the vertical at 0.70 m)
-    or flattens out just before touchdown, and lands it short (barriers.LIBRARY_GAINS)."""
+def test_library_far_circle_is_no_steeper_than_the_steepest_short_step(robot):
+    """The library's far circle is tilted 1.0 rad (barriers.LIBRARY_GAINS, chosen by the
+    campaigns in its docstring): about the touchdown direction of the wide library's
+    steepest short gait, P(0.15) at 0.99 rad, below the nominal 1.14 that cut across the
+    short steps' descent, and far from the paper's vertical wall (0)."""
     from rabbit_cbf.barriers import LIBRARY_GAINS, NOMINAL_GAINS, default_gains
+    from rabbit_cbf.gait_library import GaitLibrary
 
-    assert default_gains("library") is LIBRARY_GAINS and LIBRARY_GAINS.far_tilt == 0.0
+    assert default_gains("library") is LIBRARY_GAINS and LIBRARY_GAINS.far_tilt == 1.0
     assert default_gains("nominal") is NOMINAL_GAINS and NOMINAL_GAINS.far_tilt == 1.14
+    p = GaitLibrary.load("wide").periodic[0]
+    assert p["step_length"] == pytest.approx(0.15)
+    _, v, _ = robot.swing_foot(np.array(p["q_minus"]), np.array(p["dq_minus"]))
+    assert np.arctan2(v[0], -v[1]) == pytest.approx(LIBRARY_GAINS.far_tilt, abs=0.02)
 
 
 def test_barrier_parameters_are_checked():
