@@ -117,10 +117,12 @@ figures: codegen
 	$(VENV)/bin/rabbit-cbf walk --scenario footholds --steps 30 --seed 0 --out $(OUT)/figures/footholds
 	$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --out $(OUT)/figures/seeds
 	-$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --gaits nominal --out $(OUT)/figures/seeds-nominal
+	$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --library wide --min-step 0.15 --max-step 0.75 --out $(OUT)/figures/seeds-wide
 	$(VENV)/bin/rabbit-cbf fig5 --steps 10 --out $(OUT)/figures/fig5
 	$(VENV)/bin/rabbit-cbf library-check --pairs 20 --out $(OUT)/figures/library
 	cp $(OUT)/figures/seeds/step_lengths_seeds.png docs/fig6_step_lengths.png
 	cp $(OUT)/figures/seeds-nominal/step_lengths_seeds.png docs/fig6_step_lengths_nominal.png
+	cp $(OUT)/figures/seeds-wide/step_lengths_seeds.png docs/fig6_step_lengths_wide.png
 	cp $(OUT)/figures/footholds/footholds_5_steps.png docs/fig7_footholds_seed0.png
 	cp $(OUT)/figures/footholds/barriers.png docs/footholds_barriers_seed0.png
 	cp $(OUT)/figures/footholds/phase_portrait.png docs/fig8_phase_portrait_seed0.png

@@ -349,6 +349,12 @@ def plot_step_lengths(runs, path, title=None) -> Path:
     """
     fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.4 * len(runs) + 0.6), sharex=True,
                              squeeze=False)
+    # Every run on the same scale, wide enough for its footholds and its landings (the
+    # paper's terrain gives the paper's 0.15-0.70 m; wider terrains widen it).
+    values = [x for _, steps, _ in runs for s in steps if s["l_min"] is not None
+              for x in (s["l_min"], s["l_max"], s["step_length"])]
+    y_range = (min([0.15] + [x - 0.02 for x in values]),
+               max([0.70] + [x + 0.02 for x in values]))
     for ax, (label, steps, tried) in zip(axes[:, 0], runs):
         with_range = [s for s in steps if s["l_min"] is not None]
         k = np.array([s["index"] + 1 for s in with_range])
@@ -366,7 +372,7 @@ def plot_step_lengths(runs, path, title=None) -> Path:
         ax.set_title(f"{label}: {int(inside.sum())}/{tried} steps on their footholds",
                      fontsize=9)
         ax.set_xlim(0, tried + 1)
-        ax.set_ylim(0.15, 0.7)
+        ax.set_ylim(*y_range)
     axes[0, 0].legend(fontsize=7, loc="upper right", ncol=3)
     axes[-1, 0].set_xlabel("step")
     if title:
