@@ -316,6 +316,18 @@ def progress_line(record: dict, done: int, total: int, elapsed: float, steps: in
             f"{record['wall_time_s']:.1f} s; ETA {_eta(eta) if done < total else 'done'}")
 
 
+def _campaign_record(path: Path) -> dict:
+    """campaign.json at `path` as written by `run_campaign` (any status). ValueError "<path>
+    is not a campaign record (...)" if it is not JSON or lacks the spec, runs, totals or
+    status."""
+    try:
+        record = json.loads(path.read_text())
+        record["spec"]["steps"], record["runs"], record["totals"], record["status"]
+    except (ValueError, KeyError, TypeError) as exc:  # JSONDecodeError is a ValueError
+        raise ValueError(f"{path} is not a campaign record ({exc})") from None
+    return record
+
+
 def resumed_runs(spec: CampaignSpec, out: Path) -> list[dict]:
     """The finished runs of an earlier campaign in `out` to keep (`--resume`): its
     campaign.json must exist and hold this very spec (else ValueError naming what
@@ -325,11 +337,10 @@ def resumed_runs(spec: CampaignSpec, out: Path) -> list[dict]:
         raise ValueError(f"--resume: {path} does not exist; start the campaign without "
                          f"--resume")
     try:
-        earlier = json.loads(path.read_text())
-        earlier_spec, earlier_runs = earlier["spec"], earlier["runs"]
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"--resume: {path} is not a campaign record ({exc}); start afresh "
-                         f"in another directory") from None
+        earlier = _campaign_record(path)
+    except ValueError as exc:
+        raise ValueError(f"--resume: {exc}; start afresh in another directory") from None
+    earlier_spec, earlier_runs = earlier["spec"], earlier["runs"]
     now = spec.record()
     if "library" not in earlier_spec and now["library"] is not None:
         # Recorded before a walk could choose its library: there was only the standard one.
@@ -442,15 +453,10 @@ def read_campaign(path: Path | str) -> dict:
     if not file.is_file():
         raise ValueError(f"{file}: no campaign.json there; run rabbit-cbf campaign --out "
                          f"{path} first")
-    try:
-        record = json.loads(file.read_text())
-        status = record["status"]
-        record["runs"], record["totals"], record["spec"]["steps"]
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise ValueError(f"{file}: not a campaign record ({exc})") from None
-    if status != "done":
-        raise ValueError(f"{file}: the campaign is '{status}', not done; finish it with "
-                         f"rabbit-cbf campaign ... --resume --out {file.parent}")
+    record = _campaign_record(file)
+    if record["status"] != "done":
+        raise ValueError(f"{file}: the campaign is '{record['status']}', not done; finish it "
+                         f"with rabbit-cbf campaign ... --resume --out {file.parent}")
     return record
 
 

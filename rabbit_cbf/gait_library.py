@@ -113,7 +113,6 @@ class GaitLibrary:
                  command: str = "make gait-library"):
         self.record, self.path, self.command = record, path, command
         self.sha256 = None  # of the file, set by `load`
-        self._substitutes = None  # (N, 3) converged (i, j, m), built on the first need
         self.step_grid = np.array(record["step_grid"], dtype=float)
         n = len(self.step_grid)
         self.speed_grid = np.array([record["speed_grid"][f"{L:.2f}"] for L in self.step_grid])
@@ -137,6 +136,7 @@ class GaitLibrary:
         # P(L)'s post-impact theta rate: the unit of the speed factor c.
         self.dtheta_plus = np.array([np.dot(st.THETA_COEFFS, p["dq_plus"])
                                      for p in self.periodic])
+        self._converged_index = np.argwhere(self.converged)  # (N, 3): every converged (i, j, m)
         empty = np.flatnonzero(~self.converged.any(axis=(1, 2)))
         if empty.size:
             raise GaitLibraryError(f"gait library {path or '(record)'}: no transition from "
@@ -217,9 +217,7 @@ class GaitLibrary:
         its own slow speed rather than L_prev's own at a speed 20% higher (measured: seed 43
         over [0.25, 0.60] m, a 0.256 m step at c_in 0.787 into 0.29 m, planned from
         T(0.25, 0.905, .) the robot rolled back and slipped)."""
-        if self._substitutes is None:
-            self._substitutes = np.argwhere(self.converged)
-        cand = self._substitutes
+        cand = self._converged_index
         L, c = self.step_grid, self.speed_grid
         scale_L, scale_c = SUBSTITUTE_SCALE
         cost = (np.abs(L[cand[:, 0]] - L[i]) / scale_L
