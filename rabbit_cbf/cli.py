@@ -24,7 +24,6 @@ Exit status (every command):
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
 import signal
@@ -39,6 +38,29 @@ from rabbit_cbf.outputs import RunDirectory, write_json_atomically
 EXIT_OK, EXIT_FAILED, EXIT_BAD_ARGS, EXIT_GENERATED_CODE = 0, 1, 2, 3
 EXIT_INTERRUPTED = 130
 """Ctrl-C (128 + SIGINT, the shell's convention); a campaign keeps its finished runs."""
+
+
+def say(*values, file=None) -> None:
+    """print(...), except that a reader that went away (`walk ... | head -1`:
+    EPIPE) stops the printing, not the run: the stream is pointed at /dev/null and the
+    command goes on to write its files and exit with its own status."""
+    stream = sys.stdout if file is None else file
+    try:
+        print(*values, file=stream, flush=True)
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, stream.fileno())  # later writes (and the exit's flush) go nowhere
+        os.close(devnull)
+
+
+def _out_path(text: str) -> Path:
+    """--out: a non-empty path (an empty one would silently mean the working directory)."""
+    from rabbit_cbf.outputs import check_out_path
+
+    try:
+        return check_out_path(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _positive_int(text: str) -> int:
@@ -139,7 +161,7 @@ def _model_error(args):
 
 
 def _bad_input(command: str, exc: ValueError) -> int:
-    print(f"rabbit-cbf {command}: error: {exc}", file=sys.stderr)
+    say(f"rabbit-cbf {command}: error: {exc}", file=sys.stderr)
     return EXIT_BAD_ARGS
 
 
@@ -188,22 +210,23 @@ def _cmd_walk(args) -> int:
                     f"{'hit' if step.in_range else 'MISSED'}")
         impulse = ("" if step.impulse is None else
                    f", impulse (t, n) = ({step.impulse[0]:+.2f}, {step.impulse[1]:+.2f}) N s")
-        print(f"  step {step.index + 1:3d}/{steps}: length {step.step_length:.4f} m"
-              f"{foothold}, duration {step.duration:.3f} s{impulse}", flush=True)
+        say(f"  step {step.index + 1:3d}/{steps}: length {step.step_length:.4f} m"
+              f"{foothold}, duration {step.duration:.3f} s{impulse}")
 
-    print(f"walk: {args.scenario} scenario, {controller.name} controller, {controller.gaits} "
-          f"gaits, {steps} steps, {args.simulator} simulator", flush=True)
+    say(f"walk: {args.scenario} scenario, {controller.name} controller, {controller.gaits} "
+          f"gaits, {steps} steps, {args.simulator} simulator")
     _, summary = run_walk(terrain, controller, steps, out=args.out, progress=progress,
                           simulator=args.simulator, model_error=model_error)
     if summary["interrupted"]:
-        print(f"walk: {summary['failure']}; wrote the partial run to {args.out}",
+        say(f"walk: {summary['failure'] or 'interrupted while drawing the figures'}; wrote "
+            f"the partial run to {args.out}",
               file=sys.stderr)
         return EXIT_INTERRUPTED
     status = "completed" if summary["completed"] else f"ended early: {summary['failure']}"
     violated = summary["constraint_violated"]
     if violated:
         status += f"; CONSTRAINT VIOLATED: {describe_violations(violated)}"
-    print(f"walk: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time factor "
+    say(f"walk: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time factor "
           f"{summary['real_time_factor']:.1f}; wrote {args.out}")
     return EXIT_OK if summary["completed"] and not violated else EXIT_FAILED
 
@@ -218,8 +241,8 @@ def _cmd_campaign_table(args) -> int:
             rows.append(table_row(read_campaign(path), label or Path(path).name))
         except ValueError as exc:
             return _bad_input("campaign-table", exc)
-    print(TABLE_HEADER)
-    print("\n".join(rows))
+    say(TABLE_HEADER)
+    say("\n".join(rows))
     return 0
 
 
@@ -234,27 +257,26 @@ def _cmd_campaign(args) -> int:
                             model_error=_model_error(args))
         if args.resume:  # refused now, not after the workers start
             kept = len(resumed_runs(spec, Path(args.out)))
-            print(f"campaign: resuming: {kept} of {len(spec.seeds)} runs already done",
-                  flush=True)
+            say(f"campaign: resuming: {kept} of {len(spec.seeds)} runs already done")
     except (ValueError, GaitLibraryError) as exc:
         return _bad_input("campaign", exc)
     jobs = min(args.jobs, len(spec.seeds))
-    print(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
+    say(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
           f"{spec.controller.name} controller, {spec.controller.gaits} gaits, spacing "
           f"[{spec.min_step}, {spec.max_step}] m, width {spec.width} m; {jobs} "
-          f"{'process' if jobs == 1 else 'worker processes'}", flush=True)
+          f"{'process' if jobs == 1 else 'worker processes'}")
     try:
         record = run_campaign(spec, args.out, jobs=jobs, keep_runs=args.keep_runs,
                               resume=args.resume,
                               command=args.command_line,
-                              progress=lambda line: print(line, flush=True))
+                              progress=lambda line: say(line))
     except KeyboardInterrupt:
-        print(f"campaign: interrupted; {Path(args.out) / 'campaign.json'} keeps the finished "
+        say(f"campaign: interrupted; {Path(args.out) / 'campaign.json'} keeps the finished "
               f"runs (status 'interrupted'); rerun with --resume to finish it",
               file=sys.stderr)
         return EXIT_INTERRUPTED
     t = record["totals"]
-    print(f"campaign: {t['steps_landed']}/{t['runs'] * spec.steps} steps landed "
+    say(f"campaign: {t['steps_landed']}/{t['runs'] * spec.steps} steps landed "
           f"({100 * t['step_success_rate']:.1f}%; {t['steps_landed']}/{t['steps_tried']} of "
           f"the steps tried), {t['runs_completed']}/{t['runs']} runs completed; failures: "
           f"{t['failures_by_reason'] or 'none'}"
@@ -273,15 +295,15 @@ def _cmd_fig5(args) -> int:
 
     def progress(scenario, controller, summary):
         violated = summary["constraint_violated"]
-        print(f"  {scenario}, {controller} ({summary['gaits']} gaits): "
+        say(f"  {scenario}, {controller} ({summary['gaits']} gaits): "
               f"{'completed' if summary['completed'] else 'ended: ' + summary['failure']}; "
               f"head clearance {100 * summary['clearance'][scenario + '_min_m']:+.1f} cm"
-              f"{'; ' + describe_violations(violated) if violated else ''}", flush=True)
+              f"{'; ' + describe_violations(violated) if violated else ''}")
 
-    print(f"fig5: ceiling and obstacle walks of {args.steps} steps, clf-cbf-qp (library gaits) "
-          f"against clf-qp (nominal gait)", flush=True)
+    say(f"fig5: ceiling and obstacle walks of {args.steps} steps, clf-cbf-qp (library gaits) "
+          f"against clf-qp (nominal gait)")
     fig5_runs(args.out, args.steps, progress)
-    print(f"wrote {Path(args.out) / 'fig5.png'}")
+    say(f"wrote {Path(args.out) / 'fig5.png'}")
     return EXIT_OK
 
 
@@ -299,14 +321,14 @@ def _cmd_step_lengths(args) -> int:
 
     def progress(summary):
         landed = sum(1 for s in summary["steps"] if s["in_range"])
-        print(f"  seed {summary['seed']}: {landed}/{args.steps} steps on their footholds"
-              f"{'' if summary['completed'] else '; ended: ' + summary['failure']}", flush=True)
+        say(f"  seed {summary['seed']}: {landed}/{args.steps} steps on their footholds"
+              f"{'' if summary['completed'] else '; ended: ' + summary['failure']}")
 
-    print(f"step-lengths: {len(args.seeds)} foothold walks of {args.steps} steps "
-          f"({args.controller or 'clf-cbf-qp'})", flush=True)
+    say(f"step-lengths: {len(args.seeds)} foothold walks of {args.steps} steps "
+          f"({args.controller or 'clf-cbf-qp'})")
     summaries = foothold_runs(args.seeds, args.steps, _controller_spec(args), args.out,
                               progress, **terrain)
-    print(f"wrote {Path(args.out) / 'step_lengths_seeds.png'}")
+    say(f"wrote {Path(args.out) / 'step_lengths_seeds.png'}")
     return EXIT_OK if all(s["completed"] for s in summaries) else EXIT_FAILED
 
 
@@ -319,12 +341,12 @@ def _cmd_library_check(args) -> int:
     from rabbit_cbf.robot import Rabbit
 
     if not (np.isfinite(args.width) and 0 < args.width < 0.25):
-        print(f"rabbit-cbf library-check: error: --width must be in (0, 0.25) m, got "
+        say(f"rabbit-cbf library-check: error: --width must be in (0, 0.25) m, got "
               f"{args.width}", file=sys.stderr)
         return EXIT_BAD_ARGS
     low, high = args.min_step, args.max_step
     if not (np.isfinite(low) and np.isfinite(high) and args.width < low < high):
-        print(f"rabbit-cbf library-check: error: need --width < --min-step < --max-step, "
+        say(f"rabbit-cbf library-check: error: need --width < --min-step < --max-step, "
               f"got {args.width}, {low}, {high} m", file=sys.stderr)
         return EXIT_BAD_ARGS
     from rabbit_cbf.errors import GaitLibraryError
@@ -342,9 +364,9 @@ def _cmd_library_check(args) -> int:
     out = Path(args.out)
     RunDirectory(out).release()  # --out checked before the minutes of walking
     made = library.record["made_by"]
-    print(f"library-check: {library.describe()['file']}, {made['converged']} (built in "
+    say(f"library-check: {library.describe()['file']}, {made['converged']} (built in "
           f"{made['build_wall_time_s']} s); {args.pairs} random pairs in [{low:.2f}, "
-          f"{high:.2f}]^2 m, seed {args.seed}", flush=True)
+          f"{high:.2f}]^2 m, seed {args.seed}")
     figure = plot_library(library, out / "library.png")
     robot = Rabbit()
     results, start = [], time.perf_counter()
@@ -353,20 +375,20 @@ def _cmd_library_check(args) -> int:
         results.append(r)
         err = r["clf_qp"]["landing_error_m"]
         eta = (time.perf_counter() - start) / k * (args.pairs - k)
-        print(f"  pair {k}/{args.pairs}: {a:.3f} -> {b:.3f} m: error without barriers "
+        say(f"  pair {k}/{args.pairs}: {a:.3f} -> {b:.3f} m: error without barriers "
               f"{'-' if err is None else f'{err * 1000:.1f} mm'}, with barriers "
               f"{'in' if r['clf_cbf_qp']['in_foothold'] else 'NOT in'} the foothold "
-              f"(ETA {eta:.0f} s)", flush=True)
+              f"(ETA {eta:.0f} s)")
     summary = {"command": args.command_line, "seed": args.seed, "width": args.width,
                "library": library.describe(), "min_step": low, "max_step": high,
                **summarize_pairs(results), "pairs_detail": results}
     write_json_atomically(out / "library_check.json", summary)
     e = summary["clf_qp_landing_error_m"]
     if e:
-        print(f"library-check: without barriers median {e['median'] * 1000:.1f} mm, p95 "
+        say(f"library-check: without barriers median {e['median'] * 1000:.1f} mm, p95 "
               f"{e['p95'] * 1000:.1f} mm, max {e['max'] * 1000:.1f} mm; with barriers "
               f"{summary['clf_cbf_qp_in_foothold']}/{args.pairs} in a {args.width} m foothold")
-    print(f"wrote {out / 'library_check.json'}, {figure}")
+    say(f"wrote {out / 'library_check.json'}, {figure}")
     ok = summary["clf_cbf_qp_in_foothold"] == args.pairs
     return EXIT_OK if ok else EXIT_FAILED
 
@@ -383,8 +405,8 @@ def _cmd_compare_simulators(args) -> int:
         runs, record = {}, {"steps": args.steps, "controllers": {}}
         for controller in ("io-pd", "clf-qp"):
             for simulator in ("hybrid", "mujoco"):
-                print(f"compare-simulators: {controller} in {simulator}, {args.steps} steps "
-                      f"...", flush=True)
+                say(f"compare-simulators: {controller} in {simulator}, {args.steps} steps "
+                      f"...")
                 runs[(controller, simulator)], summary = run_walk(
                     steps=args.steps, controller=controller, robot=robot, gait=gait,
                     simulator=simulator)
@@ -397,14 +419,14 @@ def _cmd_compare_simulators(args) -> int:
             n = min(len(a), len(b))
             entry["max_step_difference_after_step_5_m"] = (
                 float(np.abs(a[5:n] - b[5:n]).max()) if n > 5 else None)
-            print(f"compare-simulators: {controller}: MuJoCo "
+            say(f"compare-simulators: {controller}: MuJoCo "
                   f"{'completed' if entry['mujoco']['completed'] else 'ended early'}, steps "
                   f"within {entry['max_step_difference_after_step_5_m']} m of the hybrid's "
-                  f"after step 5", flush=True)
+                  f"after step 5")
         figure = plotting.plot_simulator_comparison(runs, out / "simulators.png",
                                                     plotting.nominal_orbit(robot, gait))
         write_json_atomically(out / "simulators.json", record)
-    print(f"wrote {figure}, {out / 'simulators.json'}")
+    say(f"wrote {figure}, {out / 'simulators.json'}")
     return EXIT_OK
 
 
@@ -413,7 +435,7 @@ def _cmd_convention(args) -> int:
     from rabbit_cbf.robot import Rabbit
 
     path = plot_angle_convention(Rabbit(), args.out)
-    print(f"wrote {path}")
+    say(f"wrote {path}")
     return EXIT_OK
 
 
@@ -426,15 +448,15 @@ def _cmd_model(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     manifest = robot.lib.manifest
-    print(f"compiled model: {len(manifest['functions'])} functions from CasADi "
+    say(f"compiled model: {len(manifest['functions'])} functions from CasADi "
           f"{manifest['casadi_version']}, built {manifest['generated_at']}")
     q = SAMPLE_Q
-    print(f"sample q = {np.array2string(q, precision=3)} rad ({', '.join(st.Q_NAMES)})")
+    say(f"sample q = {np.array2string(q, precision=3)} rad ({', '.join(st.Q_NAMES)})")
     np.set_printoptions(precision=3, suppress=True)
-    print("M(q) [kg m^2] =\n", robot.mass_matrix(q))
-    print("G(q) [N m] =", robot.gravity(q))
+    say("M(q) [kg m^2] =\n", robot.mass_matrix(q))
+    say("G(q) [N m] =", robot.gravity(q))
     for name, p in robot.points(q).items():
-        print(f"  {name:12s} x = {p[0]:+.3f} m, z = {p[1]:+.3f} m")
+        say(f"  {name:12s} x = {p[0]:+.3f} m, z = {p[1]:+.3f} m")
     # A typical end-of-step state: swing foot 0.45 m ahead on the ground, whole robot
     # pitching forward about the stance foot at 1.2 rad/s.
     knee, half = 0.25, 0.225
@@ -443,10 +465,10 @@ def _cmd_model(args) -> int:
     dq_minus = np.array([0.0, 0.0, 0.0, 0.0, 1.2])
     post = robot.impact(q_minus, dq_minus)
     ke_minus, ke_plus = robot.energy(q_minus, dq_minus)[0], robot.energy(post.q, post.dq)[0]
-    print(f"impact of a 0.45 m step: impulse (t, n) = ({post.impulse[0]:+.2f}, "
+    say(f"impact of a 0.45 m step: impulse (t, n) = ({post.impulse[0]:+.2f}, "
           f"{post.impulse[1]:+.2f}) N s, kinetic energy {ke_minus:.2f} J -> {ke_plus:.2f} J")
     path = plot_angle_convention(robot, out / "angle_convention.png")
-    print(f"wrote {path}")
+    say(f"wrote {path}")
     return EXIT_OK
 
 
@@ -455,15 +477,15 @@ def _cmd_bench_model(args) -> int:
 
     out = Path(args.out)
     with RunDirectory(out):
-        print(f"timing each generated function, {args.calls} calls each ...", flush=True)
+        say(f"timing each generated function, {args.calls} calls each ...")
         results = time_model_functions(n_calls=args.calls)
         write_json_atomically(out / "model_calls.json", {
             "n_calls": args.calls, "unit": "microseconds per call", "functions": results})
-    print(f"{'function':16s} {'instr':>6s} {'C call med':>11s} {'p99':>7s} {'API med':>8s}")
+    say(f"{'function':16s} {'instr':>6s} {'C call med':>11s} {'p99':>7s} {'API med':>8s}")
     for name, r in results.items():
-        print(f"{name:16s} {r['n_instructions']:6d} {r['hot_us']['median']:9.2f}us "
+        say(f"{name:16s} {r['n_instructions']:6d} {r['hot_us']['median']:9.2f}us "
               f"{r['hot_us']['p99']:6.2f} {r['api_us']['median']:7.2f}us")
-    print(f"wrote {out / 'model_calls.json'}")
+    say(f"wrote {out / 'model_calls.json'}")
     return EXIT_OK
 
 
@@ -471,40 +493,40 @@ def _cmd_bench(args) -> int:
     from rabbit_cbf.tick_bench import MIN_TICKS, bench_control_tick
 
     if args.ticks < MIN_TICKS:
-        print(f"bench: note: {args.ticks} ticks is a quick check; the README's figures use "
-              f">= {MIN_TICKS}", flush=True)
+        say(f"bench: note: {args.ticks} ticks is a quick check; the README's figures use "
+              f">= {MIN_TICKS}")
     out = Path(args.out)
     with RunDirectory(out):  # checked and locked before the minutes of timing
         result = bench_control_tick(n_ticks=args.ticks,
-                                    progress=lambda m: print(m, flush=True),
+                                    progress=lambda m: say(m),
                                     qp_backend=args.qp_backend)
         write_json_atomically(out / "bench.json", result)
-    print(f"{'part':22s} {'median':>8s} {'p99':>8s} {'max':>8s}   (us per tick, "
+    say(f"{'part':22s} {'median':>8s} {'p99':>8s} {'max':>8s}   (us per tick, "
           f"{result['n_ticks']} ticks)")
     for key in ("eval_us", "update_us", "solve_us", "tick_us", "in_walk_tick_us",
                 "baseline_tick_us"):
         r = result[key]
-        print(f"{key:22s} {r['median']:8.1f} {r['p99']:8.1f} {r['max']:8.1f}")
+        say(f"{key:22s} {r['median']:8.1f} {r['p99']:8.1f} {r['max']:8.1f}")
     met = result["targets_met"]
-    print(f"baseline / tick (median): {result['ratio_baseline_over_tick']:.1f}x; targets: "
+    say(f"baseline / tick (median): {result['ratio_baseline_over_tick']:.1f}x; targets: "
           f"median <= {result['targets']['tick_median_us']:.0f} us "
           f"{'met' if met['tick_median_us'] else 'NOT met'}, p99 <= "
           f"{result['targets']['tick_p99_us']:.0f} us {'met' if met['tick_p99_us'] else 'NOT met'}"
           f", >= {result['targets']['ratio_min']:.0f}x {'met' if met['ratio_min'] else 'NOT met'}")
     cbf = result["clf_cbf_qp"]
-    print(f"clf-cbf-qp ({cbf['rows']} rows): tick median {cbf['tick_us']['median']:.1f} us, "
+    say(f"clf-cbf-qp ({cbf['rows']} rows): tick median {cbf['tick_us']['median']:.1f} us, "
           f"p99 {cbf['tick_us']['p99']:.1f} us (in the walk {cbf['in_walk_tick_us']['median']:.1f}"
           f" us)")
-    print(f"fast vs baseline torque: max difference "
+    say(f"fast vs baseline torque: max difference "
           f"{result['max_torque_difference_fast_vs_baseline']:.1e} N m")
     for backend, record in result["backends"].items():
         for name, r in record.items():
-            print(f"{backend:9s} {name:11s} tick median {r['tick_us']['median']:6.1f} us, p99 "
+            say(f"{backend:9s} {name:11s} tick median {r['tick_us']['median']:6.1f} us, p99 "
                   f"{r['tick_us']['p99']:6.1f}, max {r['tick_us']['max']:7.1f} ({r['n_ticks']} "
                   f"ticks, {r['iterations']['mean']:.1f} iterations a tick, baseline / tick "
                   f"{r['ratio_baseline_over_tick']:.1f}x, walk {r['real_time_factor']:.1f}x "
                   f"real time)")
-    print(f"wrote {out / 'bench.json'}")
+    say(f"wrote {out / 'bench.json'}")
     return EXIT_OK
 
 
@@ -607,7 +629,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--with-obstacle", action="store_true", dest="with_obstacle",
                    help="footholds: add an overhead obstacle above the third foothold")
     head_options(p, "ceiling, footholds")
-    p.add_argument("--out", required=True, type=Path, help="output directory (created)")
+    p.add_argument("--out", required=True, type=_out_path, help="output directory (created)")
     p.set_defaults(run=_cmd_walk)
     p = sub.add_parser("campaign", help="one foothold walk per seed, in worker processes")
     p.add_argument("--scenario", choices=("footholds",), default="footholds")
@@ -629,7 +651,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-runs", action="store_true", dest="keep_runs",
                    help="also write each walk's summary.json and trajectory.npz into "
                         "OUT/runs/seed_<S>/")
-    p.add_argument("--out", required=True, type=Path,
+    p.add_argument("--out", required=True, type=_out_path,
                    help="output directory (campaign.json, campaign.png)")
     p.set_defaults(run=_cmd_campaign)
     p = sub.add_parser("campaign-table",
@@ -643,15 +665,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=_positive_int, default=30)
     controller_options(p)
     terrain_options(p, with_seed=False)
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--out", required=True, type=_out_path, help="output directory")
     p.set_defaults(run=_cmd_step_lengths)
     p = sub.add_parser("fig5", help="walks under the ceiling and past the obstacle, with and "
                        "without barriers and crouched gaits (paper Fig. 5)")
     p.add_argument("--steps", type=_positive_int, default=10)
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--out", required=True, type=_out_path, help="output directory")
     p.set_defaults(run=_cmd_fig5)
     p = sub.add_parser("model", help="print the model's key numbers, draw the convention")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--out", required=True, type=_out_path, help="output directory")
     p.set_defaults(run=_cmd_model)
     p = sub.add_parser("library-check", help="the gait library's figure and an interpolation "
                        "check over random off-grid step pairs")
@@ -664,13 +686,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="m, the pairs' upper end (0.75 for the wide library's terrain)")
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--width", type=float, default=0.04, help="foothold width, m")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--out", required=True, type=_out_path, help="output directory")
     p.set_defaults(run=_cmd_library_check)
     p = sub.add_parser("convention", help="draw the angle-convention figure")
-    p.add_argument("--out", required=True, type=Path, help="PNG file to write")
+    p.add_argument("--out", required=True, type=_out_path, help="PNG file to write")
     p.set_defaults(run=_cmd_convention)
     p = sub.add_parser("bench", help="time the control tick against a naive baseline")
-    p.add_argument("--out", required=True, type=Path, help="output directory (bench.json)")
+    p.add_argument("--out", required=True, type=_out_path, help="output directory (bench.json)")
     p.add_argument("--ticks", type=_positive_int, default=10_000,
                    help="at least this many ticks of a real walk (default 10000)")
     p.add_argument("--qp-backend", choices=QP_BACKENDS, default="clarabel", dest="qp_backend",
@@ -681,10 +703,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="the nominal io-pd and clf-qp walks in the hybrid simulator and in "
                             "MuJoCo: phase portraits, step lengths")
     p.add_argument("--steps", type=_positive_int, default=30, help="steps (default 30)")
-    p.add_argument("--out", required=True, help="output directory (created)")
+    p.add_argument("--out", required=True, type=_out_path, help="output directory (created)")
     p.set_defaults(run=_cmd_compare_simulators)
     p = sub.add_parser("bench-model", help="time each generated function called from Python")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--out", required=True, type=_out_path, help="output directory")
     p.add_argument("--calls", type=_positive_int, default=10_000,
                    help="calls per function (default 10000)")
     p.set_defaults(run=_cmd_bench_model)
@@ -709,16 +731,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.run(args)
     except GeneratedCodeError as exc:
-        print(f"rabbit-cbf: error: {exc}", file=sys.stderr)
+        say(f"rabbit-cbf: error: {exc}", file=sys.stderr)
         return EXIT_GENERATED_CODE
     except KeyboardInterrupt:  # before a walk's own handlers, or a second Ctrl-C
-        print(f"rabbit-cbf {args.command}: interrupted", file=sys.stderr)
+        say(f"rabbit-cbf {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except OSError as exc:  # an output path that cannot be written, a file that went away
         detail = exc.strerror or str(exc)
         if exc.filename:
             detail = f"{exc.filename}: {detail}"
-        print(f"rabbit-cbf {args.command}: error: {detail}", file=sys.stderr)
+        say(f"rabbit-cbf {args.command}: error: {detail}", file=sys.stderr)
         return EXIT_BAD_ARGS
 
 

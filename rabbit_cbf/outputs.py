@@ -1,23 +1,35 @@
-"""Run directories: one run owns its `--out` while it runs, and its files appear whole or not
-at all.
+"""Run directories: one run owns its `--out` while it runs, its files appear whole or not at
+all, and it deletes only what it can prove a rabbit-cbf run wrote.
 
-`RunDirectory(path)` is taken before a walk simulates anything:
+`RunDirectory(path, record=..., record_format=..., outputs=...)` is taken before a run
+simulates anything:
 
-- the path is created (parents too) and must be a writable directory: a file, a read-only
-  place or `/proc/...` is refused at once (`OutputError`, an OSError), not after the walk;
+- the path (a non-empty path; created, parents too) must be a writable directory: a file, a
+  read-only place or `/proc/...` is refused at once (`OutputError`, an OSError), not after the
+  walk; so is a directory or other non-file where one of the run's output files goes;
 - it is locked (`LOCK_NAME`, an advisory `flock`, released by the kernel if the process
   dies): a second run writing to the same directory at the same time is refused with a
-  message naming the directory, so two writers can never interleave their files.
+  message naming the directory, so two writers can never interleave their files;
+- under the lock, the leftovers of runs that died (staging folders, temporary files of the
+  run's own output names) are reclaimed: no live run can own them;
+- its record (a walk's summary.json, a campaign's campaign.json), if there is one, must carry
+  the record format (`"format": "rabbit-cbf/summary/1"`): a record rabbit-cbf did not write is
+  refused, never overwritten or trusted.
 
-`publish(summary, write_files)` then writes the run:
+`publish(summary, write_files)` then writes a walk:
 
-1. the previous run's files go first: its summary.json (so the directory never holds a
-   summary beside files that are not its own), then every file that summary listed, then any
-   of this run's file names left from an older run;
-2. `write_files(staging)` writes every file into a private staging directory inside `path`;
-   each is renamed into place (a rename within one file system is atomic);
-3. summary.json, with `files` listing every file of the run, is written last, through a
-   temporary name and a rename: its presence means the run's files are complete.
+1. `write_files(staging)` writes every file into a private staging directory inside `path`
+   (an error here leaves the previous run untouched);
+2. the previous run's files go: its record first (so the directory never holds a record beside
+   files that are not its own), then the files it listed, and only those of them that are
+   this kind of run's output names (`outputs`), never a path outside the directory;
+3. the staged files are renamed into place (a rename within one file system is atomic), and
+   the record, with `format` and `files` listing every file of the run, is written last: its
+   presence means the run's files are complete.
+
+Every file is written through a temporary name in the same directory (`temp_path`), fsynced,
+renamed into place and the directory fsynced (`publish_file`); a failed write removes its
+temporary file.
 """
 
 from __future__ import annotations
@@ -26,34 +38,112 @@ import errno
 import fcntl
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
 LOCK_NAME = ".rabbit-cbf.lock"
 SUMMARY_NAME = "summary.json"
+SUMMARY_FORMAT = "rabbit-cbf/summary/1"
+"""summary.json's `format`: the marker that proves a walk's record was written by rabbit-cbf."""
+CAMPAIGN_FORMAT = "rabbit-cbf/campaign/1"
+"""campaign.json's `format`."""
 STAGING_PREFIX = ".rabbit-cbf-staging-"
+_TEMP = re.compile(r"^\.(?P<stem>.+?)\.\d+\.tmp(?P<suffix>\.\w+)?$")
+"""Temporary names of `temp_path` (".campaign.123.tmp.json") and of earlier versions
+(".campaign.json.123.tmp")."""
 
 
 class OutputError(OSError):
     """The output directory cannot be used; the message names it and what to do."""
 
 
-def write_json_atomically(path: Path, record: dict) -> None:
-    """Write `record` to `path` through a temporary file in the same directory and a rename,
-    so a reader (or an interrupted writer) never sees half a file."""
+def check_out_path(path) -> Path:
+    """`path` as a Path, or ValueError for an empty one (Path("") would silently mean the
+    working directory)."""
+    if path is None or not str(path).strip():
+        raise ValueError(f"the output directory must be a non-empty path, got {str(path)!r}; "
+                         f"give e.g. --out out/walk (use --out . for the working directory)")
+    return Path(path)
+
+
+def temp_path(path: Path) -> Path:
+    """A temporary name for `path` in its directory, private to this process; it keeps the
+    suffix, so writers that choose a format by it (matplotlib) still do."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    os.replace(tmp, path)
+    return path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+
+
+def _fsync_directory(directory: Path) -> None:
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def publish_file(path: Path, write) -> Path:
+    """Write `path` whole or not at all: `write(tmp)` writes a temporary file beside it, which
+    is fsynced and renamed over `path`, then the directory is fsynced (the rename survives a
+    power cut). If anything fails the temporary file is removed and the error re-raised;
+    `path` is then as it was."""
+    path = Path(path)
+    tmp = temp_path(path)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_directory(path.parent)
+    return path
+
+
+def write_json_atomically(path: Path, record: dict) -> None:
+    """Write `record` to `path` as indented JSON, whole or not at all (`publish_file`)."""
+    text = json.dumps(record, indent=2) + "\n"
+    publish_file(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def read_record(path: Path, record_format: str) -> dict | None:
+    """The JSON record at `path` if it carries `record_format` as its `format`; None if there
+    is no such file; OutputError (naming the file) if it is not a record rabbit-cbf wrote."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        record = None
+    if not isinstance(record, dict) or record.get("format") != record_format:
+        raise OutputError(errno.EEXIST, f"{path} was not written by rabbit-cbf (it lacks "
+                          f"\"format\": \"{record_format}\"; an older rabbit-cbf's record "
+                          f"lacks it too), so it is neither trusted nor overwritten: move it "
+                          f"away or give another output directory")
+    return record
 
 
 class RunDirectory:
-    """`path` created, checked writable and locked for this run (see the module docstring).
-    Use as a context manager, or call `release()`."""
+    """`path` created, checked and locked for this run (see the module docstring). Use as a
+    context manager, or call `release()`.
 
-    def __init__(self, path: Path | str, option: str = "--out"):
-        self.path = Path(path)
+    option: the flag named in messages. record: the run's record file name (`SUMMARY_NAME`
+    for a walk; None: a run with no record, e.g. bench). record_format: its `format` marker.
+    outputs: every other file name this kind of run can write (checked for a non-file in the
+    way; the only names a previous run's record can get deleted).
+    """
+
+    def __init__(self, path: Path | str, option: str = "--out", *, record: str | None = None,
+                 record_format: str = SUMMARY_FORMAT, outputs=()):
+        try:
+            self.path = check_out_path(path)
+        except ValueError as exc:
+            raise OutputError(errno.EINVAL, f"{option}: {exc}") from None
         self.option = option
+        self.record_name, self.record_format = record, record_format
+        self.outputs = tuple(outputs)
         self._lock_fd = None
         self._scratch: list[Path] = []
         if self.path.exists() and not self.path.is_dir():
@@ -72,6 +162,13 @@ class RunDirectory:
             raise OutputError(errno.EBUSY, f"{option} {self.path} is in use by another "
                               f"rabbit-cbf run; wait for it or give another directory") from None
         self._lock_fd = fd
+        try:
+            self._check_outputs()
+            self.previous = self._read_previous()
+            self._reclaim()
+        except BaseException:
+            self.release()
+            raise
 
     def __enter__(self) -> RunDirectory:
         return self
@@ -87,19 +184,59 @@ class RunDirectory:
             os.close(self._lock_fd)
             self._lock_fd = None
 
-    def _clear_previous(self, names) -> None:
-        summary = self.path / SUMMARY_NAME
-        listed = []
-        if summary.is_file():
-            try:
-                listed = list(json.loads(summary.read_text()).get("files", []))
-            except (ValueError, AttributeError):
-                listed = []  # not a summary we can read: only the known names go
-            summary.unlink()
-        for name in {*listed, *names}:
-            target = self.path / Path(str(name)).name  # never outside the directory
-            if target.is_file() and target.name != SUMMARY_NAME:
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Every file name this run can write: its outputs and its record."""
+        return self.outputs + ((self.record_name,) if self.record_name else ())
+
+    def _check_outputs(self) -> None:
+        """A directory (or a FIFO, a socket...) where an output file goes is refused now,
+        before the run; a regular file there is replaced (or kept, see `publish`)."""
+        for name in self.names:
+            target = self.path / name
+            if (target.exists() or target.is_symlink()) and not target.is_file():
+                raise OutputError(errno.EISDIR, f"{self.option} {self.path}: {target} is in "
+                                  f"the way of the run's {name} (it is not a regular file); "
+                                  f"move it away or give another directory")
+
+    def _read_previous(self) -> dict | None:
+        if self.record_name is None:
+            return None
+        return read_record(self.path / self.record_name, self.record_format)
+
+    def _reclaim(self) -> None:
+        """Remove the staging folders and temporary files that runs which died left here
+        (this run holds the lock, so no live run owns them)."""
+        names = set(self.names)
+        for entry in self.path.iterdir():
+            if entry.name.startswith(STAGING_PREFIX) and entry.is_dir() \
+                    and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+                continue
+            match = _TEMP.match(entry.name)
+            if match and f"{match['stem']}{match['suffix'] or ''}" in names \
+                    and entry.is_file():
+                entry.unlink(missing_ok=True)
+
+    def previous_files(self) -> list[Path]:
+        """The previous run's files this run may delete: the names its record listed that
+        are this kind of run's outputs (`outputs`), inside the directory."""
+        if not self.previous:
+            return []
+        listed = self.previous.get("files", [])
+        listed = listed if isinstance(listed, list) else []
+        return [self.path / name for name in self.outputs if name in listed]
+
+    def clear(self, keep=()) -> None:
+        """Delete the previous run: its record first, then its files (`previous_files`)
+        except the names in `keep` (this run replaces them)."""
+        if self.previous is None:
+            return
+        (self.path / self.record_name).unlink(missing_ok=True)
+        for target in self.previous_files():
+            if target.name not in keep and target.is_file():
                 target.unlink()
+        self.previous = None
 
     def scratch(self, name: str) -> Path:
         """A private working directory inside the run directory (same file system, so its
@@ -110,32 +247,28 @@ class RunDirectory:
         self._scratch.append(path)
         return path
 
-    def publish(self, summary: dict, write_files, known_names=(),
-                write_summary=None) -> list[Path]:
+    def publish(self, summary: dict, write_files, write_summary=None) -> list[Path]:
         """Write the run: `write_files(staging_dir)` writes its files (returning their paths),
-        then they are renamed into place, then summary.json (with `files`) last.
-        known_names: every file name a run of this kind can write (cleared from an older
-        run even when that run's summary is gone). write_summary: callable(path, summary)
-        instead of the plain JSON writer (a streamed walk splices its long lists in).
-        Returns the paths written."""
+        the previous run is cleared (`clear`), the files are renamed into place, then the
+        record (summary.json: `summary` with `format` and `files`) last. write_summary:
+        callable(path, summary) instead of the plain JSON writer (a streamed walk splices its
+        long lists in; it must write through `publish_file`). Returns the paths written."""
         if self._lock_fd is None:
             raise RuntimeError("the run directory was released; take a new RunDirectory")
-        self._clear_previous(known_names)
-        staging = self.path / f"{STAGING_PREFIX}{os.getpid()}"
-        shutil.rmtree(staging, ignore_errors=True)
-        staging.mkdir()
-        try:
-            written = [Path(p) for p in write_files(staging)]
-            final = []
-            for p in written:
-                os.replace(p, self.path / p.name)
-                final.append(self.path / p.name)
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
-        summary["files"] = sorted([p.name for p in final] + [SUMMARY_NAME])
-        (write_summary or write_json_atomically)(self.path / SUMMARY_NAME, summary)
+        if self.record_name is None:
+            raise RuntimeError("publish needs a run directory with a record (record=...)")
+        staging = self.scratch("files")
+        written = [Path(p) for p in write_files(staging)]
+        self.clear(keep={p.name for p in written})
+        final = []
+        for p in written:
+            os.replace(p, self.path / p.name)
+            final.append(self.path / p.name)
+        summary["format"] = self.record_format
+        summary["files"] = sorted([p.name for p in final] + [self.record_name])
+        (write_summary or write_json_atomically)(self.path / self.record_name, summary)
         self._remove_scratch()
-        return [self.path / SUMMARY_NAME, *final]
+        return [self.path / self.record_name, *final]
 
     def _remove_scratch(self) -> None:
         for path in self._scratch:

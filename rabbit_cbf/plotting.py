@@ -403,10 +403,16 @@ def plot_barriers(result, barrier_h, path, names=st.BARRIERS) -> Path:
     return Path(path)
 
 
+class FiguresStopped(Exception):
+    """Raised inside figure drawing when its `stop()` turned true (an interrupt)."""
+
+
 def animate_walk(robot, result, path, footholds=None, fps: int = 12, speed: float = 2.0,
-                 max_frames: int = 400, dpi: int = 60) -> Path:
+                 max_frames: int = 400, dpi: int = 60, stop=None) -> Path:
     """An animated GIF of the walk (world coordinates, camera following the hip), played
-    `speed` times faster than real time; small by default (about 1 MB for 30 steps)."""
+    `speed` times faster than real time; small by default (about 1 MB for 30 steps).
+    stop: callable() -> bool, asked before every frame: True abandons the GIF
+    (`FiguresStopped`; the half-written file is removed)."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     dt = speed / fps
@@ -414,6 +420,8 @@ def animate_walk(robot, result, path, footholds=None, fps: int = 12, speed: floa
     fig, ax = plt.subplots(figsize=(6.4, 3.2))
 
     def draw(i):
+        if stop is not None and stop():
+            raise FiguresStopped
         ax.clear()
         k = frames[i]
         pts = {n: v + np.array([result.stance_x[k], 0.0])
@@ -431,22 +439,31 @@ def animate_walk(robot, result, path, footholds=None, fps: int = 12, speed: floa
         ax.set_title(f"t = {result.t[k]:.2f} s", fontsize=9)
 
     anim = FuncAnimation(fig, draw, frames=len(frames))
-    anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
-    plt.close(fig)
+    try:
+        anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
+    except FiguresStopped:
+        Path(path).unlink(missing_ok=True)
+        raise
+    finally:
+        plt.close(fig)
     return Path(path)
 
 
-def walk_figures(robot, gait, result, out: Path, scenario=None, *, u_max: float) -> list[Path]:
+def walk_figures(robot, gait, result, out: Path, scenario=None, *, u_max: float,
+                 stop=None) -> list[Path]:
     """The PNGs of a walk: stick figure, joints and torques (with the controller's torque
     limit u_max, N m), phase portrait; with footholds also the step lengths against their
-    footholds, a 5-step close-up (paper Fig. 7), the barrier values and an animated GIF."""
+    footholds, a 5-step close-up (paper Fig. 7), the barrier values and an animated GIF.
+    stop: callable() -> bool, asked before every figure and every GIF frame: once it is
+    true (an interrupt) no more figures are drawn, and those already drawn are returned."""
     out = Path(out)
     footholds = scenario.footholds if scenario is not None else None
     intervals = [footholds.start.tolist()] + footholds.intervals.tolist() if footholds else None
-    written = [
-        plot_stick_walk(robot, result, out / "stick_figure.png", footholds=intervals),
-        plot_joints_and_torques(result, out / "joints_torques.png", u_max),
-        plot_phase_portrait(result, out / "phase_portrait.png", nominal_orbit(robot, gait)),
+    figures = [
+        lambda: plot_stick_walk(robot, result, out / "stick_figure.png", footholds=intervals),
+        lambda: plot_joints_and_torques(result, out / "joints_torques.png", u_max),
+        lambda: plot_phase_portrait(result, out / "phase_portrait.png",
+                                    nominal_orbit(robot, gait)),
     ]
     ceiling = getattr(scenario, "ceiling", None)
     obstacle = getattr(scenario, "obstacle", None)
@@ -454,27 +471,36 @@ def walk_figures(robot, gait, result, out: Path, scenario=None, *, u_max: float)
         steps_shown = ceiling.steps if ceiling is not None else (2, 3, 4)
         t_start, t_end = step_window(result, (max(0, min(steps_shown) - 1),
                                               max(steps_shown) + 1))
-        written.append(plot_stick_walk(
+        figures.append(lambda: plot_stick_walk(
             robot, result, out / "head_constraint.png", every=0.06, footholds=intervals,
             t_range=(t_start, t_end), ceiling=ceiling, obstacle=obstacle,
             title="head below the ceiling / around the obstacle (yellow), as in the paper's "
                   "Fig. 5"))
     barrier_h = result.extra.get("per_tick", {}).get("barrier_h")
     if barrier_h is not None and len(barrier_h):
-        written.append(plot_barriers(result, barrier_h, out / "barriers.png"))
-    if footholds is None:
-        return written
-    steps = [{"index": s.index, "l_min": s.l_min, "l_max": s.l_max,
-              "step_length": s.step_length} for s in result.steps]
-    tried = len(footholds)
-    written.append(plot_step_lengths([("this walk", steps, tried)], out / "step_lengths.png"))
-    if len(result.impact_t) >= 1:
-        t_end = result.impact_t[min(4, len(result.impact_t) - 1)]
-        written.append(plot_stick_walk(robot, result, out / "footholds_5_steps.png",
-                                       every=0.05, footholds=intervals,
-                                       t_range=(result.t[0], t_end),
-                                       title="the first 5 steps over their footholds"))
-    written.append(animate_walk(robot, result, out / "walk.gif", footholds=intervals))
+        figures.append(lambda: plot_barriers(result, barrier_h, out / "barriers.png"))
+    if footholds is not None:
+        steps = [{"index": s.index, "l_min": s.l_min, "l_max": s.l_max,
+                  "step_length": s.step_length} for s in result.steps]
+        tried = len(footholds)
+        figures.append(lambda: plot_step_lengths([("this walk", steps, tried)],
+                                                 out / "step_lengths.png"))
+        if len(result.impact_t) >= 1:
+            t_end = result.impact_t[min(4, len(result.impact_t) - 1)]
+            figures.append(lambda: plot_stick_walk(
+                robot, result, out / "footholds_5_steps.png", every=0.05,
+                footholds=intervals, t_range=(result.t[0], t_end),
+                title="the first 5 steps over their footholds"))
+        figures.append(lambda: animate_walk(robot, result, out / "walk.gif",
+                                            footholds=intervals, stop=stop))
+    written = []
+    for draw in figures:
+        if stop is not None and stop():
+            break
+        try:
+            written.append(draw())
+        except FiguresStopped:
+            break
     return written
 
 

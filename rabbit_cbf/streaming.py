@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 from numpy.lib import format as npy_format
 
+from rabbit_cbf.outputs import publish_file
+
 STREAM_STEPS = 100
 """Steps per part of a streamed walk (about 150 MB of records: 1.3-1.8 MB a step)."""
 HISTOGRAM_BINS = np.logspace(-7, 0, 7 * 2303 + 1)
@@ -190,17 +192,18 @@ class SummaryMerger:
 
     def write_summary(self, path: Path, summary: dict) -> None:
         """summary.json: `summary` with the `steps` and `planner` lists streamed in from disk
-        (through a temporary name and a rename, like every summary)."""
+        (whole or not at all, like every summary: `outputs.publish_file`)."""
         marks = {"steps": "\u0000STEPS\u0000", "planner": "\u0000PLANNER\u0000"}
         text = json.dumps({**summary, **marks}, indent=2)
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.stream.tmp")
-        with open(tmp, "w") as out:
-            rest = text
-            for key, lines in (("steps", self.steps), ("planner", self.planner)):
-                head, rest = rest.split(json.dumps(marks[key]), 1)
-                out.write(head + "[")
-                lines.write_into(out, "    ")
-                out.write("\n  ]" if lines.count else "]")
-            out.write(rest + "\n")
-        tmp.replace(path)
+
+        def write(tmp: Path) -> None:
+            with open(tmp, "w") as out:
+                rest = text
+                for key, lines in (("steps", self.steps), ("planner", self.planner)):
+                    head, rest = rest.split(json.dumps(marks[key]), 1)
+                    out.write(head + "[")
+                    lines.write_into(out, "    ")
+                    out.write("\n  ]" if lines.count else "]")
+                out.write(rest + "\n")
+
+        publish_file(path, write)

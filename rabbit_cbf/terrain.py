@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rabbit_cbf import parameters as par
+
 
 @dataclass(frozen=True)
 class Footholds:
@@ -96,15 +98,37 @@ class Footholds:
         return np.diff(centres)
 
 
+MAX_SPACING = 2 * (par.FEMUR.length + par.TIBIA.length)
+"""m: the longest centre spacing a terrain may ask for (1.6 m): with both 0.8 m legs straight
+the feet are at most this far apart, so a longer step is beyond any gait."""
+MIN_WIDTH = 1e-3
+"""m: the narrowest foothold (1 mm). The foothold barrier needs l_min < l_max in every step's
+stance frame; far narrower footholds vanish in the floating-point sum of the world positions
+(at 1e-17 m, l_min == l_max), and the library lands within 0.5 mm (median) of a centre."""
+
+
+def _check_length(name: str, value, low: float, high: float, why: str) -> float:
+    """`value` (m) as a float, or a ValueError naming `name` unless low <= value <= high."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number of metres, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number of metres, got {value}")
+    if not low <= value <= high:
+        raise ValueError(f"{name} is {value} m, outside [{low}, {high}] m: {why}")
+    return value
+
+
 def check_foothold_parameters(min_step: float, max_step: float, width: float) -> None:
-    """Refuse impossible terrain with a message that says what to change."""
-    for name, value in (("min_step", min_step), ("max_step", max_step), ("width", width)):
-        if not math.isfinite(value):
-            raise ValueError(f"{name} must be a finite number of metres, got {value}")
-    if width <= 0:
-        raise ValueError(f"the foothold width must be > 0 m, got {width}")
-    if min_step <= 0:
-        raise ValueError(f"the minimum step must be > 0 m, got {min_step}")
+    """Refuse impossible terrain with a message that says what to change: a width in
+    [`MIN_WIDTH`, `MAX_SPACING`], steps in (0, `MAX_SPACING`], min_step <= max_step, and
+    footholds that do not overlap (width < min_step)."""
+    check_width(width)
+    for name, value in (("min_step", min_step), ("max_step", max_step)):
+        if isinstance(value, (int, float)) and math.isfinite(value) and value <= 0:
+            raise ValueError(f"the {name.replace('_', 'imum ')} must be > 0 m, got {value}")
+        _check_length(name, value, 0.0, MAX_SPACING, f"no step of RABBIT's 0.8 m legs reaches "
+                      f"farther than {MAX_SPACING} m")
     if min_step > max_step:
         raise ValueError(f"the minimum step ({min_step} m) is larger than the maximum step "
                          f"({max_step} m); swap them or widen the range")
@@ -113,11 +137,22 @@ def check_foothold_parameters(min_step: float, max_step: float, width: float) ->
                          f"({min_step} m), or neighbouring footholds would overlap")
 
 
+def check_width(width) -> float:
+    """The foothold width (m) as a float in [`MIN_WIDTH`, `MAX_SPACING`], else ValueError."""
+    if isinstance(width, (int, float)) and not isinstance(width, bool) and width <= 0:
+        raise ValueError(f"the foothold width must be > 0 m, got {width}")
+    return _check_length("the foothold width", width, MIN_WIDTH, MAX_SPACING,
+                         f"a foothold narrower than {MIN_WIDTH * 1000:g} mm vanishes in the "
+                         f"floating-point positions of the footholds")
+
+
 def check_spacings(spacings, width: float) -> tuple[float, ...]:
     """Explicit centre spacings (m, one per step) as a tuple of floats, or a ValueError saying
-    which entry is wrong: each must be finite and larger than the foothold width `width` m."""
+    which entry is wrong: each must be finite, larger than the foothold width `width` m and at
+    most `MAX_SPACING`."""
     if not (isinstance(width, (int, float)) and math.isfinite(width) and width > 0):
         raise ValueError(f"the foothold width must be a finite number > 0 m, got {width!r}")
+    width = check_width(width)
     try:
         values = np.asarray(spacings, dtype=float)
     except (TypeError, ValueError):
@@ -133,6 +168,9 @@ def check_spacings(spacings, width: float) -> tuple[float, ...]:
             raise ValueError(f"spacing {k} (step {k}) is {value} m, not more than the foothold "
                              f"width {width} m: neighbouring footholds would overlap; make it "
                              f"larger or the footholds narrower")
+        if value > MAX_SPACING:
+            raise ValueError(f"spacing {k} (step {k}) is {value} m, more than {MAX_SPACING} m: "
+                             f"no step of RABBIT's 0.8 m legs reaches that far")
     return tuple(float(v) for v in values)
 
 

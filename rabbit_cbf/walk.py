@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import math
 import numbers
 import signal
@@ -29,7 +28,7 @@ from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
 from rabbit_cbf.controllers import ClfCbfQp, ClfQp, IoPd
 from rabbit_cbf.gait import Gait
-from rabbit_cbf.outputs import RunDirectory
+from rabbit_cbf.outputs import SUMMARY_NAME, RunDirectory
 from rabbit_cbf.streaming import STREAM_STEPS, SummaryMerger, TrajectoryStream
 from rabbit_cbf.planner import GAIT_CHOICES, LIBRARY_GAITS, make_planner
 from rabbit_cbf.robot import Rabbit
@@ -336,6 +335,25 @@ class TerrainSpec:
                         obstacle=self.obstacle(footholds))
 
 
+def _checked_gains(gains) -> tuple:
+    """barrier_gains as ((name, float), ...), or a ValueError naming the gain that is not a
+    (name, finite number) pair."""
+    try:
+        pairs = list(dict(gains).items())
+    except (TypeError, ValueError):
+        raise ValueError(f"barrier_gains must be (name, value) pairs or a dict, got "
+                         f"{gains!r}") from None
+    checked = []
+    for name, value in pairs:
+        if not isinstance(name, str):
+            raise ValueError(f"a barrier gain's name must be a string, got {name!r}")
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) \
+                or not math.isfinite(value):
+            raise ValueError(f"barrier gain {name} must be a finite number, got {value!r}")
+        checked.append((name, float(value)))
+    return tuple(checked)
+
+
 @dataclass(frozen=True)
 class ControllerSpec:
     """The controller of a walk and the gaits it tracks; checked on construction.
@@ -370,20 +388,29 @@ class ControllerSpec:
     standard one."""
 
     def __post_init__(self):
-        if self.name is not None and self.name not in CONTROLLERS:
-            raise ValueError(f"unknown controller {self.name!r}; choose from "
-                             f"{sorted(CONTROLLERS)}")
-        if self.gaits is not None and self.gaits not in GAIT_CHOICES:
-            raise ValueError(f"unknown gaits {self.gaits!r}; choose from {list(GAIT_CHOICES)}")
+        for field, choices in (("name", sorted(CONTROLLERS)), ("gaits", list(GAIT_CHOICES))):
+            value = getattr(self, field)
+            if value is not None and (not isinstance(value, str) or value not in choices):
+                what = "controller" if field == "name" else "gaits"
+                raise ValueError(f"unknown {what} {value!r}; choose from {choices}")
+        for field in ("reanchor", "foothold_barriers"):
+            if not isinstance(getattr(self, field), (bool, np.bool_)):
+                raise ValueError(f"{field} must be True or False, got {getattr(self, field)!r}")
+            object.__setattr__(self, field, bool(getattr(self, field)))
+        if self.qp_backend is not None and not isinstance(self.qp_backend, str):
+            raise ValueError(f"qp_backend must be a backend name, got {self.qp_backend!r}")
+        if self.library is not None and not isinstance(self.library, (str, Path)):
+            raise ValueError(f"library must be a library name or a file path, got "
+                             f"{self.library!r}")
         if self.torque_limit is not None:
             limit = self.torque_limit
             if (isinstance(limit, bool) or not isinstance(limit, (int, float, np.floating))
                     or not (math.isfinite(limit) and limit > 0)):
                 raise ValueError(f"torque_limit must be a finite number > 0 N m, got {limit!r}")
             object.__setattr__(self, "torque_limit", float(limit))
-        gains = tuple((str(k), float(v)) for k, v in dict(self.barrier_gains).items())
-        object.__setattr__(self, "barrier_gains", gains)
-        if (gains or not self.foothold_barriers) and self.name not in (None, "clf-cbf-qp"):
+        object.__setattr__(self, "barrier_gains", _checked_gains(self.barrier_gains))
+        if (self.barrier_gains or not self.foothold_barriers) and self.name not in (
+                None, "clf-cbf-qp"):
             raise ValueError(f"barrier gains and foothold_barriers are options of the "
                              f"clf-cbf-qp controller, not of {self.name} (with no controller "
                              f"given, a scenario's default: io-pd for nominal); choose "
@@ -671,11 +698,13 @@ figures): an older run's are cleared from a reused directory."""
 
 def write_outputs(result: WalkResult, summary: dict, out, robot: Rabbit, gait: Gait,
                   figures: bool = True, scenario: Scenario | None = None, *,
-                  u_max: float) -> list[Path]:
+                  u_max: float, stop=None) -> list[Path]:
     """Write summary.json, trajectory.npz and (figures) the PNGs into `out`: a path (locked
     for the writing) or a `RunDirectory` already held (`rabbit_cbf.outputs`: the previous
     run's files cleared, every file renamed into place whole, summary.json last, listing
-    them in `files`). u_max: N m, the controller's torque limit, drawn on the torque plot."""
+    them in `files`). u_max: N m, the controller's torque limit, drawn on the torque plot.
+    stop: callable() -> bool (an interrupt arrived): the figures stop at once and the run is
+    written with those drawn so far, summary["interrupted"] true."""
     per_tick = {name: _pad_rows(values, len(result.t))  # qp_outcome, qp_slack, clf_V, ...
                 for name, values in result.extra.get("per_tick", {}).items()}
 
@@ -689,13 +718,21 @@ def write_outputs(result: WalkResult, summary: dict, out, robot: Rabbit, gait: G
             from rabbit_cbf import plotting
 
             written += plotting.walk_figures(robot, gait, result, staging, scenario,
-                                             u_max=u_max)
+                                             u_max=u_max, stop=stop)
+        if stop is not None and stop():
+            summary["interrupted"] = True  # (the walk itself may have completed)
         return written
 
     if isinstance(out, RunDirectory):
-        return out.publish(summary, write_files, WALK_FILES)
-    with RunDirectory(out) as run:
-        return run.publish(summary, write_files, WALK_FILES)
+        return out.publish(summary, write_files)
+    with walk_directory(out) as run:
+        return run.publish(summary, write_files)
+
+
+def walk_directory(out) -> RunDirectory:
+    """`out` taken for a walk (`outputs.RunDirectory`: its record summary.json, its outputs
+    `WALK_FILES`)."""
+    return RunDirectory(out, record=SUMMARY_NAME, outputs=WALK_FILES)
 
 
 TERRAIN_KEYWORDS = tuple(f.name for f in dataclasses.fields(TerrainSpec))
@@ -914,13 +951,14 @@ def run_walk(terrain: TerrainSpec | str | None = None,
     limits = scen.footholds.limits if scen.footholds is not None else None
     # The output directory is taken before anything runs: a bad --out fails now, and no
     # other run can write into it until this one has written its files.
-    run_dir = RunDirectory(out) if out is not None else None
+    run_dir = walk_directory(out) if out is not None else None
+    stopped = (lambda: sim.stop_reason is not None) if stop_on_interrupt else None
     try:
         with stop_on_signals(sim) if stop_on_interrupt else contextlib.nullcontext():
             if run_dir is not None and steps > STREAM_STEPS and simulator == "hybrid":
                 return None, _run_streamed(run_dir, sim, ctrl, planner, q0, dq0, steps, limits,
                                            progress, figures, terrain, controller, robot,
-                                           gait, scen, seed)
+                                           gait, scen, seed, stopped)
             start = time.perf_counter()
             result = sim.run(ctrl, q0, dq0, steps, footholds=limits, progress=progress,
                              planner=planner)
@@ -929,7 +967,7 @@ def run_walk(terrain: TerrainSpec | str | None = None,
                                     seed, wall, sim)
             if run_dir is not None:  # an interrupt now waits until the files are whole
                 write_outputs(result, summary, run_dir, robot, gait, figures, scen,
-                              u_max=float(ctrl.torque_limit))
+                              u_max=float(ctrl.torque_limit), stop=stopped)
     finally:
         if run_dir is not None:
             run_dir.release()
@@ -937,7 +975,7 @@ def run_walk(terrain: TerrainSpec | str | None = None,
 
 
 def _run_streamed(run_dir, sim, ctrl, planner, q, dq, steps, limits, progress, figures,
-                  terrain, controller, robot, gait, scen, seed) -> dict:
+                  terrain, controller, robot, gait, scen, seed, stopped=None) -> dict:
     """A walk of more than `STREAM_STEPS` steps in parts of that many (`rabbit_cbf.streaming`):
     every part's records go to disk as soon as it ends; the figures show the first part.
     Returns the summary; its `steps` and `planner` lists only for at most `MAX_STEPS` steps
@@ -966,7 +1004,7 @@ def _run_streamed(run_dir, sim, ctrl, planner, q, dq, steps, limits, progress, f
             from rabbit_cbf import plotting
 
             figure_files = plotting.walk_figures(robot, gait, part, scratch, scen,
-                                                 u_max=float(ctrl.torque_limit))
+                                                 u_max=float(ctrl.torque_limit), stop=stopped)
         merger.add(summary, getattr(ctrl, "tick_s", ()), getattr(ctrl, "solve_s", ()),
                    t_first=float(part.t[0]) if part.t.size else None,
                    t_last=float(part.t[-1]) if part.t.size else None)
@@ -993,7 +1031,7 @@ def _run_streamed(run_dir, sim, ctrl, planner, q, dq, steps, limits, progress, f
     if merger.steps.count <= MAX_STEPS:  # small enough to hand back whole, as a short walk does
         summary["steps"], summary["planner"] = merger.steps.read(), merger.planner.read()
     # (summary.json's lists are spliced from disk either way: `SummaryMerger.write_summary`)
-    run_dir.publish(summary, write_files, WALK_FILES, write_summary=merger.write_summary)
+    run_dir.publish(summary, write_files, write_summary=merger.write_summary)
     return summary
 
 
