@@ -174,6 +174,18 @@ def test_a_closed_pipe_stops_the_printing_not_the_walk(tmp_path):
     assert summary["completed"] and len(summary["steps"]) == 3
 
 
+def test_a_closed_pipe_does_not_end_a_campaign(tmp_path):
+    """`campaign ... | head -1` ended `status: error` after 2 runs."""
+    proc = subprocess.Popen([*CLI, "campaign", "--seeds", "0-2", "--steps", "2", "--jobs", "1",
+                             "--out", str(tmp_path)], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    proc.stdout.readline()
+    proc.stdout.close()
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    record = json.loads((tmp_path / "campaign.json").read_text())
+    assert record["status"] == "done" and [r["seed"] for r in record["runs"]] == [0, 1, 2]
+
+
 def test_an_interrupt_stops_the_figures_too(tmp_path):
     """A SIGINT while the figures are drawn (10 steps: about 12 s of figures, mostly the
     GIF) ends the command within seconds, exit 130, with the run written."""
