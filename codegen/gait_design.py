@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import sys
 import time
 from dataclasses import dataclass
@@ -39,6 +38,7 @@ from codegen.model import model_functions
 from codegen.outputs import bezier, bezier_derivative_coeffs
 from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
+from rabbit_cbf.outputs import write_json_atomically
 
 STEP_LENGTH = 0.45
 """m, the paper's nominal step."""
@@ -420,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 1
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(record, indent=2) + "\n")
+    write_json_atomically(args.out, record)  # whole or not at all: Gait.load trusts it
     print(f"gait: period {record['period']:.3f} s, speed {record['speed']:.3f} m/s, peak torques "
           f"{np.round(record['peak_torque'], 1).tolist()} N m, "
           f"{record['made_by']['wall_time_s']} s; wrote {args.out}")

@@ -5,47 +5,92 @@ and controller options: the same `run_walk` call with the same specs, figures of
 pure function of its spec, so a campaign's record does not depend on how many workers ran it or
 in which order they finished.
 
-Writes into the output directory:
-  campaign.json  the spec, one record per seed (sorted by seed) and the totals; rewritten
-                 atomically after every finished run, so an interrupted campaign keeps its
-                 finished runs (`status`: "running", "done", "interrupted", or "error" if a run
-                 raised)
+The output directory is a `outputs.RunDirectory` (`campaign_directory`): locked for the
+campaign, its record campaign.json (`"format": CAMPAIGN_FORMAT`; a campaign.json without it is
+refused, never overwritten), its one other output campaign.png. Writes into it:
+  campaign.json  the spec (with `inputs`: the sha256 of every gait file the runs read), one
+                 record per seed (sorted by seed), the totals, the sessions that ran it and
+                 `files` (the campaign's files there); rewritten atomically after every
+                 finished run, so an interrupted campaign keeps its finished runs (`status`:
+                 "running", "done", "interrupted", or "error" if a run raised)
   campaign.png   landed steps per seed, and for every failure the length of the step before
                  it against the target spacing of the failing step
   runs/seed_<S>/ each walk's summary.json and trajectory.npz, only with keep_runs
+
+A new campaign (not --resume) first clears the previous campaign's outputs that rabbit-cbf
+provably wrote: campaign.json, the campaign.png it lists, and every runs/seed_<S>/ whose
+summary.json carries the walk format (`clear_previous_runs`); anything else is kept and said
+so. A campaign.json read back (`--resume`, `campaign-table`) is checked whole
+(`check_campaign_record`): a record that was edited or damaged is refused, naming the file,
+the run and the field.
+
+Worker processes die with the campaign: each asks the kernel for SIGKILL when its parent
+dies (Linux `prctl(PR_SET_PDEATHSIG)`), and checks before every walk that its parent is alive.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import fcntl
 import json
+import math
 import multiprocessing
+import numbers
 import os
 import re
 import signal
+import sys
 import time
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from rabbit_cbf.outputs import RunDirectory, write_json_atomically
+from rabbit_cbf.gait import GAITS_DIR, file_sha256
+from rabbit_cbf.gait_library import CROUCH_FILE
+from rabbit_cbf.outputs import (CAMPAIGN_FORMAT, LOCK_NAME, OutputError, RunDirectory,
+                                publish_file, read_record, write_json_atomically)
 from rabbit_cbf.planner import LIBRARY_GAITS
-from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+from rabbit_cbf.walk import MAX_STEPS, ControllerSpec, TerrainSpec, run_walk, walk_directory
 
 CAMPAIGN_SCENARIOS = ("footholds",)
 """A campaign counts the steps that land on their footholds, so it needs footholds."""
-TIMING_FIELDS = ("wall_time_s", "real_time_factor")
+CAMPAIGN_NAME = "campaign.json"
+FIGURE_NAME = "campaign.png"
+RUNS_NAME = "runs"
+"""OUT/runs/seed_<S>/: the kept walks (keep_runs)."""
+STATUSES = ("running", "done", "interrupted", "error")
+"""campaign.json's `status`."""
+TIMING_FIELDS = ("wall_time_s", "real_time_factor", "sessions")
 """The fields of campaign.json (top level and per run) that are not a function of the spec."""
+MAX_SEEDS = 10_000
+"""Seeds of one campaign at most: its record holds every run and is rewritten after each one
+(10^4 runs of 30 steps take about 8 h on two cores). Split a bigger study into campaigns."""
+NOMINAL_GAIT_FILE = GAITS_DIR / "nominal.json"
+"""The nominal gait every run loads (`gait.Gait.load`); its sha256 is in the spec's `inputs`."""
+CROUCH_LIBRARY_FILE = CROUCH_FILE
+"""The crouch library the library planners read under a ceiling or an obstacle."""
 _SEED_ITEM = re.compile(r"^(\d+)(?:-(\d+))?$")
+_SEED_DIR = re.compile(r"^seed_\d+$")
+
+
+def _too_many_seeds(count: int | None = None) -> ValueError:
+    given = f"{count} seeds" if count else f"more than {MAX_SEEDS} seeds"
+    return ValueError(f"{given}; a campaign runs at most {MAX_SEEDS}: split a bigger "
+                      f"study into campaigns of at most {MAX_SEEDS} seeds, each into its own "
+                      f"--out (e.g. --seeds 0-{MAX_SEEDS - 1}, then {MAX_SEEDS}-"
+                      f"{2 * MAX_SEEDS - 1})")
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
     """Seeds from text: ranges "A-B" (A to B inclusive) and single seeds "S", separated by
     commas or spaces: "0-49", "0 1 2", "0,3,7", "0-9,20". Seeds are integers >= 0, each listed
-    once; the order is kept. A ValueError says what is wrong."""
+    once, at most `MAX_SEEDS` of them (counted before a range is expanded); the order is kept.
+    A ValueError says what is wrong."""
     items = [item for item in re.split(r"[,\s]+", text.strip()) if item]
     if not items:
         raise ValueError(f"no seeds in {text!r}; give e.g. 0-49, '0 1 2' or 0,3,7")
-    seeds: list[int] = []
+    ranges: list[tuple[int, int]] = []
+    count = 0
     for item in items:
         match = _SEED_ITEM.match(item)
         if match is None:
@@ -55,19 +100,47 @@ def parse_seeds(text: str) -> tuple[int, ...]:
         last = first if match.group(2) is None else int(match.group(2))
         if last < first:
             raise ValueError(f"the seed range {item!r} runs backwards; write {last}-{first}")
-        seeds.extend(range(first, last + 1))
-    return check_unique(seeds)
+        count += last - first + 1
+        ranges.append((first, last))
+    if count > MAX_SEEDS:  # counted, never expanded
+        raise _too_many_seeds(count)
+    return check_unique(seed for first, last in ranges for seed in range(first, last + 1))
 
 
 def check_unique(seeds) -> tuple[int, ...]:
-    """The seeds as a tuple, or a ValueError naming a seed listed twice (it would run the
-    same walk twice and count it twice in the totals)."""
-    seen = set()
+    """The seeds (any iterable) as a tuple, or a ValueError naming a seed listed twice (it
+    would run the same walk twice and count it twice in the totals), or saying there are more
+    than `MAX_SEEDS` (refused at the first seed too many: a huge range is never expanded)."""
+    seen: set = set()
+    ordered: list = []
     for seed in seeds:
         if seed in seen:
             raise ValueError(f"seed {seed} is listed twice; list each seed once")
+        if len(ordered) == MAX_SEEDS:
+            raise _too_many_seeds(len(seeds) if isinstance(seeds, (list, tuple)) else None)
         seen.add(seed)
-    return tuple(seeds)
+        ordered.append(seed)
+    return tuple(ordered)
+
+
+def check_campaign_steps(steps) -> int:
+    """`steps` if it is a whole number in [1, `walk.MAX_STEPS`], else a ValueError: a
+    campaign's walks are held in memory (each run is summarized from its whole trajectory)."""
+    if isinstance(steps, bool) or not isinstance(steps, numbers.Integral):
+        raise ValueError(f"steps must be a whole number >= 1, got {steps!r}")
+    if not 1 <= steps <= MAX_STEPS:
+        raise ValueError(f"steps must be in [1, {MAX_STEPS}] for a campaign, got {steps}: a "
+                         f"campaign's walks are held in memory (about 2 MB a step), at most "
+                         f"walk.MAX_STEPS = {MAX_STEPS} steps each; a longer walk: rabbit-cbf "
+                         f"walk --out DIR, which streams its records to disk")
+    return int(steps)
+
+
+def _overhead_run(head_room) -> tuple:
+    """The head room (m per step, inf: nothing overhead) from its first to its last step
+    under something; () for open sky."""
+    under = [k for k, room in enumerate(head_room) if room < math.inf]
+    return tuple(head_room[under[0]:under[-1] + 1]) if under else ()
 
 
 @dataclass(frozen=True)
@@ -76,7 +149,10 @@ class CampaignSpec:
     terrain drawn with min_step, max_step, width (m; None: `DEFAULT_TERRAIN`), with_obstacle
     and the ceiling / obstacle options of `TerrainSpec` (ceiling_steps "random:N": drawn per
     seed), under `controller` (resolved for the footholds scenario on construction).
-    Checked on construction, with the same checks as `walk`."""
+    Checked on construction, with the same checks as `walk`: every seed's terrain, and the
+    planner once per distinct head room (`_overhead_run`). At most `MAX_SEEDS` seeds, each
+    once, and at most `walk.MAX_STEPS` steps (`check_campaign_steps`: a campaign's walks are
+    held in memory)."""
 
     seeds: tuple
     steps: int = 30
@@ -120,6 +196,8 @@ class CampaignSpec:
         if not isinstance(self.controller, ControllerSpec):
             raise ValueError(f"controller must be a ControllerSpec, got {self.controller!r}")
         object.__setattr__(self, "controller", self.controller.resolve(self.scenario))
+        steps = check_campaign_steps(self.steps)
+        object.__setattr__(self, "steps", steps)
         # Every seed's terrain is checked now, not in a worker halfway through the campaign.
         from rabbit_cbf.walk import check_walk
 
@@ -127,8 +205,18 @@ class CampaignSpec:
         for name in ("min_step", "max_step", "width", "ceiling_height", "ceiling_steps",
                      "obstacle_center", "obstacle_radius"):
             object.__setattr__(self, name, getattr(template, name))
-        for seed in seeds:  # a random ceiling differs per seed
-            check_walk(self.terrain(seed), self.controller, self.steps, streamed=False)
+        # Every seed's terrain is built. The planner's check (the crouched gaits pass under
+        # everything overhead; about 0.5 s) depends on the head room's run of steps under
+        # something, not on where in the walk that run lies (the planner pads both ends with
+        # open sky), so it runs once per distinct run: once for a random ceiling drawn per
+        # seed, a few times for an obstacle over each seed's footholds.
+        checked: set = set()
+        for seed in seeds:
+            terrain = self.terrain(seed)
+            room = _overhead_run(terrain.build(steps).head_room(steps))
+            if room not in checked:
+                check_walk(terrain, self.controller, steps, streamed=False)
+                checked.add(room)
 
     def terrain(self, seed: int) -> TerrainSpec:
         """The terrain of seed `seed`: the one `walk --seed <seed>` with these options walks."""
@@ -148,8 +236,48 @@ class CampaignSpec:
 
         return GaitLibrary.load(self.controller.library).describe()
 
+    @property
+    def reads_crouch_library(self) -> bool:
+        """Whether the runs read the crouch library: library gaits under a ceiling or near an
+        obstacle."""
+        return self.controller.gaits in LIBRARY_GAITS and (
+            self.ceiling_height is not None or self.ceiling_steps is not None
+            or self.with_obstacle or self.obstacle_center is not None)
+
+    def input_files(self) -> dict:
+        """{input name: the file's path or None} of every gait file the runs read
+        (`INPUT_NAMES`): the nominal gait, the gait library (library gaits) and the crouch
+        library (`reads_crouch_library`)."""
+        library = None
+        if self.controller.gaits in LIBRARY_GAITS:
+            from rabbit_cbf.gait_library import library_file
+
+            library = library_file(self.controller.library)[0]
+        return {"nominal_gait": NOMINAL_GAIT_FILE, "library": library,
+                "crouch_library": CROUCH_LIBRARY_FILE if self.reads_crouch_library else None}
+
+    def input_hashes(self) -> dict:
+        """{input name: the sha256 of that file now, or None for a file the runs do not
+        read} (`input_files`)."""
+        return {name: None if path is None else file_sha256(path)
+                for name, path in self.input_files().items()}
+
+    def changed_inputs(self, expected: dict, now: dict | None = None) -> dict:
+        """{input name: "<path>: sha256 <expected>... recorded, <now>... now"} for every gait
+        file whose sha256 `now` (default: `input_hashes`) differs from `expected` (a spec
+        record's `inputs`)."""
+        now = self.input_hashes() if now is None else now
+        files = self.input_files()
+        return {name: f"{files.get(name) or name}: sha256 {_short(expected.get(name))} "
+                      f"recorded, {_short(sha)} now"
+                for name, sha in now.items() if expected.get(name) != sha}
+
     def record(self) -> dict:
-        """campaign.json's `spec`: every terrain and controller option, defaults filled in."""
+        """campaign.json's `spec`: every terrain and controller option, defaults filled in,
+        and `inputs`: the sha256 of each gait file the runs read (`input_hashes`; None for a
+        file they do not read), so that `--resume` cannot mix gait versions."""
+        library = self.library_record()
+        inputs = self.input_hashes()
         return {"scenario": self.scenario, "seeds": list(self.seeds), "steps": self.steps,
                 "min_step": self.min_step, "max_step": self.max_step, "width": self.width,
                 "with_obstacle": self.with_obstacle, "ceiling_height": self.ceiling_height,
@@ -160,7 +288,7 @@ class CampaignSpec:
                                     else list(self.obstacle_center)),
                 "obstacle_radius": self.obstacle_radius, "controller": self.controller.name,
                 "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit,
-                "library": self.library_record(),
+                "library": library,
                 "reanchor": self.controller.reanchor,
                 "barrier_gains": (dataclasses.asdict(self.controller.gains())
                                   if self.controller.name == "clf-cbf-qp" else None),
@@ -169,7 +297,13 @@ class CampaignSpec:
                 "simulator": self.simulator,
                 "model_error": (None if self.model_error.is_nominal else
                                 {k: v for k, v in self.model_error.record().items()
-                                 if k != "noise_seed"})}
+                                 if k != "noise_seed"}),
+                "inputs": inputs}
+
+
+INPUT_NAMES = {"nominal_gait": "nominal gait", "library": "gait library",
+               "crouch_library": "crouch library"}
+"""The spec's `inputs`: the gait files a campaign's runs read, as messages name them."""
 
 
 # --- one run ---------------------------------------------------------------------------------
@@ -182,7 +316,7 @@ def _models():
         from rabbit_cbf.gait import Gait
         from rabbit_cbf.robot import Rabbit
 
-        _MODELS["robot"], _MODELS["gait"] = Rabbit(), Gait.load()
+        _MODELS["robot"], _MODELS["gait"] = Rabbit(), Gait.load(NOMINAL_GAIT_FILE)
     return _MODELS["robot"], _MODELS["gait"]
 
 
@@ -240,11 +374,29 @@ def run_record(summary: dict, steps: int, start_step_length: float,
             "constraint_violated": summary["constraint_violated"]}
 
 
-def run_seed(spec: CampaignSpec, seed: int, keep_dir: Path | None = None) -> dict:
+class InputChanged(ValueError):
+    """A gait file a campaign reads changed while the campaign ran."""
+
+
+def run_seed(spec: CampaignSpec, seed: int, keep_dir: Path | None = None,
+             inputs: dict | None = None) -> dict:
     """Walk seed `seed` of the campaign (in this process, with its reused model) and return
     its `run_record`. keep_dir: also write the walk's summary.json and trajectory.npz into
-    keep_dir/seed_<seed>/."""
+    keep_dir/seed_<seed>/. inputs: the spec record's `inputs` (the gait files' sha256 when
+    the campaign started): a file that has changed since (`make gait` rewrote it) raises
+    `InputChanged` before the walk, so one campaign never mixes two gait versions."""
+    changed = spec.changed_inputs(inputs) if inputs is not None else []
+    if changed:
+        raise InputChanged(f"a gait file changed while the campaign ran "
+                           f"({'; '.join(changed.values())}); "
+                           f"the finished runs are kept: restore the file and --resume, or "
+                           f"start afresh in another --out")
     robot, gait = _models()
+    if inputs is not None and gait.sha256 != inputs["nominal_gait"]:
+        # (this worker loaded the nominal gait before the campaign started, from another file)
+        raise InputChanged(f"{NOMINAL_GAIT_FILE}: this process's nominal gait (sha256 "
+                           f"{_short(gait.sha256)}) is not the campaign's "
+                           f"({_short(inputs['nominal_gait'])}); start the campaign afresh")
     start = time.perf_counter()
     _, summary = run_walk(spec.terrain(seed), spec.controller, spec.steps,
                           out=None if keep_dir is None else Path(keep_dir) / f"seed_{seed}",
@@ -258,14 +410,48 @@ def run_seed(spec: CampaignSpec, seed: int, keep_dir: Path | None = None) -> dic
     return run_record(summary, spec.steps, previous, wall)
 
 
-def _ignore_interrupts() -> None:
-    """Worker initializer: Ctrl-C reaches the whole process group; only the parent handles it
-    (it writes the partial record and terminates the workers), so workers ignore it."""
+PR_SET_PDEATHSIG = 1
+"""Linux prctl(2) option: the signal the kernel sends a process when its parent dies."""
+_PARENT: dict = {}
+"""In a worker process: {"pid": the campaign's process id}."""
+
+
+def _init_worker(parent_pid: int) -> None:
+    """Worker initializer. Ctrl-C reaches the whole process group; only the parent handles it
+    (it writes the partial record and terminates the workers), so workers ignore it. A worker
+    dies with the campaign: the kernel sends it SIGKILL when its parent dies (Linux; elsewhere
+    `_run_task` checks before every walk), and it exits now if the parent is already gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _PARENT["pid"] = parent_pid
+    _die_with_parent()
+    _exit_if_orphaned()
+
+
+def _die_with_parent() -> bool:
+    """Ask the kernel to SIGKILL this process when its parent dies (Linux prctl); False where
+    that is not available."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _exit_if_orphaned() -> None:
+    """In a worker: exit at once if the campaign that started it is gone (its parent process
+    is no longer the campaign's: it was re-parented)."""
+    parent = _PARENT.get("pid")
+    if parent is not None and os.getppid() != parent:
+        os._exit(1)
 
 
 def _run_task(task) -> dict:
-    """Worker entry point (picklable): task = (spec, seed, keep_dir)."""
+    """Worker entry point (picklable): task = (spec, seed, keep_dir, inputs)."""
+    _exit_if_orphaned()
     return run_seed(*task)
 
 
@@ -316,45 +502,317 @@ def progress_line(record: dict, done: int, total: int, elapsed: float, steps: in
             f"{record['wall_time_s']:.1f} s; ETA {_eta(eta) if done < total else 'done'}")
 
 
-def _campaign_record(path: Path) -> dict:
-    """campaign.json at `path` as written by `run_campaign` (any status). ValueError "<path>
-    is not a campaign record (...)" if it is not JSON or lacks the spec, runs, totals or
-    status."""
+DAMAGED = "this record was edited or is damaged: start afresh in another --out"
+"""How a campaign.json that fails `check_campaign_record` is refused."""
+
+
+class _Damaged(Exception):
+    """A fault of a campaign record read back; the message names the field."""
+
+
+def _show(value) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _kind(value) -> str:
+    return {dict: "an object", list: "a list", str: "a text", bool: "true/false",
+            type(None): "null"}.get(type(value), "a number")
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _get(owner: dict, name: str, where: str):
+    if name not in owner:
+        raise _Damaged(f"{where}: {name} is missing" if where else f"{name} is missing")
+    return owner[name]
+
+
+def _count(owner: dict, name: str, where: str) -> int:
+    value = _get(owner, name, where)
+    if not _is_int(value) or value < 0:
+        raise _Damaged(f"{where}: {name} {_show(value)} is not an integer >= 0")
+    return value
+
+
+def _number(owner: dict, name: str, where: str, nullable: bool = False,
+            non_negative: bool = False):
+    value = _get(owner, name, where)
+    if value is None and nullable:
+        return None
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+            or not math.isfinite(value) or (non_negative and value < 0)):
+        raise _Damaged(f"{where + ': ' if where else ''}{name} {_show(value)} is not a finite "
+                       f"number{' >= 0' if non_negative else ''}{' or null' if nullable else ''}")
+    return value
+
+
+def _check_run(run: dict, steps: int, where: str) -> None:
+    """One run of `run_record`: its counts consistent with each other and with `steps`, and
+    every number the totals, the table and the figure read present and finite."""
+    landed = _count(run, "steps_landed", where)
+    tried = _count(run, "steps_tried", where)
+    if landed > tried:
+        raise _Damaged(f"{where}: steps_landed {landed} > steps_tried {tried}")
+    if tried > steps:
+        raise _Damaged(f"{where}: steps_tried {tried} > the spec's steps {steps}")
+    completed = _get(run, "completed", where)
+    if not isinstance(completed, bool):
+        raise _Damaged(f"{where}: completed {_show(completed)} is not true or false")
+    if completed and landed != steps:
+        raise _Damaged(f"{where}: completed, but steps_landed {landed} is not the spec's "
+                       f"steps {steps}")
+    if not completed and landed == steps:
+        raise _Damaged(f"{where}: not completed, but all {steps} steps landed")
+    if not completed and tried != landed + 1:
+        raise _Damaged(f"{where}: steps_tried {tried} is not steps_landed + 1 = {landed + 1} "
+                       f"(the steps landed and the one that failed)")
+    reason = _get(run, "failure_reason", where)
+    if completed and reason is not None:
+        raise _Damaged(f"{where}: a completed run has failure_reason {_show(reason)}")
+    if not completed and not (isinstance(reason, str) and reason):
+        raise _Damaged(f"{where}: failure_reason {_show(reason)} is not the reason the run "
+                       f"ended (a non-empty text)")
+    failing = _get(run, "failing_step", where)
+    if completed and failing is not None:
+        raise _Damaged(f"{where}: a completed run has a failing_step")
+    if not completed:
+        if not isinstance(failing, dict):
+            raise _Damaged(f"{where}: failing_step is {_kind(failing)}, not an object")
+        if _get(failing, "index", f"{where}: failing_step") != landed:
+            raise _Damaged(f"{where}: failing_step.index {_show(failing['index'])} is not "
+                           f"steps_landed {landed}")
+        _number(failing, "previous_step_length", f"{where}: failing_step")
+        _number(failing, "target_spacing", f"{where}: failing_step", nullable=True)
+    _count(run, "failed_qp_ticks", where)
+    for name in ("max_abs_torque", "sim_time_s", "wall_time_s"):
+        _number(run, name, where, non_negative=True)
+    # null for a run without ticks (or, |t/n|, without a tick pressing on the ground)
+    for name in ("min_normal_force_N", "max_friction_ratio", "ceiling_min_m", "obstacle_min_m"):
+        _number(run, name, where, nullable=True)
+
+
+def _check_record(record) -> None:
+    if not isinstance(record, dict):
+        raise _Damaged(f"the record is {_kind(record)}, not an object")
+    status = _get(record, "status", "")
+    if status not in STATUSES:
+        raise _Damaged(f"status {_show(status)} is not one of {', '.join(STATUSES)}")
+    spec = _get(record, "spec", "")
+    if not isinstance(spec, dict):
+        raise _Damaged(f"spec is {_kind(spec)}, not an object")
+    steps = _get(spec, "steps", "spec")
+    if not _is_int(steps) or steps < 1:
+        raise _Damaged(f"spec: steps {_show(steps)} is not an integer >= 1")
+    seeds = _get(spec, "seeds", "spec")
+    if not (isinstance(seeds, list) and seeds and all(_is_int(s) and s >= 0 for s in seeds)):
+        raise _Damaged(f"spec: seeds {_show(seeds)} is not a non-empty list of integers >= 0")
+    planned = set(seeds)
+    if len(planned) != len(seeds):
+        raise _Damaged("spec: seeds lists a seed twice")
+    runs = _get(record, "runs", "")
+    if not isinstance(runs, list):
+        raise _Damaged(f"runs is {_kind(runs)}, not a list")
+    seen: set = set()
+    for i, run in enumerate(runs):
+        where = f"runs[{i}]"
+        if not isinstance(run, dict):
+            raise _Damaged(f"{where} is {_kind(run)}, not an object")
+        seed = _get(run, "seed", where)
+        if not _is_int(seed) or seed < 0:
+            raise _Damaged(f"{where}: seed {_show(seed)} is not an integer >= 0")
+        where = f"runs[{i}] (seed {seed})"
+        if seed in seen:
+            raise _Damaged(f"{where}: seed {seed} is listed twice")
+        if seed not in planned:
+            raise _Damaged(f"{where}: seed {seed} is not one of the spec's seeds")
+        seen.add(seed)
+        _check_run(run, steps, where)
+    if status == "done" and seen != planned:
+        missing = sorted(planned - seen)
+        raise _Damaged(f"status is done, but {len(missing)} of the spec's {len(planned)} seeds "
+                       f"have no run (seed {missing[0]}{', ...' if len(missing) > 1 else ''})")
+    if _get(record, "totals", "") != totals(runs, steps):
+        raise _Damaged("totals do not match the runs")
+    sessions = _get(record, "sessions", "")
+    if not (isinstance(sessions, list) and sessions):
+        raise _Damaged(f"sessions is {_kind(sessions)}, not a non-empty list")
+    for j, session in enumerate(sessions):
+        if not isinstance(session, dict):
+            raise _Damaged(f"sessions[{j}] is {_kind(session)}, not an object")
+        _number(session, "wall_time_s", f"sessions[{j}]", non_negative=True)
+        _count(session, "runs", f"sessions[{j}]")
+    counted = sum(session["runs"] for session in sessions)
+    if counted != len(runs):
+        raise _Damaged(f"the sessions ran {counted} runs, the record holds {len(runs)}")
+    wall = _number(record, "wall_time_s", "", non_negative=True)
+    total = sum(session["wall_time_s"] for session in sessions)
+    if not math.isclose(wall, total, rel_tol=1e-9, abs_tol=1e-9):
+        raise _Damaged(f"wall_time_s {wall} is not the sum of the sessions' ({total})")
+    files = _get(record, "files", "")
+    if not (isinstance(files, list) and CAMPAIGN_NAME in files
+            and all(isinstance(f, str) for f in files)):
+        raise _Damaged(f"files {_show(files)} is not a list of file names with {CAMPAIGN_NAME}")
+
+
+def check_campaign_record(record, path) -> dict:
+    """`record` (campaign.json at `path`, read back) if it is whole and consistent, as
+    `run_campaign` writes it: a known status; spec.steps an integer >= 1 and spec.seeds a
+    non-empty list of distinct integers >= 0; runs a list with one run per seed at most, each of
+    the spec's seeds, each with 0 <= steps_landed <= steps_tried <= steps, `completed`
+    consistent with them (and with failure_reason and failing_step), and the numbers the
+    totals, `table_row` and the figure read present and finite (min_normal_force_N,
+    max_friction_ratio and the head clearances may be null); a "done" campaign with a run for
+    every seed; the totals those of the runs; the sessions' runs and wall times adding up;
+    `files` naming campaign.json. Else ONE ValueError naming the file, the run (its index and
+    seed) and the field."""
     try:
-        record = json.loads(path.read_text())
-        record["spec"]["steps"], record["runs"], record["totals"], record["status"]
-    except (ValueError, KeyError, TypeError) as exc:  # JSONDecodeError is a ValueError
-        raise ValueError(f"{path} is not a campaign record ({exc})") from None
+        _check_record(record)
+    except _Damaged as exc:
+        raise ValueError(f"{path}: {exc}; {DAMAGED}") from None
     return record
 
 
-def resumed_runs(spec: CampaignSpec, out: Path) -> list[dict]:
-    """The finished runs of an earlier campaign in `out` to keep (`--resume`): its
-    campaign.json must exist and hold this very spec (else ValueError naming what
-    differs); only runs of this spec's seeds are kept."""
-    path = out / "campaign.json"
+def _campaign_record(path: Path) -> dict:
+    """campaign.json at `path` as written by `run_campaign` (any status), checked
+    (`check_campaign_record`). ValueError naming the file if it is missing, is not a record
+    rabbit-cbf wrote (no `"format": CAMPAIGN_FORMAT`) or fails the check."""
+    try:
+        record = read_record(path, CAMPAIGN_FORMAT)
+    except OutputError as exc:
+        raise ValueError(exc.strerror) from None
+    if record is None:
+        raise ValueError(f"{path}: no such file")
+    return check_campaign_record(record, path)
+
+
+def _without_sha(name: str, value):
+    """A spec entry as compared on resume: the library without its sha256 (compared as an
+    input, `_changed_inputs`, whose message names the file)."""
+    if name == "library" and isinstance(value, dict):
+        return {k: v for k, v in value.items() if k != "sha256"}
+    return value
+
+
+def _short(sha) -> str:
+    return f"{sha[:12]}..." if isinstance(sha, str) else "none"
+
+
+def resumed_record(spec: CampaignSpec, out: Path, now: dict | None = None) -> dict:
+    """The earlier campaign.json in `out` that `--resume` continues: it must exist, be whole
+    (`check_campaign_record`) and hold this very spec (`now`: `spec.record()`, computed if not
+    given), its gait files unchanged (the spec's `inputs`); else a ValueError naming what
+    differs and what to do."""
+    path = Path(out) / CAMPAIGN_NAME
     if not path.is_file():
         raise ValueError(f"--resume: {path} does not exist; start the campaign without "
                          f"--resume")
     try:
         earlier = _campaign_record(path)
     except ValueError as exc:
-        raise ValueError(f"--resume: {exc}; start afresh in another directory") from None
-    earlier_spec, earlier_runs = earlier["spec"], earlier["runs"]
-    now = spec.record()
-    if "library" not in earlier_spec and now["library"] is not None:
-        # Recorded before a walk could choose its library: there was only the standard one.
-        from rabbit_cbf.gait_library import GaitLibrary
-
-        standard = GaitLibrary.load().describe()
-        earlier_spec["library"] = (now["library"] if now["library"]["file"] == standard["file"]
-                                   else standard)
-    differ = sorted(k for k in set(now) | set(earlier_spec) if now.get(k) != earlier_spec.get(k))
+        raise ValueError(f"--resume: {exc}") from None
+    earlier_spec = earlier["spec"]
+    now = spec.record() if now is None else now
+    differ = sorted(k for k in (set(now) | set(earlier_spec)) - {"inputs"}
+                    if _without_sha(k, now.get(k)) != _without_sha(k, earlier_spec.get(k)))
     if differ:
         raise ValueError(f"--resume: {path} was run with other options ({', '.join(differ)} "
                          f"differ); resume with the same options, or use another --out")
+    recorded = earlier_spec.get("inputs")
+    recorded = recorded if isinstance(recorded, dict) else {}
+    changed = spec.changed_inputs(recorded, now["inputs"])
+    if changed:
+        what = ", ".join(INPUT_NAMES.get(name, name) for name in changed)
+        detail = "; ".join(changed.values())
+        raise ValueError(f"--resume: {path} was run with another {what} (the file changed "
+                         f"since: {detail}); resuming would mix runs of two gait versions: "
+                         f"rerun without --resume into a new --out, or restore the file")
+    return earlier
+
+
+def resumed_runs(spec: CampaignSpec, out: Path) -> list[dict]:
+    """The finished runs of an earlier campaign in `out` to keep (`--resume`;
+    `resumed_record` refuses a missing, damaged or different campaign)."""
     seeds = set(spec.seeds)
-    return [r for r in earlier_runs if r.get("seed") in seeds]
+    return [r for r in resumed_record(spec, out)["runs"] if r["seed"] in seeds]
+
+
+def campaign_directory(out) -> RunDirectory:
+    """`out` taken for a campaign (`outputs.RunDirectory`: its record campaign.json with
+    `CAMPAIGN_FORMAT`, its output campaign.png; their temporary files left by a campaign that
+    died are reclaimed)."""
+    return RunDirectory(out, record=CAMPAIGN_NAME, record_format=CAMPAIGN_FORMAT,
+                        outputs=(FIGURE_NAME,))
+
+
+def clear_previous_runs(runs_dir: Path) -> list[str]:
+    """Delete the kept walks of a previous campaign in `runs_dir` (OUT/runs): every
+    seed_<S>/ directory is taken as a walk's (`walk.walk_directory`: refused if another run
+    holds it or its summary.json lacks the walk format), its walk cleared (summary.json and the
+    files it lists), its lock file removed and the directory removed if that leaves it empty;
+    then runs_dir itself if empty. Returns a note for every directory kept (what it holds
+    that rabbit-cbf did not provably write); other entries of runs_dir are not touched."""
+    runs_dir = Path(runs_dir)
+    if runs_dir.is_symlink() or not runs_dir.is_dir():
+        return []
+    notes = []
+    for entry in sorted(runs_dir.iterdir()):
+        if not _SEED_DIR.match(entry.name):
+            continue
+        if entry.is_symlink() or not entry.is_dir():
+            notes.append(f"kept {entry}: not a directory a campaign wrote")
+            continue
+        try:
+            with walk_directory(entry) as walk:
+                walk.clear()
+        except OutputError as exc:
+            notes.append(f"kept {entry}: {exc.strerror}")
+            continue
+        (entry / LOCK_NAME).unlink(missing_ok=True)
+        try:
+            entry.rmdir()
+        except OSError:
+            others = sorted(p.name for p in entry.iterdir())
+            shown = ", ".join(others[:5]) + (", ..." if len(others) > 5 else "")
+            notes.append(f"kept {entry}: it holds files rabbit-cbf did not write ({shown})")
+    try:
+        runs_dir.rmdir()
+    except OSError:
+        pass  # not empty
+    return notes
+
+
+def _note(text: str) -> None:
+    """`text` on stderr; a reader that went away (EPIPE) stops the printing, not the campaign
+    (as `cli.say`: the stream is pointed at /dev/null)."""
+    try:
+        print(text, file=sys.stderr, flush=True)
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stderr.fileno())
+        os.close(devnull)
+
+
+def directory_in_use(path: Path) -> bool:
+    """Whether a live rabbit-cbf run holds the directory `path` (its `outputs.LOCK_NAME`
+    lock, tested without waiting). A lock file that cannot be opened counts as held."""
+    try:
+        fd = os.open(Path(path) / LOCK_NAME, os.O_RDONLY)
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
 
 
 def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None,
@@ -366,49 +824,85 @@ def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None
 
     jobs == 1 runs the seeds in this process; more run them in that many worker processes
     ('spawn' context: fresh interpreters, no state inherited from the caller), each building
-    the model once. command: the command line, recorded. progress: callable(line) per
-    finished run (None: silent). On KeyboardInterrupt (or SIGTERM, which the CLI turns into
-    one) the record is written with status "interrupted" (its finished runs kept) and the
-    interrupt re-raised. resume: keep the finished runs of the campaign.json already in `out`
-    (`resumed_runs`: same spec required) and run only the other seeds. `out` is locked for
-    the campaign (`outputs.RunDirectory`): a second campaign into it is refused.
+    the model once and dying with this process. command: the command line, recorded.
+    progress: callable(line) per finished run (None: silent). On KeyboardInterrupt (or
+    SIGTERM, which the CLI turns into one) the record is written with status "interrupted"
+    (its finished runs kept) and the interrupt re-raised.
+
+    `out` is taken for the campaign (`campaign_directory`): a second campaign into it is
+    refused, and so is a campaign.json rabbit-cbf did not write. A new campaign clears the
+    previous one's outputs first (campaign.json, the campaign.png it lists,
+    `clear_previous_runs`; what it keeps is said on stderr). resume: keep the finished runs of
+    the campaign.json already in `out` (`resumed_record`: whole, same spec, same gait files)
+    and run only the other seeds.
+
+    Timing: each session (one call) is recorded in `sessions` ({"command", "wall_time_s",
+    "runs": the runs it finished}); `wall_time_s` is their sum, the wall time of the whole
+    campaign over every session (a killed session's up to its last record), and
+    `real_time_factor` the simulated seconds of every run over it.
     """
     jobs = (os.cpu_count() or 1) if jobs is None else jobs
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
-    out = Path(out)
-    with RunDirectory(out):
-        return _run_campaign(spec, out, jobs, keep_runs, command, progress, figure, resume)
+    with campaign_directory(out) as run_dir:
+        return _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, resume)
 
 
-def _run_campaign(spec, out, jobs, keep_runs, command, progress, figure, resume) -> dict:
-    runs: list[dict] = resumed_runs(spec, out) if resume else []
+def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, resume) -> dict:
+    out = run_dir.path
+    spec_record = spec.record()  # the gait files' sha256 as this session starts
+    files = [CAMPAIGN_NAME]
+    if resume:
+        earlier = resumed_record(spec, out, spec_record)
+        seeds = set(spec.seeds)
+        runs: list[dict] = [r for r in earlier["runs"] if r["seed"] in seeds]
+        sessions = list(earlier["sessions"])
+        if FIGURE_NAME in earlier["files"] and (out / FIGURE_NAME).is_file():
+            files.append(FIGURE_NAME)  # the earlier session's, still there
+    else:
+        runs, sessions = [], []
+        run_dir.clear()  # the previous campaign's campaign.json and the campaign.png it lists
+        for note in clear_previous_runs(out / RUNS_NAME):
+            _note(f"campaign: {note}")
     done = {r["seed"] for r in runs}
-    keep_dir = out / "runs" if keep_runs else None
-    tasks = [(spec, seed, keep_dir) for seed in spec.seeds if seed not in done]
+    keep_dir = out / RUNS_NAME if keep_runs else None
+    tasks = [(spec, seed, keep_dir, spec_record["inputs"]) for seed in spec.seeds
+             if seed not in done]
     start = time.perf_counter()
-    resumed_sim = sum(r["sim_time_s"] for r in runs)
 
     def record(status: str) -> dict:
         ordered = sorted(runs, key=lambda r: r["seed"])
-        wall = time.perf_counter() - start
-        simulated = sum(r["sim_time_s"] for r in ordered) - resumed_sim  # this session's
-        return {"command": command, "spec": spec.record(), "status": status,
-                "runs_planned": len(spec.seeds), "runs_resumed": len(done), "runs": ordered,
-                "totals": totals(ordered, spec.steps),
-                "wall_time_s": wall,
-                # simulated seconds of every run over the campaign's wall time (workers'
-                # start-up and model loading included)
-                "real_time_factor": simulated / wall if wall > 0 else None}
+        every = [*sessions, {"command": command, "wall_time_s": time.perf_counter() - start,
+                             "runs": len(runs) - len(done)}]
+        wall = sum(session["wall_time_s"] for session in every)
+        simulated = sum(r["sim_time_s"] for r in ordered)
+        return {"format": CAMPAIGN_FORMAT, "command": command, "spec": spec_record,
+                "status": status, "runs_planned": len(spec.seeds), "runs_resumed": len(done),
+                "runs": ordered, "totals": totals(ordered, spec.steps),
+                "wall_time_s": wall, "sessions": every,
+                # simulated seconds of every run over the campaign's wall time (every
+                # session's; workers' start-up and model loading included)
+                "real_time_factor": simulated / wall if wall > 0 else None,
+                "files": list(files)}
+
+    def write(status: str, final: dict | None = None) -> None:
+        with _naming(out / CAMPAIGN_NAME):
+            write_json_atomically(out / CAMPAIGN_NAME, final or record(status))
+
+    def write_if_possible(status: str) -> None:
+        try:
+            write(status)
+        except OSError:
+            pass  # (the error being raised says why the campaign stopped)
 
     def finished(run: dict) -> None:
         runs.append(run)
-        write_json_atomically(out / "campaign.json", record("running"))
+        write("running")
         if progress is not None:
             progress(progress_line(run, len(runs) - len(done), len(tasks),
                                    time.perf_counter() - start, spec.steps))
 
-    write_json_atomically(out / "campaign.json", record("running"))
+    write("running")
     try:
         workers = min(jobs, len(tasks))
         if workers == 0:
@@ -418,25 +912,45 @@ def _run_campaign(spec, out, jobs, keep_runs, command, progress, figure, resume)
                 finished(_run_task(task))
         else:
             context = multiprocessing.get_context("spawn")
-            with context.Pool(workers, initializer=_ignore_interrupts) as pool:
+            with context.Pool(workers, initializer=_init_worker,
+                              initargs=(os.getpid(),)) as pool:
                 for run in pool.imap_unordered(_run_task, tasks):
                     finished(run)
     except KeyboardInterrupt:
-        write_json_atomically(out / "campaign.json", record("interrupted"))
+        write_if_possible("interrupted")
         raise
     except Exception:
-        # A run raised (a bug, not a walk that ended early): keep the finished runs, say so.
-        write_json_atomically(out / "campaign.json", record("error"))
+        # A run raised (a bug, not a walk that ended early), or campaign.json could not be
+        # written: keep the finished runs, say so.
+        write_if_possible("error")
         raise
     final = record("done")
-    write_json_atomically(out / "campaign.json", final)
     if figure:
         from rabbit_cbf.plotting import plot_campaign
 
-        tmp = out / f".campaign.{os.getpid()}.tmp.png"
-        plot_campaign(final, tmp)
-        os.replace(tmp, out / "campaign.png")
+        try:
+            with _naming(out / FIGURE_NAME):
+                publish_file(out / FIGURE_NAME, lambda tmp: plot_campaign(final, tmp))
+        except BaseException:
+            write("done", final)  # every run is in
+            raise
+        if FIGURE_NAME not in files:
+            files.append(FIGURE_NAME)
+        final["files"] = list(files)
+    write("done", final)
     return final
+
+
+@contextlib.contextmanager
+def _naming(path: Path):
+    """An OSError that does not name its file (a failed write: "File too large") names
+    `path`."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is None and exc.errno is not None and not isinstance(exc, OutputError):
+            raise OSError(exc.errno, exc.strerror, str(path)) from exc
+        raise
 
 
 TABLE_HEADER = ("| campaign | steps landed | runs completed | max \\|u\\| (N m) | min F_n (N) | "
@@ -447,13 +961,20 @@ TABLE_HEADER = ("| campaign | steps landed | runs completed | max \\|u\\| (N m) 
 
 def read_campaign(path: Path | str) -> dict:
     """A finished campaign's record: `path` is its directory or its campaign.json. Refused
-    (ValueError, naming the file) if missing, unreadable or not finished ("done")."""
+    (ValueError, naming the file) if missing, not rabbit-cbf's, damaged
+    (`check_campaign_record`) or not finished ("done"; a "running" one that no live process
+    holds is said to have been killed)."""
     path = Path(path)
     file = path / "campaign.json" if path.is_dir() else path
     if not file.is_file():
         raise ValueError(f"{file}: no campaign.json there; run rabbit-cbf campaign --out "
                          f"{path} first")
     record = _campaign_record(file)
+    if record["status"] == "running" and not directory_in_use(file.parent):
+        raise ValueError(f"{file}: the campaign is not done: it says 'running' but no "
+                         f"rabbit-cbf process holds {file.parent}: it was killed or failed to "
+                         f"write; finish it with rabbit-cbf campaign ... --resume --out "
+                         f"{file.parent}")
     if record["status"] != "done":
         raise ValueError(f"{file}: the campaign is '{record['status']}', not done; finish it "
                          f"with rabbit-cbf campaign ... --resume --out {file.parent}")
@@ -472,9 +993,15 @@ def table_row(record: dict, label: str) -> str:
              f"{t['steps_landed']}/{planned} ({100.0 * t['steps_landed'] / planned:.1f}%)",
              f"{t['runs_completed']}/{len(runs)}",
              f"{max(r['max_abs_torque'] for r in runs):.1f}",
-             f"{min(r['min_normal_force_N'] for r in runs):.0f}",
-             f"{max(r['max_friction_ratio'] for r in runs):.2f}",
+             _extreme(min, runs, "min_normal_force_N", "{:.0f}"),
+             _extreme(max, runs, "max_friction_ratio", "{:.2f}"),
              f"{sum(r['failed_qp_ticks'] for r in runs)}",
              ", ".join(f"{reason} {n}" for reason, n in ended) or "-",
              f"{record['wall_time_s']:.0f}"]
     return "| " + " | ".join(cells) + " |"
+
+
+def _extreme(pick, runs: list[dict], name: str, form: str) -> str:
+    """`pick` (min or max) of the runs' `name` that are not null, formatted; "-" if none."""
+    values = [r[name] for r in runs if r[name] is not None]
+    return form.format(pick(values)) if values else "-"

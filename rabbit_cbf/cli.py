@@ -118,23 +118,15 @@ def _spacings(text: str) -> tuple[float, ...]:
             f"{text!r}") from None
 
 
-def _seeds(text: str) -> tuple[int, ...]:
-    from rabbit_cbf.campaign import parse_seeds
-
-    try:
-        return parse_seeds(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
 class _JoinSeeds(argparse.Action):
-    """--seeds A-B C D,E: every token parsed by `_seeds`, joined, each seed once."""
+    """--seeds A-B C D,E: the tokens joined and parsed once (`campaign.parse_seeds`: each seed
+    once, at most `campaign.MAX_SEEDS`, counted before any range is expanded)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
-        from rabbit_cbf.campaign import check_unique
+        from rabbit_cbf.campaign import parse_seeds
 
         try:
-            seeds = check_unique([seed for token in values for seed in token])
+            seeds = parse_seeds(" ".join(values))
         except ValueError as exc:
             parser.error(f"argument --seeds: {exc}")
         setattr(namespace, self.dest, seeds)
@@ -247,7 +239,7 @@ def _cmd_campaign_table(args) -> int:
 
 
 def _cmd_campaign(args) -> int:
-    from rabbit_cbf.campaign import CampaignSpec, resumed_runs, run_campaign
+    from rabbit_cbf.campaign import CampaignSpec, InputChanged, resumed_runs, run_campaign
     from rabbit_cbf.errors import GaitLibraryError
 
     try:
@@ -270,6 +262,8 @@ def _cmd_campaign(args) -> int:
                               resume=args.resume,
                               command=args.command_line,
                               progress=lambda line: say(line))
+    except InputChanged as exc:  # campaign.json says "error" and keeps the finished runs
+        return _bad_input("campaign", exc)
     except KeyboardInterrupt:
         say(f"campaign: interrupted; {Path(args.out) / 'campaign.json'} keeps the finished "
               f"runs (status 'interrupted'); rerun with --resume to finish it",
@@ -634,7 +628,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("campaign", help="one foothold walk per seed, in worker processes")
     p.add_argument("--scenario", choices=("footholds",), default="footholds")
     simulator_option(p)
-    p.add_argument("--seeds", type=_seeds, nargs="+", required=True, action=_JoinSeeds,
+    p.add_argument("--seeds", nargs="+", required=True, action=_JoinSeeds,
                    help="seeds: ranges and single seeds, e.g. 0-49, '0 1 2' or 0,3,7")
     p.add_argument("--steps", type=_positive_int, default=30,
                    help="steps per walk (default 30)")
@@ -726,10 +720,13 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)  # exits with status 2 on bad arguments
     args.command_line = shlex.join(["rabbit-cbf", *argv])  # recorded by campaign
-    from rabbit_cbf.errors import GeneratedCodeError
+    from rabbit_cbf.errors import GaitFileError, GeneratedCodeError
 
     try:
         return args.run(args)
+    except GaitFileError as exc:  # a broken or missing nominal gait: bad input, one line
+        say(f"rabbit-cbf {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGS
     except GeneratedCodeError as exc:
         say(f"rabbit-cbf: error: {exc}", file=sys.stderr)
         return EXIT_GENERATED_CODE

@@ -20,5 +20,14 @@ class GaitLibraryError(GeneratedCodeError):
     names the file and `make gait-library`."""
 
 
+class GaitFileError(ValueError):
+    """A gait file (the nominal gait, `make gait`) is malformed or is not a gait: the message
+    names the file, the field (e.g. `alpha`), what is wrong and the command that rebuilds it."""
+
+
+class MissingGaitFile(GaitFileError, FileNotFoundError):
+    """A gait file does not exist (or is not a file): the message names `make gait`."""
+
+
 class GeneratedCallFailed(RuntimeError):
     """A generated C function returned a non-zero status."""

@@ -12,19 +12,23 @@ speed factor (c_in: the post-impact dtheta over P(L_prev)'s), and the next footh
 neighbouring transitions; and re-anchors the first two Bezier columns on the actual
 post-impact state (`gait.reanchored`), so the outputs start at zero error. Outside the grid
 the indices are clamped to its edge (recorded in the plan).
+
+Library files are checked when read (`rabbit_cbf.gait.RecordCheck`, in the constructors of
+`GaitLibrary` and `CrouchLibrary`): types, shapes, finiteness, the grids strictly increasing
+and every transition on the grid, each fault one `GaitLibraryError` naming the file, the
+field (e.g. `transitions[17].alpha`) and the command that rebuilds the file.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
 
 from rabbit_cbf import state as st
 from rabbit_cbf.errors import GaitLibraryError
-from rabbit_cbf.gait import GAITS_DIR, Gait, poses_on_gait, reanchored
+from rabbit_cbf.gait import (GAITS_DIR, Gait, RecordCheck, field_name, gait_fields,
+                             poses_on_gait, reanchored)
 
 LIBRARY_FILE = GAITS_DIR / "library.json"
 LIBRARY_FILES = {"standard": (LIBRARY_FILE, "make gait-library"),
@@ -33,6 +37,10 @@ LIBRARY_FILES = {"standard": (LIBRARY_FILE, "make gait-library"),
 lengths 0.20-0.65 m, for the paper's 0.25-0.60 m terrain; the default) and wide (0.15-0.75 m,
 for terrain beyond the paper's)."""
 DEFAULT_LIBRARY = "standard"
+NEW_LIBRARY_ADVICE = ("give a library file built by python -m codegen.gait_library --grid A:B "
+                      "--out PATH, or standard / wide")
+"""What to do when the file given as a gait library is not one (a gait file, the crouch
+library)."""
 CROUCH_FILE = GAITS_DIR / "crouch.json"
 DEFAULT_START_STEP = 0.45
 """m: a walk starts as if it had just landed a step of this length (the paper's nominal)."""
@@ -40,6 +48,11 @@ SUBSTITUTE_SCALE = (0.05, 0.05)
 """(m, dimensionless): the distance of (L_prev, c_in, L_next) corners for substituting a
 transition that did not converge (`GaitLibrary._nearest_converged`): one grid spacing of
 step length weighs as much as 0.05 of speed factor."""
+GRID_DECIMALS = 4
+"""A transition's L_prev / L_next is on the step grid if it rounds to a grid value here."""
+SPEED_TOLERANCE = 1e-3
+"""A transition's c_in is on its speed grid within this (the grids' values are 4-decimal
+and at least 0.07 apart)."""
 HEAD_MARGIN = 0.01
 """m: a gait family whose head stays below h serves head room (a ceiling, an obstacle's lowest
 point) of h + HEAD_MARGIN or more. The bound holds at the NLP's 31 grid points; the margin
@@ -47,43 +60,49 @@ covers the head between them, the interpolation between grid gaits and the track
 and leaves the barrier room to act."""
 
 
-def _read_library(path: Path, what: str, command: str, check_model: bool) -> dict:
-    """The record of library file `path` ("gait library" / "crouch library", rebuilt by
-    `command`), or a GaitLibraryError naming that command if it is missing, malformed or
-    (check_model) built for another model: its `made_by.model_hash` against
-    `generated.hash_model_inputs()` now."""
-    if not path.is_file():
-        raise GaitLibraryError(f"{what} {path} does not exist (or is not a file); run: "
-                               f"{command}")
-    try:
-        record = json.loads(path.read_text())
-        built_for = record["made_by"]["model_hash"]
-    except (ValueError, KeyError, TypeError) as exc:
-        raise GaitLibraryError(f"{what} {path} is malformed ({exc!r}); run: {command}") from None
-    grid = record.get("step_grid") if isinstance(record, dict) else None
-    if "A:B" in command and isinstance(grid, list) and grid:  # a user's file: its own grid
-        command = command.replace("A:B", f"{grid[0]:.2f}:{grid[-1]:.2f}")
+def _read_library(path: Path, what: str, command: str, check_model: bool,
+                  advice: str | None = None) -> tuple[dict, str, str]:
+    """(record, sha256, command) of library file `path` ("gait library" / "crouch library",
+    rebuilt by `command`; a user's file's command with its own grid for A:B), or a
+    GaitLibraryError naming that command if it is missing, not whole JSON, of another kind
+    (a gait file: `advice`), has no string `made_by.model_hash`, or (check_model) was built
+    for another model: its `made_by.model_hash` against `generated.hash_model_inputs()` now.
+    The rest of the record is checked by the library's constructor."""
+    check = RecordCheck(path, what, command, GaitLibraryError, advice=advice)
+    record, sha256 = check.read()
+    grid = record.get("step_grid")
+    if "A:B" in command and isinstance(grid, list) and grid and all(
+            isinstance(L, (int, float)) for L in grid):  # a user's file: its own grid
+        check.command = command.replace("A:B", f"{grid[0]:.2f}:{grid[-1]:.2f}")
+    built_for = check.string(check.mapping(record, "made_by"), "model_hash", "made_by")
     if check_model:
         from rabbit_cbf.generated import REPO_ROOT, hash_model_inputs
 
         if (REPO_ROOT / "codegen").is_dir() and built_for != hash_model_inputs():
             raise GaitLibraryError(f"{what} {path} was built for another model (model hash "
-                                   f"{built_for[:12]}...); run: {command}")
-    return record
+                                   f"{built_for[:12]}...); run: {check.command}")
+    return record, sha256, check.command
 
 
 def library_file(library: Path | str | None) -> tuple[Path, str]:
     """(path, the command that rebuilds it) of `library`: a name of `LIBRARY_FILES`, a path to
     a library file (built by `python -m codegen.gait_library --grid A:B --out PATH`), or None
     (`DEFAULT_LIBRARY`). Anything else that is not a .json path (a misspelled name) is
-    refused (GaitLibraryError)."""
+    refused (GaitLibraryError). The path of a shipped library takes its make target; the
+    path of another shipped file (the nominal gait, the crouch library) is never offered as
+    an --out to overwrite: its command builds a new PATH."""
     if library is None or str(library) in LIBRARY_FILES:
         return LIBRARY_FILES[str(library or DEFAULT_LIBRARY)]
     path = Path(library)
     if path.suffix != ".json":
         raise GaitLibraryError(f"unknown gait library {str(library)!r}; choose one of "
                                f"{list(LIBRARY_FILES)} or give a library file's path (.json)")
-    return path, f"python -m codegen.gait_library --grid A:B --out {library}"
+    resolved = path.resolve()
+    for shipped, command in LIBRARY_FILES.values():
+        if resolved == shipped.resolve():
+            return path, command
+    target = "PATH" if resolved.parent == GAITS_DIR.resolve() else str(library)
+    return path, f"python -m codegen.gait_library --grid A:B --out {target}"
 
 
 def _bracket(grid: np.ndarray, x: float) -> tuple[int, int, float, bool]:
@@ -105,43 +124,151 @@ def _weighted(i: int, j: int, w: float) -> list[tuple[int, float]]:
     return [(k, v) for k, v in ((i, 1.0 - w), (j, w)) if v > 0]
 
 
+_RECORD_NAMES = {key: key for key in ("step_grid", "speed_grid", "periodic", "end_periodic",
+                                       "transitions")}
+
+
+def _check_periodic(check: RecordCheck, periodic, field: str, grid: np.ndarray) -> np.ndarray:
+    """The periodic gaits P(L) `periodic` (the list named `field`), one per grid length L
+    (m) in order, each a gait record (`gait.gait_fields`) with its step_length on the grid
+    and a positive post-impact theta rate. Returns that rate (n,) rad/s: the unit of c."""
+    check.as_sequence(periodic, field)
+    if len(periodic) != len(grid):
+        check.fail(field, f"has {len(periodic)} gaits, expected one per step_grid value "
+                          f"({len(grid)})")
+    rates = np.empty(len(grid))
+    for i, (p, L) in enumerate(zip(periodic, grid)):
+        where = field_name(field, i)
+        gait = gait_fields(check, p, where)
+        if abs(gait["step_length"] - L) > 0.5 * 10.0 ** -GRID_DECIMALS:
+            check.fail((where, "step_length"),
+                       f"is {gait['step_length']}, expected the grid's {L}")
+        rates[i] = np.dot(st.THETA_COEFFS, gait["dq_plus"])
+        if not rates[i] > 0:
+            check.fail((where, "dq_plus"), f"has a post-impact theta rate {rates[i]:.4g} "
+                                           f"rad/s, expected > 0")
+    return rates
+
+
+def _check_record(check: RecordCheck, record: dict, names: dict) -> dict:
+    """One transition table's record checked (faults raised by `check`, fields named by
+    `names`: record key -> name in the file):
+
+    step_grid (n,) m, strictly increasing; speed_grid, one entry per step length (key
+    f"{L:.2f}"), each (k,) strictly increasing, k the same for all; periodic (and
+    end_periodic if given): n gaits (`_check_periodic`); transitions: a list with exactly
+    one entry per (L_prev, c_in, L_next) of the grid, each with L_prev and L_next on the
+    step grid, c_in on L_prev's speed grid (`SPEED_TOLERANCE`) and converged a bool; a
+    converged one with alpha (4, 6) rad, theta_bounds (2,) rad increasing and c_out > 0,
+    all finite.
+
+    Returns {"step_grid": (n,), "speed_grid": (n, k), "dtheta_plus": (n,) rad/s,
+    "transitions": [((i, j, m), converged, (alpha, theta_bounds, c_out) or None), ...]}.
+    """
+    def value(key):  # record[key], which is `names[key]` in the file
+        if key not in record:
+            check.fail(names[key], "is missing")
+        return record[key]
+
+    grid = check.as_grid(value("step_grid"), names["step_grid"])
+    keys = [f"{L:.2f}" for L in grid]
+    speeds_field = names["speed_grid"]
+    speeds = check.as_mapping(value("speed_grid"), speeds_field)
+    if sorted(speeds) != sorted(keys):
+        check.fail(speeds_field, f"has entries {sorted(speeds)}, expected one per step_grid "
+                                 f"value {keys}")
+    rows = [check.as_grid(speeds[key], field_name(speeds_field, key)) for key in keys]
+    if len({len(row) for row in rows}) > 1:
+        check.fail(speeds_field, f"has entries of {sorted({len(row) for row in rows})} speeds, "
+                                 f"expected the same number for every step length")
+    speed_grid = np.array(rows)
+    n, k = speed_grid.shape
+    rates = _check_periodic(check, value("periodic"), names["periodic"], grid)
+    if "end_periodic" in record:
+        _check_periodic(check, record["end_periodic"], names["end_periodic"], grid)
+    field = names["transitions"]
+    entries = check.as_sequence(value("transitions"), field)
+    index = {round(float(L), GRID_DECIMALS): i for i, L in enumerate(grid)}
+    rows = speed_grid.tolist()
+    on_rows = [{round(c, GRID_DECIMALS): j for j, c in enumerate(row)} for row in rows]
+    seen: dict[tuple, int] = {}  # (i, j, m) -> the entry's position in the list
+    transitions = []
+    for t, e in enumerate(entries):
+        where = field_name(field, t)
+        check.as_mapping(e, where)
+        cell = []
+        for key in ("L_prev", "L_next"):
+            L = round(check.number(e, key, where), GRID_DECIMALS)
+            if L not in index:
+                check.fail((where, key), f"is {e[key]}, not on step_grid {grid.tolist()}")
+            cell.append(index[L])
+        i, m = cell
+        c_in = check.number(e, "c_in", where)
+        j = on_rows[i].get(round(c_in, GRID_DECIMALS))  # (else the nearest, if near enough)
+        if j is None:
+            j = min(range(k), key=lambda j: abs(rows[i][j] - c_in))
+            if abs(rows[i][j] - c_in) > SPEED_TOLERANCE:
+                check.fail((where, "c_in"), f"is {c_in}, not on its L_prev's speed grid "
+                                            f"{rows[i]}")
+        if (i, j, m) in seen:
+            check.fail(where, f"repeats (L_prev, c_in, L_next) = ({grid[i]}, {rows[i][j]}, "
+                              f"{grid[m]}) of {field_name(field, seen[i, j, m])}")
+        seen[i, j, m] = t
+        converged = check.flag(e, "converged", where)
+        gait = None
+        if converged:
+            gait = (check.array(e, "alpha", where, (st.N_U, st.N_ALPHA)),
+                    check.array(e, "theta_bounds", where, (2,), increasing=True),
+                    check.number(e, "c_out", where, positive=True))
+        transitions.append(((i, j, m), converged, gait))
+    if len(entries) != n * k * n:  # (more would repeat one)
+        i, j, m = next(c for c in np.ndindex(n, k, n) if c not in seen)
+        check.fail(field, f"has {len(entries)} transitions, expected {n * k * n} (one per "
+                          f"(L_prev, c_in, L_next)); none for ({grid[i]}, {rows[i][j]}, "
+                          f"{grid[m]})")
+    return {"step_grid": grid, "speed_grid": speed_grid, "dtheta_plus": rates,
+            "transitions": transitions}
+
+
 class GaitLibrary:
     """The shipped library: step_grid (n,) m, speed_grid (n, k) per L_prev, and the
     transition table (n, k, n) of alpha (4, 6), theta bounds (2,), c_out, converged."""
 
     def __init__(self, record: dict, path: Path | None = None,
-                 command: str = "make gait-library"):
+                 command: str = "make gait-library", what: str = "gait library",
+                 names: dict | None = None):
+        """Check `record` (a library file's, or a crouch table's) and build the table.
+
+        path, command, what: the file, the command that rebuilds it and what it is, for the
+        messages. names: where each of the record's keys (step_grid, speed_grid, periodic,
+        end_periodic, transitions) is in the file if not at its top (a crouch table's:
+        "levels[0].tables.enter" for transitions). Every fault is one GaitLibraryError
+        (`_check_record`).
+        """
         self.record, self.path, self.command = record, path, command
         self.sha256 = None  # of the file, set by `load`
-        self.step_grid = np.array(record["step_grid"], dtype=float)
-        n = len(self.step_grid)
-        self.speed_grid = np.array([record["speed_grid"][f"{L:.2f}"] for L in self.step_grid])
-        k = self.speed_grid.shape[1]
+        check = RecordCheck(path, what, command, GaitLibraryError)
+        names = {**_RECORD_NAMES, **(names or {})}
+        table = _check_record(check, record, names)
+        self.step_grid, self.speed_grid = table["step_grid"], table["speed_grid"]
+        n, k = len(self.step_grid), self.speed_grid.shape[1]
         self.alpha = np.full((n, k, n, st.N_U, st.N_ALPHA), np.nan)
         self.theta_bounds = np.full((n, k, n, 2), np.nan)
         self.c_out = np.full((n, k, n), np.nan)
         self.converged = np.zeros((n, k, n), dtype=bool)
-        index = {round(float(L), 4): i for i, L in enumerate(self.step_grid)}
-        for e in record["transitions"]:
-            i, m = index[round(e["L_prev"], 4)], index[round(e["L_next"], 4)]
-            j = int(np.argmin(np.abs(self.speed_grid[i] - e["c_in"])))
-            self.converged[i, j, m] = bool(e["converged"])
-            if e["converged"]:
-                self.alpha[i, j, m] = np.array(e["alpha"])
-                self.theta_bounds[i, j, m] = e["theta_bounds"]
-                self.c_out[i, j, m] = e["c_out"]
+        for (i, j, m), converged, gait in table["transitions"]:
+            self.converged[i, j, m] = converged
+            if converged:
+                self.alpha[i, j, m], self.theta_bounds[i, j, m], self.c_out[i, j, m] = gait
         self.periodic = record["periodic"]
         # The gaits the transitions end on (another family's for a crouch entry or exit).
         self.end_periodic = record.get("end_periodic", self.periodic)
-        # P(L)'s post-impact theta rate: the unit of the speed factor c.
-        self.dtheta_plus = np.array([np.dot(st.THETA_COEFFS, p["dq_plus"])
-                                     for p in self.periodic])
+        self.dtheta_plus = table["dtheta_plus"]  # P(L)'s post-impact theta rate: c's unit
         self._converged_index = np.argwhere(self.converged)  # (N, 3): every converged (i, j, m)
         empty = np.flatnonzero(~self.converged.any(axis=(1, 2)))
         if empty.size:
-            raise GaitLibraryError(f"gait library {path or '(record)'}: no transition from "
-                                   f"L_prev = {self.step_grid[empty].tolist()} m converged; "
-                                   f"run: {command}")
+            check.fail(names["transitions"], f"has no converged transition from L_prev = "
+                                             f"{self.step_grid[empty].tolist()} m")
 
     @classmethod
     def load(cls, path: Path | str | None = None, check_model: bool = True) -> GaitLibrary:
@@ -149,8 +276,10 @@ class GaitLibrary:
         path, or None (the standard one). check_model: refuse a library built for another
         model (its `made_by.model_hash` against `generated.hash_model_inputs()` now)."""
         path, command = library_file(path)
-        library = cls(_read_library(path, "gait library", command, check_model), path, command)
-        library.sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
+        record, sha256, command = _read_library(path, "gait library", command, check_model,
+                                                advice=NEW_LIBRARY_ADVICE)
+        library = cls(record, path, command)
+        library.sha256 = sha256
         return library
 
     def describe(self) -> dict:
@@ -275,40 +404,65 @@ class CrouchLibrary:
     under something.
     """
 
-    def __init__(self, record: dict, normal: GaitLibrary, path: Path | None = None):
+    def __init__(self, record: dict, normal: GaitLibrary, path: Path | None = None,
+                 command: str = "make crouch-library"):
+        """Check `record` (the crouch file's) and build its tables over `normal`: levels a
+        non-empty list, each with head_max (m, finite > 0), step_grid (strictly increasing,
+        lengths the normal library has periodic gaits for), enter_speed_grid, speed_grid,
+        periodic and tables {enter, within, leave}, each table checked as a library
+        (`GaitLibrary`: its fields named `levels[i]....`). Every fault is one
+        GaitLibraryError naming the file, the field and `command`."""
         self.record, self.normal, self.path = record, normal, path
-        by_length = {round(float(p["step_length"]), 4): p for p in normal.periodic}
+        self.sha256 = None  # of the file, set by `load`
+        check = RecordCheck(path, "crouch library", command, GaitLibraryError)
+        by_length = {round(float(p["step_length"]), GRID_DECIMALS): p for p in normal.periodic}
         self.tables: dict[float, dict[str, GaitLibrary]] = {}
-        for level in record["levels"]:
-            h, grid = float(level["head_max"]), level["step_grid"]
-            missing = [L for L in grid if round(float(L), 4) not in by_length]
+        levels = check.sequence(record, "levels")
+        if not levels:
+            check.fail("levels", "is empty, expected one or more head bounds")
+        for index, level in enumerate(levels):
+            where = f"levels[{index}]"
+            check.as_mapping(level, where)
+            h = check.number(level, "head_max", where, positive=True)
+            grid = check.grid(level, "step_grid", where).tolist()
+            missing = [L for L in grid if round(L, GRID_DECIMALS) not in by_length]
             if missing:
-                raise GaitLibraryError(f"crouch library {path or '(record)'}: level {h} m uses "
-                                       f"step lengths {missing} m that the gait library has "
-                                       f"no periodic gait for; run: make crouch-library")
-            normal_p = [by_length[round(float(L), 4)] for L in grid]
-            crouched = level["periodic"]
-            pieces = {"enter": (level["enter_speed_grid"], normal_p, crouched),
-                      "within": (level["speed_grid"], crouched, crouched),
-                      "leave": (level["speed_grid"], crouched, normal_p)}
+                check.fail((where, "step_grid"), f"(head_max {h} m) has step lengths {missing} m "
+                                                 f"that the gait library has no periodic gait "
+                                                 f"for")
+            if h in self.tables:
+                check.fail((where, "head_max"), f"is {h}, the head bound of an earlier level")
+            normal_p = [by_length[round(L, GRID_DECIMALS)] for L in grid]
+            crouched = check.get(level, "periodic", where)
+            tables, tables_name = check.mapping(level, "tables", where), f"{where}.tables"
+            ours, theirs = f"{where}.periodic", "(the gait library's) periodic"
+            pieces = {"enter": ("enter_speed_grid", normal_p, crouched, theirs, ours),
+                      "within": ("speed_grid", crouched, crouched, ours, ours),
+                      "leave": ("speed_grid", crouched, normal_p, ours, theirs)}
             self.tables[h] = {}
-            for name, (speeds, start, end) in pieces.items():
-                table = {"step_grid": grid, "speed_grid": speeds, "periodic": start,
-                         "end_periodic": end, "transitions": level["tables"][name]}
-                try:
-                    self.tables[h][name] = GaitLibrary(table, path)
-                except GaitLibraryError as exc:
-                    raise GaitLibraryError(f"crouch level {h} m, table {name}: {exc}") from None
+            for name, (speeds, start, end, start_name, end_name) in pieces.items():
+                table = {"step_grid": grid, "speed_grid": check.get(level, speeds, where),
+                         "periodic": start, "end_periodic": end,
+                         "transitions": check.get(tables, name, tables_name)}
+                names = {"step_grid": f"{where}.step_grid", "speed_grid": f"{where}.{speeds}",
+                         "periodic": start_name, "end_periodic": end_name,
+                         "transitions": f"{tables_name}.{name}"}
+                self.tables[h][name] = GaitLibrary(table, path, command, "crouch library", names)
         self.levels = tuple(sorted(self.tables, reverse=True))
 
     @classmethod
     def load(cls, normal: GaitLibrary, path: Path | str | None = None,
              check_model: bool = True) -> CrouchLibrary:
-        """Load a crouch library file (default: the shipped one) over the normal library
-        `normal`; refuse one built for another model (as `GaitLibrary.load`)."""
+        """Load and check a crouch library file (default: the shipped one) over the normal
+        library `normal`; refuse one built for another model (as `GaitLibrary.load`). Its
+        sha256 is `.sha256`."""
         path = Path(path) if path is not None else CROUCH_FILE
-        record = _read_library(path, "crouch library", "make crouch-library", check_model)
-        return cls(record, normal, path)
+        command = "make crouch-library"
+        record, sha256, _ = _read_library(path, "crouch library", command, check_model,
+                                          advice=f"give a crouch library built by {command}")
+        crouch = cls(record, normal, path, command)
+        crouch.sha256 = sha256
+        return crouch
 
     @property
     def lowest_passable(self) -> float:

@@ -4,6 +4,7 @@ the contact record, and `rabbit-cbf campaign` (seeds, determinism, records, exit
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 
 import numpy as np
@@ -14,7 +15,8 @@ from rabbit_cbf.barriers import NOMINAL_GAINS
 from rabbit_cbf.campaign import CampaignSpec, parse_seeds, run_campaign
 from rabbit_cbf.cli import main
 from rabbit_cbf.controllers import ClfQp
-from rabbit_cbf.gait import Gait
+from rabbit_cbf.gait import GAITS_DIR, Gait
+from rabbit_cbf.outputs import CAMPAIGN_FORMAT
 from rabbit_cbf.terrain import Footholds
 from rabbit_cbf.walk import (ControllerSpec, TerrainSpec, contact_forces, run_walk,
                              ticks_at_limit)
@@ -271,7 +273,12 @@ def test_campaign_record(campaign):
                               "reanchor": True,
                               "barrier_gains": dataclasses.asdict(NOMINAL_GAINS),
                               "foothold_barriers": True, "qp_backend": "clarabel",
-                              "simulator": "hybrid", "model_error": None}
+                              "simulator": "hybrid", "model_error": None,
+                              "inputs": {"nominal_gait": hashlib.sha256(
+                                  (GAITS_DIR / "nominal.json").read_bytes()).hexdigest(),
+                                  "library": None, "crouch_library": None}}
+    assert list(record)[0] == "format" and record["format"] == CAMPAIGN_FORMAT
+    assert record["files"] == ["campaign.json", "campaign.png"]
     runs = record["runs"]
     assert [r["seed"] for r in runs] == [0, 1]
     ok, failed = runs
