@@ -45,6 +45,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from rabbit_cbf.console import say
 from rabbit_cbf.gait import GAITS_DIR, file_sha256
 from rabbit_cbf.gait_library import CROUCH_FILE
 from rabbit_cbf.outputs import (CAMPAIGN_FORMAT, LOCK_NAME, OutputError, RunDirectory,
@@ -70,7 +71,6 @@ NOMINAL_GAIT_FILE = GAITS_DIR / "nominal.json"
 CROUCH_LIBRARY_FILE = CROUCH_FILE
 """The crouch library the library planners read under a ceiling or an obstacle."""
 _SEED_ITEM = re.compile(r"^(\d+)(?:-(\d+))?$")
-_SEED_DIR = re.compile(r"^seed_\d+$")
 
 
 def _too_many_seeds(count: int | None = None) -> ValueError:
@@ -436,7 +436,9 @@ def _die_with_parent() -> bool:
         import ctypes
 
         libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        ulong = ctypes.c_ulong  # prctl(2) reads its variadic arguments as unsigned long
+        return libc.prctl(PR_SET_PDEATHSIG, ulong(signal.SIGKILL), ulong(0), ulong(0),
+                          ulong(0)) == 0
     except (OSError, AttributeError):
         return False
 
@@ -747,19 +749,19 @@ def campaign_directory(out) -> RunDirectory:
                         outputs=(FIGURE_NAME,))
 
 
-def clear_previous_runs(runs_dir: Path) -> list[str]:
-    """Delete the kept walks of a previous campaign in `runs_dir` (OUT/runs): every
-    seed_<S>/ directory is taken as a walk's (`walk.walk_directory`: refused if another run
-    holds it or its summary.json lacks the walk format), its walk cleared (summary.json and the
-    files it lists), its lock file removed and the directory removed if that leaves it empty;
-    then runs_dir itself if empty. Returns a note for every directory kept (what it holds
-    that rabbit-cbf did not provably write); other entries of runs_dir are not touched."""
+def clear_previous_runs(runs_dir: Path, seeds) -> list[str]:
+    """Delete the kept walks of the previous campaign in `runs_dir` (OUT/runs): of its
+    `seeds`, every seed_<S>/ directory is taken as a walk's (`walk.walk_directory`: refused if
+    another run holds it or its summary.json lacks the walk format) and its walk cleared
+    (summary.json and the files it lists); a directory left with nothing but its lock file
+    loses that too (while it is held) and is removed; then runs_dir itself if empty. Returns
+    a note for every directory kept; other entries of runs_dir are not touched."""
     runs_dir = Path(runs_dir)
     if runs_dir.is_symlink() or not runs_dir.is_dir():
         return []
     notes = []
-    for entry in sorted(runs_dir.iterdir()):
-        if not _SEED_DIR.match(entry.name):
+    for entry in (runs_dir / f"seed_{seed}" for seed in seeds):
+        if not (entry.exists() or entry.is_symlink()):
             continue
         if entry.is_symlink() or not entry.is_dir():
             notes.append(f"kept {entry}: not a directory a campaign wrote")
@@ -767,16 +769,17 @@ def clear_previous_runs(runs_dir: Path) -> list[str]:
         try:
             with walk_directory(entry) as walk:
                 walk.clear()
+                others = sorted(p.name for p in entry.iterdir() if p.name != LOCK_NAME)
+                if not others:
+                    (entry / LOCK_NAME).unlink()  # (held: no waiting run has it yet)
         except OutputError as exc:
             notes.append(f"kept {entry}: {exc.strerror}")
             continue
-        (entry / LOCK_NAME).unlink(missing_ok=True)
-        try:
-            entry.rmdir()
-        except OSError:
-            others = sorted(p.name for p in entry.iterdir())
+        if others:
             shown = ", ".join(others[:5]) + (", ..." if len(others) > 5 else "")
             notes.append(f"kept {entry}: it holds files rabbit-cbf did not write ({shown})")
+        else:
+            entry.rmdir()
     try:
         runs_dir.rmdir()
     except OSError:
@@ -784,15 +787,15 @@ def clear_previous_runs(runs_dir: Path) -> list[str]:
     return notes
 
 
-def _note(text: str) -> None:
-    """`text` on stderr; a reader that went away (EPIPE) stops the printing, not the campaign
-    (as `cli.say`: the stream is pointed at /dev/null)."""
-    try:
-        print(text, file=sys.stderr, flush=True)
-    except BrokenPipeError:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stderr.fileno())
-        os.close(devnull)
+def _previous_seeds(out: Path) -> list[int]:
+    """The seeds of the (marked) campaign.json in `out` that a new campaign replaces; [] if
+    there is none or it lists none readable (its runs/ are then left alone)."""
+    previous = read_record(out / CAMPAIGN_NAME, CAMPAIGN_FORMAT)
+    spec = previous.get("spec") if previous else None
+    seeds = spec.get("seeds") if isinstance(spec, dict) else None
+    if not isinstance(seeds, list):
+        return []
+    return [s for s in seeds if isinstance(s, int) and not isinstance(s, bool) and s >= 0]
 
 
 def directory_in_use(path: Path) -> bool:
@@ -861,9 +864,10 @@ def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, res
             files.append(FIGURE_NAME)  # the earlier session's, still there
     else:
         runs, sessions = [], []
+        previous_seeds = _previous_seeds(out)
         run_dir.clear()  # the previous campaign's campaign.json and the campaign.png it lists
-        for note in clear_previous_runs(out / RUNS_NAME):
-            _note(f"campaign: {note}")
+        for note in clear_previous_runs(out / RUNS_NAME, previous_seeds):
+            say(f"campaign: {note}", file=sys.stderr)
     done = {r["seed"] for r in runs}
     keep_dir = out / RUNS_NAME if keep_runs else None
     tasks = [(spec, seed, keep_dir, spec_record["inputs"]) for seed in spec.seeds
@@ -876,14 +880,14 @@ def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, res
                              "runs": len(runs) - len(done)}]
         wall = sum(session["wall_time_s"] for session in every)
         simulated = sum(r["sim_time_s"] for r in ordered)
-        return {"format": CAMPAIGN_FORMAT, "command": command, "spec": spec_record,
+        return {"format": CAMPAIGN_FORMAT, "files": list(files), "command": command,
+                "spec": spec_record,
                 "status": status, "runs_planned": len(spec.seeds), "runs_resumed": len(done),
                 "runs": ordered, "totals": totals(ordered, spec.steps),
                 "wall_time_s": wall, "sessions": every,
                 # simulated seconds of every run over the campaign's wall time (every
                 # session's; workers' start-up and model loading included)
-                "real_time_factor": simulated / wall if wall > 0 else None,
-                "files": list(files)}
+                "real_time_factor": simulated / wall if wall > 0 else None}
 
     def write(status: str, final: dict | None = None) -> None:
         with _naming(out / CAMPAIGN_NAME):

@@ -33,24 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
+from rabbit_cbf.console import say
 from rabbit_cbf.outputs import RunDirectory, write_json_atomically
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_ARGS, EXIT_GENERATED_CODE = 0, 1, 2, 3
 EXIT_INTERRUPTED = 130
 """Ctrl-C (128 + SIGINT, the shell's convention); a campaign keeps its finished runs."""
-
-
-def say(*values, file=None) -> None:
-    """print(...), except that a reader that went away (`walk ... | head -1`:
-    EPIPE) stops the printing, not the run: the stream is pointed at /dev/null and the
-    command goes on to write its files and exit with its own status."""
-    stream = sys.stdout if file is None else file
-    try:
-        print(*values, file=stream, flush=True)
-    except BrokenPipeError:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, stream.fileno())  # later writes (and the exit's flush) go nowhere
-        os.close(devnull)
 
 
 def _out_path(text: str) -> Path:
@@ -203,23 +191,23 @@ def _cmd_walk(args) -> int:
         impulse = ("" if step.impulse is None else
                    f", impulse (t, n) = ({step.impulse[0]:+.2f}, {step.impulse[1]:+.2f}) N s")
         say(f"  step {step.index + 1:3d}/{steps}: length {step.step_length:.4f} m"
-              f"{foothold}, duration {step.duration:.3f} s{impulse}")
+            f"{foothold}, duration {step.duration:.3f} s{impulse}")
 
     say(f"walk: {args.scenario} scenario, {controller.name} controller, {controller.gaits} "
-          f"gaits, {steps} steps, {args.simulator} simulator")
+        f"gaits, {steps} steps, {args.simulator} simulator")
     _, summary = run_walk(terrain, controller, steps, out=args.out, progress=progress,
                           simulator=args.simulator, model_error=model_error)
     if summary["interrupted"]:
         say(f"walk: {summary['failure'] or 'interrupted while drawing the figures'}; wrote "
             f"the partial run to {args.out}",
-              file=sys.stderr)
+            file=sys.stderr)
         return EXIT_INTERRUPTED
     status = "completed" if summary["completed"] else f"ended early: {summary['failure']}"
     violated = summary["constraint_violated"]
     if violated:
         status += f"; CONSTRAINT VIOLATED: {describe_violations(violated)}"
     say(f"walk: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time factor "
-          f"{summary['real_time_factor']:.1f}; wrote {args.out}")
+        f"{summary['real_time_factor']:.1f}; wrote {args.out}")
     return EXIT_OK if summary["completed"] and not violated else EXIT_FAILED
 
 
@@ -254,27 +242,27 @@ def _cmd_campaign(args) -> int:
         return _bad_input("campaign", exc)
     jobs = min(args.jobs, len(spec.seeds))
     say(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
-          f"{spec.controller.name} controller, {spec.controller.gaits} gaits, spacing "
-          f"[{spec.min_step}, {spec.max_step}] m, width {spec.width} m; {jobs} "
-          f"{'process' if jobs == 1 else 'worker processes'}")
+        f"{spec.controller.name} controller, {spec.controller.gaits} gaits, spacing "
+        f"[{spec.min_step}, {spec.max_step}] m, width {spec.width} m; {jobs} "
+        f"{'process' if jobs == 1 else 'worker processes'}")
     try:
         record = run_campaign(spec, args.out, jobs=jobs, keep_runs=args.keep_runs,
                               resume=args.resume,
                               command=args.command_line,
-                              progress=lambda line: say(line))
+                              progress=say)
     except InputChanged as exc:  # campaign.json says "error" and keeps the finished runs
         return _bad_input("campaign", exc)
     except KeyboardInterrupt:
         say(f"campaign: interrupted; {Path(args.out) / 'campaign.json'} keeps the finished "
-              f"runs (status 'interrupted'); rerun with --resume to finish it",
-              file=sys.stderr)
+            f"runs (status 'interrupted'); rerun with --resume to finish it",
+            file=sys.stderr)
         return EXIT_INTERRUPTED
     t = record["totals"]
     say(f"campaign: {t['steps_landed']}/{t['runs'] * spec.steps} steps landed "
-          f"({100 * t['step_success_rate']:.1f}%; {t['steps_landed']}/{t['steps_tried']} of "
-          f"the steps tried), {t['runs_completed']}/{t['runs']} runs completed; failures: "
-          f"{t['failures_by_reason'] or 'none'}"
-          + "".join(f"; smallest head clearance {name} {100 * t[f'{name}_min_m']:+.1f} cm"
+        f"({100 * t['step_success_rate']:.1f}%; {t['steps_landed']}/{t['steps_tried']} of "
+        f"the steps tried), {t['runs_completed']}/{t['runs']} runs completed; failures: "
+        f"{t['failures_by_reason'] or 'none'}"
+        + "".join(f"; smallest head clearance {name} {100 * t[f'{name}_min_m']:+.1f} cm"
                     for name in ("ceiling", "obstacle") if t[f"{name}_min_m"] is not None)
           + (f"; {t['runs_violating_a_constraint']} runs with the head through the ceiling or "
              f"the obstacle" if t["runs_violating_a_constraint"] else "")
@@ -290,12 +278,12 @@ def _cmd_fig5(args) -> int:
     def progress(scenario, controller, summary):
         violated = summary["constraint_violated"]
         say(f"  {scenario}, {controller} ({summary['gaits']} gaits): "
-              f"{'completed' if summary['completed'] else 'ended: ' + summary['failure']}; "
-              f"head clearance {100 * summary['clearance'][scenario + '_min_m']:+.1f} cm"
-              f"{'; ' + describe_violations(violated) if violated else ''}")
+            f"{'completed' if summary['completed'] else 'ended: ' + summary['failure']}; "
+            f"head clearance {100 * summary['clearance'][scenario + '_min_m']:+.1f} cm"
+            f"{'; ' + describe_violations(violated) if violated else ''}")
 
     say(f"fig5: ceiling and obstacle walks of {args.steps} steps, clf-cbf-qp (library gaits) "
-          f"against clf-qp (nominal gait)")
+        f"against clf-qp (nominal gait)")
     fig5_runs(args.out, args.steps, progress)
     say(f"wrote {Path(args.out) / 'fig5.png'}")
     return EXIT_OK
@@ -316,10 +304,10 @@ def _cmd_step_lengths(args) -> int:
     def progress(summary):
         landed = sum(1 for s in summary["steps"] if s["in_range"])
         say(f"  seed {summary['seed']}: {landed}/{args.steps} steps on their footholds"
-              f"{'' if summary['completed'] else '; ended: ' + summary['failure']}")
+            f"{'' if summary['completed'] else '; ended: ' + summary['failure']}")
 
     say(f"step-lengths: {len(args.seeds)} foothold walks of {args.steps} steps "
-          f"({args.controller or 'clf-cbf-qp'})")
+        f"({args.controller or 'clf-cbf-qp'})")
     summaries = foothold_runs(args.seeds, args.steps, _controller_spec(args), args.out,
                               progress, **terrain)
     say(f"wrote {Path(args.out) / 'step_lengths_seeds.png'}")
@@ -327,21 +315,16 @@ def _cmd_step_lengths(args) -> int:
 
 
 def _cmd_library_check(args) -> int:
-    import time
-
     from rabbit_cbf.gait_library import GaitLibrary
-    from rabbit_cbf.library_check import check_pair, random_pairs, summarize_pairs
-    from rabbit_cbf.plotting import plot_library
-    from rabbit_cbf.robot import Rabbit
 
     if not (np.isfinite(args.width) and 0 < args.width < 0.25):
         say(f"rabbit-cbf library-check: error: --width must be in (0, 0.25) m, got "
-              f"{args.width}", file=sys.stderr)
+            f"{args.width}", file=sys.stderr)
         return EXIT_BAD_ARGS
     low, high = args.min_step, args.max_step
     if not (np.isfinite(low) and np.isfinite(high) and args.width < low < high):
         say(f"rabbit-cbf library-check: error: need --width < --min-step < --max-step, "
-              f"got {args.width}, {low}, {high} m", file=sys.stderr)
+            f"got {args.width}, {low}, {high} m", file=sys.stderr)
         return EXIT_BAD_ARGS
     from rabbit_cbf.errors import GaitLibraryError
 
@@ -356,11 +339,22 @@ def _cmd_library_check(args) -> int:
             f"[{grid[0]:.2f}, {grid[-1]:.2f}] m, where its plans are clamped, not "
             f"interpolated; choose a range inside it (or --library wide)"))
     out = Path(args.out)
-    RunDirectory(out).release()  # --out checked before the minutes of walking
+    # --out checked and locked before the minutes of walking
+    with RunDirectory(out, outputs=("library.png", "library_check.json")):
+        return _library_check(args, library, out, low, high)
+
+
+def _library_check(args, library, out: Path, low: float, high: float) -> int:
+    import time
+
+    from rabbit_cbf.library_check import check_pair, random_pairs, summarize_pairs
+    from rabbit_cbf.plotting import plot_library
+    from rabbit_cbf.robot import Rabbit
+
     made = library.record["made_by"]
     say(f"library-check: {library.describe()['file']}, {made['converged']} (built in "
-          f"{made['build_wall_time_s']} s); {args.pairs} random pairs in [{low:.2f}, "
-          f"{high:.2f}]^2 m, seed {args.seed}")
+        f"{made['build_wall_time_s']} s); {args.pairs} random pairs in [{low:.2f}, "
+        f"{high:.2f}]^2 m, seed {args.seed}")
     figure = plot_library(library, out / "library.png")
     robot = Rabbit()
     results, start = [], time.perf_counter()
@@ -370,9 +364,9 @@ def _cmd_library_check(args) -> int:
         err = r["clf_qp"]["landing_error_m"]
         eta = (time.perf_counter() - start) / k * (args.pairs - k)
         say(f"  pair {k}/{args.pairs}: {a:.3f} -> {b:.3f} m: error without barriers "
-              f"{'-' if err is None else f'{err * 1000:.1f} mm'}, with barriers "
-              f"{'in' if r['clf_cbf_qp']['in_foothold'] else 'NOT in'} the foothold "
-              f"(ETA {eta:.0f} s)")
+            f"{'-' if err is None else f'{err * 1000:.1f} mm'}, with barriers "
+            f"{'in' if r['clf_cbf_qp']['in_foothold'] else 'NOT in'} the foothold "
+            f"(ETA {eta:.0f} s)")
     summary = {"command": args.command_line, "seed": args.seed, "width": args.width,
                "library": library.describe(), "min_step": low, "max_step": high,
                **summarize_pairs(results), "pairs_detail": results}
@@ -380,8 +374,8 @@ def _cmd_library_check(args) -> int:
     e = summary["clf_qp_landing_error_m"]
     if e:
         say(f"library-check: without barriers median {e['median'] * 1000:.1f} mm, p95 "
-              f"{e['p95'] * 1000:.1f} mm, max {e['max'] * 1000:.1f} mm; with barriers "
-              f"{summary['clf_cbf_qp_in_foothold']}/{args.pairs} in a {args.width} m foothold")
+            f"{e['p95'] * 1000:.1f} mm, max {e['max'] * 1000:.1f} mm; with barriers "
+            f"{summary['clf_cbf_qp_in_foothold']}/{args.pairs} in a {args.width} m foothold")
     say(f"wrote {out / 'library_check.json'}, {figure}")
     ok = summary["clf_cbf_qp_in_foothold"] == args.pairs
     return EXIT_OK if ok else EXIT_FAILED
@@ -394,13 +388,13 @@ def _cmd_compare_simulators(args) -> int:
     from rabbit_cbf.walk import run_walk
 
     out = Path(args.out)
-    with RunDirectory(out):
+    with RunDirectory(out, outputs=("simulators.png", "simulators.json")):
         robot, gait = Rabbit(), Gait.load()
         runs, record = {}, {"steps": args.steps, "controllers": {}}
         for controller in ("io-pd", "clf-qp"):
             for simulator in ("hybrid", "mujoco"):
                 say(f"compare-simulators: {controller} in {simulator}, {args.steps} steps "
-                      f"...")
+                    f"...")
                 runs[(controller, simulator)], summary = run_walk(
                     steps=args.steps, controller=controller, robot=robot, gait=gait,
                     simulator=simulator)
@@ -414,9 +408,9 @@ def _cmd_compare_simulators(args) -> int:
             entry["max_step_difference_after_step_5_m"] = (
                 float(np.abs(a[5:n] - b[5:n]).max()) if n > 5 else None)
             say(f"compare-simulators: {controller}: MuJoCo "
-                  f"{'completed' if entry['mujoco']['completed'] else 'ended early'}, steps "
-                  f"within {entry['max_step_difference_after_step_5_m']} m of the hybrid's "
-                  f"after step 5")
+                f"{'completed' if entry['mujoco']['completed'] else 'ended early'}, steps "
+                f"within {entry['max_step_difference_after_step_5_m']} m of the hybrid's "
+                f"after step 5")
         figure = plotting.plot_simulator_comparison(runs, out / "simulators.png",
                                                     plotting.nominal_orbit(robot, gait))
         write_json_atomically(out / "simulators.json", record)
@@ -443,7 +437,7 @@ def _cmd_model(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     manifest = robot.lib.manifest
     say(f"compiled model: {len(manifest['functions'])} functions from CasADi "
-          f"{manifest['casadi_version']}, built {manifest['generated_at']}")
+        f"{manifest['casadi_version']}, built {manifest['generated_at']}")
     q = SAMPLE_Q
     say(f"sample q = {np.array2string(q, precision=3)} rad ({', '.join(st.Q_NAMES)})")
     np.set_printoptions(precision=3, suppress=True)
@@ -460,7 +454,7 @@ def _cmd_model(args) -> int:
     post = robot.impact(q_minus, dq_minus)
     ke_minus, ke_plus = robot.energy(q_minus, dq_minus)[0], robot.energy(post.q, post.dq)[0]
     say(f"impact of a 0.45 m step: impulse (t, n) = ({post.impulse[0]:+.2f}, "
-          f"{post.impulse[1]:+.2f}) N s, kinetic energy {ke_minus:.2f} J -> {ke_plus:.2f} J")
+        f"{post.impulse[1]:+.2f}) N s, kinetic energy {ke_minus:.2f} J -> {ke_plus:.2f} J")
     path = plot_angle_convention(robot, out / "angle_convention.png")
     say(f"wrote {path}")
     return EXIT_OK
@@ -470,7 +464,7 @@ def _cmd_bench_model(args) -> int:
     from rabbit_cbf.benchmarks import time_model_functions
 
     out = Path(args.out)
-    with RunDirectory(out):
+    with RunDirectory(out, outputs=("model_calls.json",)):
         say(f"timing each generated function, {args.calls} calls each ...")
         results = time_model_functions(n_calls=args.calls)
         write_json_atomically(out / "model_calls.json", {
@@ -478,7 +472,7 @@ def _cmd_bench_model(args) -> int:
     say(f"{'function':16s} {'instr':>6s} {'C call med':>11s} {'p99':>7s} {'API med':>8s}")
     for name, r in results.items():
         say(f"{name:16s} {r['n_instructions']:6d} {r['hot_us']['median']:9.2f}us "
-              f"{r['hot_us']['p99']:6.2f} {r['api_us']['median']:7.2f}us")
+            f"{r['hot_us']['p99']:6.2f} {r['api_us']['median']:7.2f}us")
     say(f"wrote {out / 'model_calls.json'}")
     return EXIT_OK
 
@@ -488,38 +482,38 @@ def _cmd_bench(args) -> int:
 
     if args.ticks < MIN_TICKS:
         say(f"bench: note: {args.ticks} ticks is a quick check; the README's figures use "
-              f">= {MIN_TICKS}")
+            f">= {MIN_TICKS}")
     out = Path(args.out)
-    with RunDirectory(out):  # checked and locked before the minutes of timing
+    with RunDirectory(out, outputs=("bench.json",)):  # checked and locked before the timing
         result = bench_control_tick(n_ticks=args.ticks,
-                                    progress=lambda m: say(m),
+                                    progress=say,
                                     qp_backend=args.qp_backend)
         write_json_atomically(out / "bench.json", result)
     say(f"{'part':22s} {'median':>8s} {'p99':>8s} {'max':>8s}   (us per tick, "
-          f"{result['n_ticks']} ticks)")
+        f"{result['n_ticks']} ticks)")
     for key in ("eval_us", "update_us", "solve_us", "tick_us", "in_walk_tick_us",
                 "baseline_tick_us"):
         r = result[key]
         say(f"{key:22s} {r['median']:8.1f} {r['p99']:8.1f} {r['max']:8.1f}")
     met = result["targets_met"]
     say(f"baseline / tick (median): {result['ratio_baseline_over_tick']:.1f}x; targets: "
-          f"median <= {result['targets']['tick_median_us']:.0f} us "
-          f"{'met' if met['tick_median_us'] else 'NOT met'}, p99 <= "
-          f"{result['targets']['tick_p99_us']:.0f} us {'met' if met['tick_p99_us'] else 'NOT met'}"
-          f", >= {result['targets']['ratio_min']:.0f}x {'met' if met['ratio_min'] else 'NOT met'}")
+        f"median <= {result['targets']['tick_median_us']:.0f} us "
+        f"{'met' if met['tick_median_us'] else 'NOT met'}, p99 <= "
+        f"{result['targets']['tick_p99_us']:.0f} us {'met' if met['tick_p99_us'] else 'NOT met'}"
+        f", >= {result['targets']['ratio_min']:.0f}x {'met' if met['ratio_min'] else 'NOT met'}")
     cbf = result["clf_cbf_qp"]
     say(f"clf-cbf-qp ({cbf['rows']} rows): tick median {cbf['tick_us']['median']:.1f} us, "
-          f"p99 {cbf['tick_us']['p99']:.1f} us (in the walk {cbf['in_walk_tick_us']['median']:.1f}"
-          f" us)")
+        f"p99 {cbf['tick_us']['p99']:.1f} us (in the walk {cbf['in_walk_tick_us']['median']:.1f}"
+        f" us)")
     say(f"fast vs baseline torque: max difference "
-          f"{result['max_torque_difference_fast_vs_baseline']:.1e} N m")
+        f"{result['max_torque_difference_fast_vs_baseline']:.1e} N m")
     for backend, record in result["backends"].items():
         for name, r in record.items():
             say(f"{backend:9s} {name:11s} tick median {r['tick_us']['median']:6.1f} us, p99 "
-                  f"{r['tick_us']['p99']:6.1f}, max {r['tick_us']['max']:7.1f} ({r['n_ticks']} "
-                  f"ticks, {r['iterations']['mean']:.1f} iterations a tick, baseline / tick "
-                  f"{r['ratio_baseline_over_tick']:.1f}x, walk {r['real_time_factor']:.1f}x "
-                  f"real time)")
+                f"{r['tick_us']['p99']:6.1f}, max {r['tick_us']['max']:7.1f} ({r['n_ticks']} "
+                f"ticks, {r['iterations']['mean']:.1f} iterations a tick, baseline / tick "
+                f"{r['ratio_baseline_over_tick']:.1f}x, walk {r['real_time_factor']:.1f}x "
+                f"real time)")
     say(f"wrote {out / 'bench.json'}")
     return EXIT_OK
 

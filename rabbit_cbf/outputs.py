@@ -49,9 +49,13 @@ SUMMARY_FORMAT = "rabbit-cbf/summary/1"
 CAMPAIGN_FORMAT = "rabbit-cbf/campaign/1"
 """campaign.json's `format`."""
 STAGING_PREFIX = ".rabbit-cbf-staging-"
-_TEMP = re.compile(r"^\.(?P<stem>.+?)\.\d+\.tmp(?P<suffix>\.\w+)?$")
+_TEMP = re.compile(r"^\.(?P<stem>.+?)\.(?:\d+|stream)\.tmp(?P<suffix>\.\w+)?$")
 """Temporary names of `temp_path` (".campaign.123.tmp.json") and of earlier versions
-(".campaign.json.123.tmp")."""
+(".campaign.json.123.tmp", ".summary.json.stream.tmp")."""
+HEAD_BYTES = 1 << 16
+"""A record longer than this is identified from its head (`read_record_head`): a streamed
+walk's summary.json can be hundreds of MB."""
+_HEAD = re.compile(r'^\{\s*"format":\s*("(?:[^"\\]|\\.)*"),\s*"files":\s*(\[[^\]]*\])')
 
 
 class OutputError(OSError):
@@ -107,21 +111,61 @@ def write_json_atomically(path: Path, record: dict) -> None:
     publish_file(path, lambda tmp: Path(tmp).write_text(text))
 
 
+def ordered_record(record: dict, record_format: str, files) -> dict:
+    """`record` as written: `format` and `files` first (so `read_record_head` finds them
+    without reading a long record), then the rest in its order."""
+    return {"format": record_format, "files": list(files),
+            **{k: v for k, v in record.items() if k not in ("format", "files")}}
+
+
+def _not_ours(path: Path, record_format: str) -> OutputError:
+    return OutputError(errno.EEXIST, f"{path} was not written by rabbit-cbf (it lacks "
+                       f"\"format\": \"{record_format}\"; an older rabbit-cbf's record "
+                       f"lacks it too), so it is neither trusted nor overwritten: move it "
+                       f"away or give another output directory")
+
+
+def _read(path: Path, size: int = -1) -> str | None:
+    """The text of `path` (its first `size` characters), None if there is no such file;
+    OutputError naming it if it cannot be read."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            return f.read(size)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise OutputError(exc.errno, f"{path}: cannot read it ({exc.strerror}); make it "
+                          f"readable, or give another output directory") from None
+
+
+def read_record_head(path: Path, record_format: str) -> dict | None:
+    """{"format", "files"} of the record at `path` (as `read_record`, but a long record is
+    identified from its first `HEAD_BYTES`, where `ordered_record` wrote those two keys)."""
+    head = _read(path, HEAD_BYTES)
+    if head is None or len(head) < HEAD_BYTES:
+        record = read_record(path, record_format)
+        return None if record is None else {"format": record["format"],
+                                            "files": record.get("files", [])}
+    match = _HEAD.match(head)
+    if match is None or json.loads(match[1]) != record_format:
+        raise _not_ours(path, record_format)
+    return {"format": record_format, "files": json.loads(match[2])}
+
+
 def read_record(path: Path, record_format: str) -> dict | None:
     """The JSON record at `path` if it carries `record_format` as its `format`; None if there
-    is no such file; OutputError (naming the file) if it is not a record rabbit-cbf wrote."""
+    is no such file; OutputError (naming the file) if it is not a record rabbit-cbf wrote, or
+    cannot be read."""
     path = Path(path)
-    if not path.exists():
+    text = _read(path)
+    if text is None:
         return None
     try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError):
+        record = json.loads(text)
+    except ValueError:
         record = None
     if not isinstance(record, dict) or record.get("format") != record_format:
-        raise OutputError(errno.EEXIST, f"{path} was not written by rabbit-cbf (it lacks "
-                          f"\"format\": \"{record_format}\"; an older rabbit-cbf's record "
-                          f"lacks it too), so it is neither trusted nor overwritten: move it "
-                          f"away or give another output directory")
+        raise _not_ours(path, record_format)
     return record
 
 
@@ -133,6 +177,8 @@ class RunDirectory:
     for a walk; None: a run with no record, e.g. bench). record_format: its `format` marker.
     outputs: every other file name this kind of run can write (checked for a non-file in the
     way; the only names a previous run's record can get deleted).
+    previous: the previous run's record's head ({"format", "files"}, `read_record_head`), or
+    None if there is none.
     """
 
     def __init__(self, path: Path | str, option: str = "--out", *, record: str | None = None,
@@ -202,7 +248,7 @@ class RunDirectory:
     def _read_previous(self) -> dict | None:
         if self.record_name is None:
             return None
-        return read_record(self.path / self.record_name, self.record_format)
+        return read_record_head(self.path / self.record_name, self.record_format)
 
     def _reclaim(self) -> None:
         """Remove the staging folders and temporary files that runs which died left here
@@ -264,9 +310,10 @@ class RunDirectory:
         for p in written:
             os.replace(p, self.path / p.name)
             final.append(self.path / p.name)
-        summary["format"] = self.record_format
-        summary["files"] = sorted([p.name for p in final] + [self.record_name])
-        (write_summary or write_json_atomically)(self.path / self.record_name, summary)
+        files = sorted([p.name for p in final] + [self.record_name])
+        summary.update(format=self.record_format, files=files)  # (the caller's copy too)
+        (write_summary or write_json_atomically)(
+            self.path / self.record_name, ordered_record(summary, self.record_format, files))
         self._remove_scratch()
         return [self.path / self.record_name, *final]
 

@@ -438,9 +438,14 @@ def animate_walk(robot, result, path, footholds=None, fps: int = 12, speed: floa
         ax.set_aspect("equal")
         ax.set_title(f"t = {result.t[k]:.2f} s", fontsize=9)
 
+    class Writer(PillowWriter):
+        def finish(self):  # an abandoned GIF is not encoded
+            if stop is None or not stop():
+                super().finish()
+
     anim = FuncAnimation(fig, draw, frames=len(frames))
     try:
-        anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
+        anim.save(path, writer=Writer(fps=fps), dpi=dpi)
     except FiguresStopped:
         Path(path).unlink(missing_ok=True)
         raise

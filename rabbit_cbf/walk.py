@@ -1019,6 +1019,8 @@ def _run_streamed(run_dir, sim, ctrl, planner, q, dq, steps, limits, progress, f
         k += n
         del part
     summary = merger.summary
+    if stopped is not None and stopped():
+        summary["interrupted"] = True  # (also when it came while the figures were drawn)
     summary["streamed"] = {"parts_of_steps": STREAM_STEPS, "steps_recorded": merger.steps.count,
                            "figures_show_steps": min(STREAM_STEPS, steps)}
 

@@ -239,28 +239,42 @@ def test_an_interrupted_and_resumed_campaign_sums_its_sessions(tmp_path):
 
 # --- the output directory ------------------------------------------------------------------
 def test_a_new_campaign_clears_the_old_campaigns_outputs(tmp_path, capsys):
-    """A new campaign (no --resume) removes the previous campaign.png and each kept walk it
-    can prove rabbit-cbf wrote; a foreign walk directory and foreign files are kept, and
-    said so."""
+    """A new campaign (no --resume) removes the previous campaign.png and each kept walk of
+    the previous campaign's seeds it can prove rabbit-cbf wrote; foreign files and a walk that
+    is not the previous campaign's (a user's own `walk --out OUT/runs/seed_7`) are kept, and
+    what it keeps of the previous seeds is said."""
     out = tmp_path / "c"
     assert main([*BASE, "--keep-runs", "--out", str(out)]) in (0, 1)
     runs = out / "runs"
     assert (out / "campaign.png").is_file() and (runs / "seed_0" / "summary.json").is_file()
     (runs / "seed_1" / "notes.txt").write_text("mine")
-    foreign = runs / "seed_7"
-    foreign.mkdir()
-    (foreign / "summary.json").write_text('{"not": "rabbit-cbf"}')
+    users = runs / "seed_7"
+    shutil.copytree(runs / "seed_0", users)  # a marked walk, but not the campaign's
     (runs / "README").write_text("mine too")
     capsys.readouterr()
     record = run_campaign(CampaignSpec((3,), steps=1, controller=NOMINAL), out, jobs=1,
                           figure=False, progress=None)
     assert not (out / "campaign.png").exists() and not (runs / "seed_0").exists()
-    assert sorted(p.name for p in (runs / "seed_1").iterdir()) == ["notes.txt"]
-    assert (foreign / "summary.json").read_text() == '{"not": "rabbit-cbf"}'
+    assert sorted(p.name for p in (runs / "seed_1").iterdir()) == [LOCK_NAME, "notes.txt"]
+    assert (users / "summary.json").is_file() and (users / "trajectory.npz").is_file()
     assert (runs / "README").read_text() == "mine too"
     err = capsys.readouterr().err
-    assert "seed_1" in err and "notes.txt" in err and "seed_7" in err
+    assert "seed_1" in err and "notes.txt" in err and "seed_7" not in err
     assert record["files"] == ["campaign.json"] and [r["seed"] for r in record["runs"]] == [3]
+
+
+def test_a_foreign_walk_in_a_previous_seeds_directory_is_kept(tmp_path, capsys):
+    """runs/seed_0 of the previous campaign holding a summary.json rabbit-cbf did not write:
+    kept, and said so."""
+    out = tmp_path / "c"
+    assert main([*BASE, "--keep-runs", "--out", str(out)]) in (0, 1)
+    foreign = out / "runs" / "seed_0" / "summary.json"
+    foreign.write_text('{"not": "rabbit-cbf"}')
+    capsys.readouterr()
+    run_campaign(CampaignSpec((3,), steps=1, controller=NOMINAL), out, jobs=1, figure=False,
+                 progress=None)
+    assert foreign.read_text() == '{"not": "rabbit-cbf"}'
+    assert "seed_0" in capsys.readouterr().err
 
 
 def test_a_dead_campaigns_temporary_files_are_reclaimed(tmp_path):

@@ -176,13 +176,10 @@ def test_make_gait_writes_the_gait_file_whole_or_not_at_all(tmp_path, monkeypatc
 
     monkeypatch.setattr(Path, "write_text", half_then_fail)
     record["made_by"]["note"] = "a second rewrite that fails"
-    try:
+    with pytest.raises(OSError, match="No space left on device"):
         gait_design.main(["--out", str(out), "--quiet"])
-    except OSError:
-        pass
     monkeypatch.undo()
-    assert out.read_bytes() == previous or Gait.load(out).record == record
-    Gait.load(out)  # whole either way
+    assert out.read_bytes() == previous  # the previous gait, whole
     assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]  # no temp file left
 
 

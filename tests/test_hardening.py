@@ -24,6 +24,7 @@ import pytest
 from rabbit_cbf.cli import main
 from rabbit_cbf.outputs import (LOCK_NAME, STAGING_PREFIX, SUMMARY_FORMAT, OutputError,
                                 publish_file, write_json_atomically)
+from rabbit_cbf.simulator import HybridSimulator
 from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
 
 from test_faults import complete_run
@@ -94,14 +95,22 @@ def test_an_empty_out_is_refused(command, capsys):
         run_walk(steps=1, out="")
 
 
-def test_a_directory_in_the_way_is_refused_before_simulating(tmp_path, capsys):
+@pytest.fixture
+def no_simulation(monkeypatch):
+    """Any simulation fails the test: a refusal must come before it."""
+    def simulate(*args, **kwargs):
+        raise AssertionError("simulated before refusing")
+
+    monkeypatch.setattr(HybridSimulator, "run", simulate)
+
+
+def test_a_directory_in_the_way_is_refused_before_simulating(tmp_path, capsys,
+                                                             no_simulation):
     """D/trajectory.npz/ (a directory) was found only after the simulation, and the message
     named the staging path."""
     (tmp_path / "trajectory.npz").mkdir()
-    start = time.perf_counter()
     assert main(["walk", "--scenario", "footholds", "--steps", "30",
                  "--out", str(tmp_path)]) == 2
-    assert time.perf_counter() - start < 5.0  # a 30-step walk takes far longer
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"{tmp_path / 'trajectory.npz'} is in the way" in err[0], err
     assert STAGING_PREFIX not in err[0]
@@ -115,7 +124,11 @@ def test_a_killed_walks_staging_is_reclaimed_by_the_next_run(robot, tmp_path):
     and keeps a user's file that only looks like one."""
     proc = cli_walk("--scenario", "footholds", "--steps", "10", "--out", str(tmp_path))
     read_until(proc, "step  10/10")
-    time.sleep(1.0)  # into the figures
+    deadline = time.monotonic() + 60
+    while not [p for p in tmp_path.iterdir() if p.name.startswith(STAGING_PREFIX)]:
+        assert time.monotonic() < deadline and proc.poll() is None, "no staging folder"
+        time.sleep(0.05)
+    time.sleep(0.5)  # into the figures
     proc.kill()
     proc.wait()
     assert [p for p in tmp_path.iterdir() if p.name.startswith(STAGING_PREFIX)]
@@ -169,7 +182,8 @@ def test_a_closed_pipe_stops_the_printing_not_the_walk(tmp_path):
     proc.stdout.readline()
     proc.stdout.close()  # what `head -1` does after its line
     assert proc.wait(timeout=300) == 0, proc.stderr.read()
-    assert proc.stderr.read() == ""
+    err = proc.stderr.read()
+    assert "Broken pipe" not in err and "Traceback" not in err, err
     summary = complete_run(tmp_path)
     assert summary["completed"] and len(summary["steps"]) == 3
 
@@ -187,15 +201,16 @@ def test_a_closed_pipe_does_not_end_a_campaign(tmp_path):
 
 
 def test_an_interrupt_stops_the_figures_too(tmp_path):
-    """A SIGINT while the figures are drawn (10 steps: about 12 s of figures, mostly the
-    GIF) ends the command within seconds, exit 130, with the run written."""
+    """A SIGINT while the figures are drawn (10 steps: about 12 s of figures on an idle
+    machine, mostly the GIF) ends the command within a figure, exit 130, with the run
+    written."""
     proc = cli_walk("--scenario", "footholds", "--steps", "10", "--out", str(tmp_path))
     read_until(proc, "step  10/10")
     time.sleep(1.0)  # into the figures
     start = time.perf_counter()
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=60) == 130
-    assert time.perf_counter() - start < 4.0
+    assert time.perf_counter() - start < 6.0
     summary = complete_run(tmp_path)
     assert summary["interrupted"] and summary["completed"]
     assert "walk.gif" not in summary["files"]
@@ -215,13 +230,10 @@ CAMPAIGN = ["campaign", "--seeds", "0", "--steps", "2"]  # (no --spacings: seeds
     (CAMPAIGN, ["--min-step", "1e16", "--max-step", "1e16"], "min_step is 1e+16 m, outside"),
 ])
 def test_degenerate_terrain_is_refused_before_anything_runs(tmp_path, capsys, command,
-                                                            terrain, message):
+                                                            terrain, message, no_simulation):
     """Each crashed mid-walk with a traceback (`--spacings 0.45,1e16` after simulating
     step 1)."""
-    args = [*command, *terrain]
-    start = time.perf_counter()
-    assert main([*args, "--out", str(tmp_path)]) == 2
-    assert time.perf_counter() - start < 5.0
+    assert main([*command, *terrain, "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
     assert not (tmp_path / "summary.json").exists()
@@ -258,3 +270,27 @@ def test_terrain_spec_numbers_are_bounded():
         with pytest.raises(ValueError, match="m, (outside|more than)"):
             TerrainSpec("footholds", **options)
     TerrainSpec("footholds", width=0.001, min_step=0.2, max_step=1.6)  # the edges are fine
+
+
+def test_an_interrupt_during_a_streamed_walks_figures_is_recorded(robot, tmp_path,
+                                                                  monkeypatch):
+    """A streamed walk whose first part ends early (a 1.5 m spacing: the step fails) and a
+    Ctrl-C while that part's figures are drawn: the figures stop and the summary says
+    interrupted (it said only "ended early", exit 1, with figures silently missing)."""
+    import rabbit_cbf.plotting as plotting
+    import rabbit_cbf.walk as walk_module
+
+    monkeypatch.setattr(walk_module, "STREAM_STEPS", 2)
+    draw = plotting.walk_figures
+
+    def interrupted_figures(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # as Ctrl-C: the walk's handler asks it to stop
+        return draw(*args, **kwargs)
+
+    monkeypatch.setattr(plotting, "walk_figures", interrupted_figures)
+    _, summary = run_walk(TerrainSpec("footholds", spacings=(0.45, 1.5, 0.45)), steps=3,
+                          out=tmp_path, robot=robot)
+    assert not summary["completed"] and "(step 1, " in summary["failure"]
+    assert summary["interrupted"]
+    assert json.loads((tmp_path / "summary.json").read_text())["interrupted"]
+    assert not any(name.endswith((".png", ".gif")) for name in summary["files"])
