@@ -33,7 +33,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import fcntl
-import json
 import math
 import multiprocessing
 import numbers
@@ -51,6 +50,7 @@ from rabbit_cbf.gait_library import CROUCH_FILE
 from rabbit_cbf.outputs import (CAMPAIGN_FORMAT, LOCK_NAME, OutputError, RunDirectory,
                                 publish_file, read_record, write_json_atomically)
 from rabbit_cbf.planner import LIBRARY_GAITS
+from rabbit_cbf.records import RecordCheck, field_name, json_type
 from rabbit_cbf.walk import MAX_STEPS, ControllerSpec, TerrainSpec, run_walk, walk_directory
 
 CAMPAIGN_SCENARIOS = ("footholds",)
@@ -508,155 +508,49 @@ DAMAGED = "this record was edited or is damaged: start afresh in another --out"
 """How a campaign.json that fails `check_campaign_record` is refused."""
 
 
-class _Damaged(Exception):
-    """A fault of a campaign record read back; the message names the field."""
-
-
-def _show(value) -> str:
-    text = json.dumps(value)
-    return text if len(text) <= 40 else text[:37] + "..."
-
-
-def _kind(value) -> str:
-    return {dict: "an object", list: "a list", str: "a text", bool: "true/false",
-            type(None): "null"}.get(type(value), "a number")
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _get(owner: dict, name: str, where: str):
-    if name not in owner:
-        raise _Damaged(f"{where}: {name} is missing" if where else f"{name} is missing")
-    return owner[name]
-
-
-def _count(owner: dict, name: str, where: str) -> int:
-    value = _get(owner, name, where)
-    if not _is_int(value) or value < 0:
-        raise _Damaged(f"{where}: {name} {_show(value)} is not an integer >= 0")
-    return value
-
-
-def _number(owner: dict, name: str, where: str, nullable: bool = False,
-            non_negative: bool = False):
-    value = _get(owner, name, where)
-    if value is None and nullable:
-        return None
-    if (isinstance(value, bool) or not isinstance(value, (int, float))
-            or not math.isfinite(value) or (non_negative and value < 0)):
-        raise _Damaged(f"{where + ': ' if where else ''}{name} {_show(value)} is not a finite "
-                       f"number{' >= 0' if non_negative else ''}{' or null' if nullable else ''}")
-    return value
-
-
-def _check_run(run: dict, steps: int, where: str) -> None:
-    """One run of `run_record`: its counts consistent with each other and with `steps`, and
-    every number the totals, the table and the figure read present and finite."""
-    landed = _count(run, "steps_landed", where)
-    tried = _count(run, "steps_tried", where)
+def _check_run(check: RecordCheck, run: dict, steps: int, where: str, seed: int) -> None:
+    """One run of `run_record` (`where`: "runs[i]"): its counts consistent with each other
+    and with `steps`, and every number the totals, the table and the figure read present and
+    finite."""
+    landed = check.count(run, "steps_landed", where)
+    tried = check.count(run, "steps_tried", where)
+    completed = check.flag(run, "completed", where)
+    reason = check.get(run, "failure_reason", where)
+    failing = check.get(run, "failing_step", where)
+    run_is = f"(seed {seed}):"
     if landed > tried:
-        raise _Damaged(f"{where}: steps_landed {landed} > steps_tried {tried}")
+        check.fail(where, f"{run_is} steps_landed {landed} > steps_tried {tried}")
     if tried > steps:
-        raise _Damaged(f"{where}: steps_tried {tried} > the spec's steps {steps}")
-    completed = _get(run, "completed", where)
-    if not isinstance(completed, bool):
-        raise _Damaged(f"{where}: completed {_show(completed)} is not true or false")
-    if completed and landed != steps:
-        raise _Damaged(f"{where}: completed, but steps_landed {landed} is not the spec's "
-                       f"steps {steps}")
-    if not completed and landed == steps:
-        raise _Damaged(f"{where}: not completed, but all {steps} steps landed")
-    if not completed and tried != landed + 1:
-        raise _Damaged(f"{where}: steps_tried {tried} is not steps_landed + 1 = {landed + 1} "
-                       f"(the steps landed and the one that failed)")
-    reason = _get(run, "failure_reason", where)
-    if completed and reason is not None:
-        raise _Damaged(f"{where}: a completed run has failure_reason {_show(reason)}")
-    if not completed and not (isinstance(reason, str) and reason):
-        raise _Damaged(f"{where}: failure_reason {_show(reason)} is not the reason the run "
-                       f"ended (a non-empty text)")
-    failing = _get(run, "failing_step", where)
-    if completed and failing is not None:
-        raise _Damaged(f"{where}: a completed run has a failing_step")
-    if not completed:
-        if not isinstance(failing, dict):
-            raise _Damaged(f"{where}: failing_step is {_kind(failing)}, not an object")
-        if _get(failing, "index", f"{where}: failing_step") != landed:
-            raise _Damaged(f"{where}: failing_step.index {_show(failing['index'])} is not "
-                           f"steps_landed {landed}")
-        _number(failing, "previous_step_length", f"{where}: failing_step")
-        _number(failing, "target_spacing", f"{where}: failing_step", nullable=True)
-    _count(run, "failed_qp_ticks", where)
+        check.fail(where, f"{run_is} steps_tried {tried} > the spec's steps {steps}")
+    if completed:
+        if landed != steps:
+            check.fail(where, f"{run_is} completed, but steps_landed {landed} is not the "
+                              f"spec's steps {steps}")
+        if reason is not None or failing is not None:
+            check.fail(where, f"{run_is} a completed run has a failure_reason or a "
+                              f"failing_step")
+    else:
+        if landed == steps:
+            check.fail(where, f"{run_is} not completed, but all {steps} steps landed")
+        if tried != landed + 1:
+            check.fail(where, f"{run_is} steps_tried {tried} is not steps_landed + 1 = "
+                              f"{landed + 1} (the steps landed and the one that failed)")
+        if not (isinstance(reason, str) and reason):
+            check.fail((where, "failure_reason"), f"is {json_type(reason)}, expected the "
+                                                  f"reason the run ended (a non-empty text)")
+        step = field_name(where, "failing_step")
+        check.as_mapping(failing, step)
+        if check.get(failing, "index", step) != landed:
+            check.fail((step, "index"), f"is {json_type(failing['index'])}, expected "
+                                        f"steps_landed {landed}")
+        check.number(failing, "previous_step_length", step)
+        check.number(failing, "target_spacing", step, nullable=True)
+    check.count(run, "failed_qp_ticks", where)
     for name in ("max_abs_torque", "sim_time_s", "wall_time_s"):
-        _number(run, name, where, non_negative=True)
+        check.number(run, name, where, non_negative=True)
     # null for a run without ticks (or, |t/n|, without a tick pressing on the ground)
     for name in ("min_normal_force_N", "max_friction_ratio", "ceiling_min_m", "obstacle_min_m"):
-        _number(run, name, where, nullable=True)
-
-
-def _check_record(record) -> None:
-    if not isinstance(record, dict):
-        raise _Damaged(f"the record is {_kind(record)}, not an object")
-    status = _get(record, "status", "")
-    if status not in STATUSES:
-        raise _Damaged(f"status {_show(status)} is not one of {', '.join(STATUSES)}")
-    spec = _get(record, "spec", "")
-    if not isinstance(spec, dict):
-        raise _Damaged(f"spec is {_kind(spec)}, not an object")
-    steps = _get(spec, "steps", "spec")
-    if not _is_int(steps) or steps < 1:
-        raise _Damaged(f"spec: steps {_show(steps)} is not an integer >= 1")
-    seeds = _get(spec, "seeds", "spec")
-    if not (isinstance(seeds, list) and seeds and all(_is_int(s) and s >= 0 for s in seeds)):
-        raise _Damaged(f"spec: seeds {_show(seeds)} is not a non-empty list of integers >= 0")
-    planned = set(seeds)
-    if len(planned) != len(seeds):
-        raise _Damaged("spec: seeds lists a seed twice")
-    runs = _get(record, "runs", "")
-    if not isinstance(runs, list):
-        raise _Damaged(f"runs is {_kind(runs)}, not a list")
-    seen: set = set()
-    for i, run in enumerate(runs):
-        where = f"runs[{i}]"
-        if not isinstance(run, dict):
-            raise _Damaged(f"{where} is {_kind(run)}, not an object")
-        seed = _get(run, "seed", where)
-        if not _is_int(seed) or seed < 0:
-            raise _Damaged(f"{where}: seed {_show(seed)} is not an integer >= 0")
-        where = f"runs[{i}] (seed {seed})"
-        if seed in seen:
-            raise _Damaged(f"{where}: seed {seed} is listed twice")
-        if seed not in planned:
-            raise _Damaged(f"{where}: seed {seed} is not one of the spec's seeds")
-        seen.add(seed)
-        _check_run(run, steps, where)
-    if status == "done" and seen != planned:
-        missing = sorted(planned - seen)
-        raise _Damaged(f"status is done, but {len(missing)} of the spec's {len(planned)} seeds "
-                       f"have no run (seed {missing[0]}{', ...' if len(missing) > 1 else ''})")
-    if _get(record, "totals", "") != totals(runs, steps):
-        raise _Damaged("totals do not match the runs")
-    sessions = _get(record, "sessions", "")
-    if not (isinstance(sessions, list) and sessions):
-        raise _Damaged(f"sessions is {_kind(sessions)}, not a non-empty list")
-    for j, session in enumerate(sessions):
-        if not isinstance(session, dict):
-            raise _Damaged(f"sessions[{j}] is {_kind(session)}, not an object")
-        _number(session, "wall_time_s", f"sessions[{j}]", non_negative=True)
-        _count(session, "runs", f"sessions[{j}]")
-    counted = sum(session["runs"] for session in sessions)
-    if counted != len(runs):
-        raise _Damaged(f"the sessions ran {counted} runs, the record holds {len(runs)}")
-    wall = _number(record, "wall_time_s", "", non_negative=True)
-    total = sum(session["wall_time_s"] for session in sessions)
-    if not math.isclose(wall, total, rel_tol=1e-9, abs_tol=1e-9):
-        raise _Damaged(f"wall_time_s {wall} is not the sum of the sessions' ({total})")
-    files = _get(record, "files", "")
-    if not (isinstance(files, list) and CAMPAIGN_NAME in files
-            and all(isinstance(f, str) for f in files)):
-        raise _Damaged(f"files {_show(files)} is not a list of file names with {CAMPAIGN_NAME}")
+        check.number(run, name, where, nullable=True)
 
 
 def check_campaign_record(record, path) -> dict:
@@ -668,12 +562,55 @@ def check_campaign_record(record, path) -> dict:
     totals, `table_row` and the figure read present and finite (min_normal_force_N,
     max_friction_ratio and the head clearances may be null); a "done" campaign with a run for
     every seed; the totals those of the runs; the sessions' runs and wall times adding up;
-    `files` naming campaign.json. Else ONE ValueError naming the file, the run (its index and
-    seed) and the field."""
-    try:
-        _check_record(record)
-    except _Damaged as exc:
-        raise ValueError(f"{path}: {exc}; {DAMAGED}") from None
+    `files` naming campaign.json. Else ONE ValueError (`records.RecordCheck`) naming the file,
+    the field (runs[i] with its seed) and what is wrong."""
+    check = RecordCheck(path, "", error=ValueError, remedy=DAMAGED)
+    check.as_mapping(record, "")
+    status = check.get(record, "status")
+    if status not in STATUSES:
+        check.fail("status", f"is {json_type(status)}, expected one of {', '.join(STATUSES)}")
+    spec = check.mapping(record, "spec")
+    steps = check.count(spec, "steps", "spec", minimum=1)
+    seeds = check.sequence(spec, "seeds", "spec")
+    planned = {check.as_count(seed, ("spec.seeds", i)) for i, seed in enumerate(seeds)}
+    if not seeds or len(planned) != len(seeds):
+        check.fail("spec.seeds", "lists no seed, or a seed twice")
+    runs = check.sequence(record, "runs")
+    seen: set = set()
+    for i, run in enumerate(runs):
+        where = field_name("runs", i)
+        check.as_mapping(run, where)
+        seed = check.count(run, "seed", where)
+        if seed in seen:
+            check.fail(where, f"(seed {seed}): seed {seed} is listed twice")
+        if seed not in planned:
+            check.fail(where, f"(seed {seed}): seed {seed} is not one of the spec's seeds")
+        seen.add(seed)
+        _check_run(check, run, steps, where, seed)
+    if status == "done" and seen != planned:
+        missing = sorted(planned - seen)
+        check.fail("status", f"is done, but {len(missing)} of the spec's {len(planned)} seeds "
+                             f"have no run (seed {missing[0]}"
+                             f"{', ...' if len(missing) > 1 else ''})")
+    if check.get(record, "totals") != totals(runs, steps):
+        check.fail("totals", "do not match the runs")
+    sessions = check.sequence(record, "sessions")
+    if not sessions:
+        check.fail("sessions", "is empty, expected one session or more")
+    for j, session in enumerate(sessions):
+        check.as_mapping(session, field_name("sessions", j))
+        check.number(session, "wall_time_s", field_name("sessions", j), non_negative=True)
+        check.count(session, "runs", field_name("sessions", j))
+    counted = sum(session["runs"] for session in sessions)
+    if counted != len(runs):
+        check.fail("sessions", f"ran {counted} runs, the record holds {len(runs)}")
+    wall = check.number(record, "wall_time_s", non_negative=True)
+    total = sum(session["wall_time_s"] for session in sessions)
+    if not math.isclose(wall, total, rel_tol=1e-9, abs_tol=1e-9):
+        check.fail("wall_time_s", f"is {wall}, not the sum of the sessions' ({total})")
+    files = check.sequence(record, "files")
+    if CAMPAIGN_NAME not in files or not all(isinstance(f, str) for f in files):
+        check.fail("files", f"is {json_type(files)}, expected file names with {CAMPAIGN_NAME}")
     return record
 
 

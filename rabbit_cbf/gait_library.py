@@ -13,7 +13,7 @@ neighbouring transitions; and re-anchors the first two Bezier columns on the act
 post-impact state (`gait.reanchored`), so the outputs start at zero error. Outside the grid
 the indices are clamped to its edge (recorded in the plan).
 
-Library files are checked when read (`rabbit_cbf.gait.RecordCheck`, in the constructors of
+Library files are checked when read (`rabbit_cbf.records.RecordCheck`, in the constructors of
 `GaitLibrary` and `CrouchLibrary`): types, shapes, finiteness, the grids strictly increasing
 and every transition on the grid, each fault one `GaitLibraryError` naming the file, the
 field (e.g. `transitions[17].alpha`) and the command that rebuilds the file.
@@ -27,8 +27,8 @@ import numpy as np
 
 from rabbit_cbf import state as st
 from rabbit_cbf.errors import GaitLibraryError
-from rabbit_cbf.gait import (GAITS_DIR, Gait, RecordCheck, field_name, gait_fields,
-                             poses_on_gait, reanchored)
+from rabbit_cbf.gait import GAITS_DIR, Gait, file_kind, gait_fields, poses_on_gait, reanchored
+from rabbit_cbf.records import RecordCheck, field_name
 
 LIBRARY_FILE = GAITS_DIR / "library.json"
 LIBRARY_FILES = {"standard": (LIBRARY_FILE, "make gait-library"),
@@ -69,7 +69,7 @@ def _read_library(path: Path, what: str, command: str, check_model: bool,
     for another model: its `made_by.model_hash` against `generated.hash_model_inputs()` now.
     The rest of the record is checked by the library's constructor."""
     check = RecordCheck(path, what, command, GaitLibraryError, advice=advice)
-    record, sha256 = check.read()
+    record, sha256 = check.read(kind_of=file_kind)
     grid = record.get("step_grid")
     if "A:B" in command and isinstance(grid, list) and grid and all(
             isinstance(L, (int, float)) for L in grid):  # a user's file: its own grid

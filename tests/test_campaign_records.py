@@ -85,9 +85,9 @@ def _null_torque(record):
 
 TAMPERED = [(_steps_landed_99, "runs[0] (seed 0): steps_landed 99 > steps_tried 2"),
             (_seed_twice, "runs[2] (seed 0): seed 0 is listed twice"),
-            (_runs_as_dict, "runs is an object, not a list"),
-            (_no_sim_time, "runs[1] (seed 1): sim_time_s is missing"),
-            (_null_torque, "runs[0] (seed 0): max_abs_torque null is not a finite number")]
+            (_runs_as_dict, "runs is an object, expected a list"),
+            (_no_sim_time, "runs[1].sim_time_s is missing"),
+            (_null_torque, "runs[0].max_abs_torque is null, expected a finite number >= 0")]
 
 
 @pytest.mark.parametrize("tamper, message", TAMPERED, ids=[t.__name__ for t, _ in TAMPERED])
