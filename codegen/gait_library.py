@@ -44,6 +44,7 @@ from typing import NamedTuple
 import numpy as np
 
 from codegen.gait_design import Boundary, StepBounds
+from rabbit_cbf.outputs import publish_file
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = REPO / "rabbit_cbf" / "gaits" / "library.json"
@@ -131,9 +132,8 @@ class Cache:
         return json.loads(p.read_text()) if p.is_file() else None
 
     def put(self, name: str, record: dict) -> None:
-        tmp = self.path(name).with_suffix(".tmp")
-        tmp.write_text(json.dumps(record))
-        os.replace(tmp, self.path(name))  # atomic: an interrupted build never leaves half a file
+        text = json.dumps(record)  # whole or not at all: an interrupted build never leaves half
+        publish_file(self.path(name), lambda tmp: Path(tmp).write_text(text))  # a file
 
 
 def periodic_name(L: float) -> str:
@@ -437,11 +437,11 @@ def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs:
 
 
 def write_library(record: dict, out: Path) -> None:
-    """Write a library file through a temporary name: a reader never sees half a library."""
+    """Write a library file whole or not at all (`outputs.publish_file`): a reader never sees
+    half a library."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record, indent=1) + "\n")
-    os.replace(tmp, out)
+    text = json.dumps(record, indent=1) + "\n"
+    publish_file(out, lambda tmp: Path(tmp).write_text(text))
 
 
 def library_parser(prog: str, doc: str, out: Path, cache: Path) -> argparse.ArgumentParser:
