@@ -524,6 +524,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     from rabbit_cbf.planner import GAIT_CHOICES
     from rabbit_cbf.qp import BACKENDS as QP_BACKENDS
+    from rabbit_cbf.terrain import DEFAULT_TERRAIN
     from rabbit_cbf.walk import CONTROLLERS, DEFAULT_STEPS, SCENARIOS
 
     def terrain_options(p, with_seed: bool = True):
@@ -532,11 +533,13 @@ def build_parser() -> argparse.ArgumentParser:
                            help="footholds: random seed of the terrain (default 0; echoed in "
                                 "summary.json)")
         p.add_argument("--min-step", type=float, default=None, dest="min_step",
-                       help="footholds: smallest centre spacing, m (default 0.25)")
+                       help=f"footholds: smallest centre spacing, m (default "
+                            f"{DEFAULT_TERRAIN['min_step']})")
         p.add_argument("--max-step", type=float, default=None, dest="max_step",
-                       help="footholds: largest centre spacing, m (default 0.60)")
+                       help=f"footholds: largest centre spacing, m (default "
+                            f"{DEFAULT_TERRAIN['max_step']:.2f})")
         p.add_argument("--width", type=float, default=None,
-                       help="footholds: width, m (default 0.04)")
+                       help=f"footholds: width, m (default {DEFAULT_TERRAIN['width']})")
 
     def head_options(p, scenarios: str):
         p.add_argument("--ceiling-height", type=float, default=None, dest="ceiling_height",
@@ -668,12 +671,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pairs", type=_positive_int, default=200)
     p.add_argument("--library", default=None, metavar="NAME|PATH",
                    help="the gait library to check: 'standard' (default), 'wide', or a file")
-    p.add_argument("--min-step", type=float, default=0.25, dest="min_step",
+    p.add_argument("--min-step", type=float, default=DEFAULT_TERRAIN["min_step"],
+                   dest="min_step",
                    help="m, the pairs' lower end (0.15 for the wide library's terrain)")
-    p.add_argument("--max-step", type=float, default=0.60, dest="max_step",
+    p.add_argument("--max-step", type=float, default=DEFAULT_TERRAIN["max_step"],
+                   dest="max_step",
                    help="m, the pairs' upper end (0.75 for the wide library's terrain)")
     p.add_argument("--seed", type=_non_negative_int, default=0)
-    p.add_argument("--width", type=float, default=0.04, help="foothold width, m")
+    p.add_argument("--width", type=float, default=DEFAULT_TERRAIN["width"],
+                   help="foothold width, m")
     p.add_argument("--out", required=True, type=_out_path, help="output directory")
     p.set_defaults(run=_cmd_library_check)
     p = sub.add_parser("convention", help="draw the angle-convention figure")

@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from rabbit_cbf.terrain import DEFAULT_TERRAIN
 from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
 
 
-def random_pairs(n: int, seed: int = 0, low: float = 0.25, high: float = 0.60) -> np.ndarray:
+def random_pairs(n: int, seed: int = 0, low: float = DEFAULT_TERRAIN["min_step"],
+                 high: float = DEFAULT_TERRAIN["max_step"]) -> np.ndarray:
     """(n, 2) (L_prev, L_next) pairs uniform in [low, high]^2, m."""
     return np.random.default_rng(seed).uniform(low, high, (n, 2))
 

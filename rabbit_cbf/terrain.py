@@ -17,6 +17,11 @@ import numpy as np
 from rabbit_cbf import parameters as par
 
 
+DEFAULT_TERRAIN = {"min_step": 0.25, "max_step": 0.60, "width": 0.04}
+"""m: the paper's foothold range (Section 5) and a 4 cm foothold; the one place these
+defaults are written (`walk.TerrainSpec`, the CLI and `library-check` read them here)."""
+
+
 @dataclass(frozen=True)
 class Footholds:
     """intervals (n, 2): world x of foothold k (step k's target), m. start (2,): the starting
@@ -33,8 +38,9 @@ class Footholds:
     spacings: tuple | None = None
 
     @classmethod
-    def random(cls, n_steps: int, seed: int, min_step: float = 0.25, max_step: float = 0.60,
-               width: float = 0.04) -> Footholds:
+    def random(cls, n_steps: int, seed: int, min_step: float = DEFAULT_TERRAIN["min_step"],
+               max_step: float = DEFAULT_TERRAIN["max_step"],
+               width: float = DEFAULT_TERRAIN["width"]) -> Footholds:
         """n_steps footholds of `width` m, centre spacing uniform in [min_step, max_step] m."""
         check_foothold_parameters(min_step, max_step, width)
         if n_steps < 1:
@@ -44,7 +50,7 @@ class Footholds:
         return cls.from_centres(centres, width, seed=seed, min_step=min_step, max_step=max_step)
 
     @classmethod
-    def from_spacings(cls, spacings, width: float = 0.04) -> Footholds:
+    def from_spacings(cls, spacings, width: float = DEFAULT_TERRAIN["width"]) -> Footholds:
         """One foothold per step, `width` m wide, the centre of foothold k at
         spacings[0] + ... + spacings[k] m (world x; the start foothold is centred at 0).
 

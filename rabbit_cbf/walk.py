@@ -33,13 +33,11 @@ from rabbit_cbf.streaming import STREAM_STEPS, SummaryMerger, TrajectoryStream
 from rabbit_cbf.planner import GAIT_CHOICES, LIBRARY_GAITS, make_planner
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.simulator import HybridSimulator, ModelError, SimConfig, WalkResult
-from rabbit_cbf.terrain import (Ceiling, Footholds, Obstacle, check_foothold_parameters,
-                                check_spacings)
+from rabbit_cbf.terrain import (DEFAULT_TERRAIN, Ceiling, Footholds, Obstacle,
+                                check_foothold_parameters, check_spacings)
 
 SCENARIOS = ("nominal", "footholds", "ceiling", "obstacle")
 CONTROLLERS = {"io-pd": IoPd, "clf-qp": ClfQp, "clf-cbf-qp": ClfCbfQp}
-DEFAULT_TERRAIN = {"min_step": 0.25, "max_step": 0.60, "width": 0.04}
-"""The paper's foothold range (Section 5) and a 4 cm foothold."""
 DEFAULT_SEED = 0
 """The terrain seed of a random foothold walk when none is given."""
 DEFAULT_STEPS = 10
@@ -141,7 +139,7 @@ class TerrainSpec:
     seed: footholds drawn at random: the generator's seed, an int >= 0 (default
         `DEFAULT_SEED`). Other scenarios echo it in summary.json.
     min_step, max_step: m, the range of the random centre spacings (default `DEFAULT_TERRAIN`).
-    width: m, the foothold width (default 0.04).
+    width: m, the foothold width (default `DEFAULT_TERRAIN`'s 0.04).
     spacings: m, explicit centre spacings, one per step, instead of seed / min_step / max_step
         (a tuple of floats, each finite and larger than `width`). Foothold k is centred at
         spacings[0] + ... + spacings[k].
