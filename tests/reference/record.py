@@ -1,0 +1,126 @@
+"""The reference runs that hold the restructure (issue 22) to bit-identical behaviour.
+
+`CASES` names each walk by what it exercises; `record()` runs them and writes
+tests/reference/walks.json: per walk, the sha256 of every per-tick array (t, q, dq, u,
+stance_x: equal digests are `np.array_equal` arrays of the same dtype and shape), the impact
+arrays in full (JSON floats round-trip exactly), how the walk ended and its step lengths; and
+the per-seed results of a 10-seed campaign, timing fields aside.
+
+The recorded file was written at ea0d972 (before the restructure) with this recorder; the
+recorder follows the public API as it changes, the recorded numbers do not:
+
+    .venv/bin/python -m tests.reference.record           # rewrite walks.json (only on purpose)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+RECORD = HERE / "walks.json"
+TICK_ARRAYS = ("t", "q", "dq", "u", "stance_x")
+IMPACT_ARRAYS = ("impact_t", "impact_q", "impact_dq")
+
+# name -> (terrain: TerrainSpec fields, controller: ControllerSpec fields, steps, simulator,
+#          model_error: ModelError fields or None)
+CASES = {
+    "io-pd-nominal": ({"scenario": "nominal"}, {"name": "io-pd", "gaits": "nominal"}, 10,
+                      "hybrid", None),
+    "clf-qp-nominal": ({"scenario": "nominal"}, {"name": "clf-qp", "gaits": "nominal"}, 10,
+                       "hybrid", None),
+    "footholds-seed0-clarabel": ({"scenario": "footholds", "seed": 0},
+                                 {"name": "clf-cbf-qp", "gaits": "library"}, 30, "hybrid", None),
+    "footholds-seed3-clarabel": ({"scenario": "footholds", "seed": 3},
+                                 {"name": "clf-cbf-qp", "gaits": "library"}, 30, "hybrid", None),
+    "footholds-seed0-daqp": ({"scenario": "footholds", "seed": 0},
+                             {"name": "clf-cbf-qp", "gaits": "library", "qp_backend": "daqp"},
+                             30, "hybrid", None),
+    "footholds-seed3-daqp": ({"scenario": "footholds", "seed": 3},
+                             {"name": "clf-cbf-qp", "gaits": "library", "qp_backend": "daqp"},
+                             30, "hybrid", None),
+    "footholds-nominal-gait-seed0": ({"scenario": "footholds", "seed": 0},
+                                     {"name": "clf-cbf-qp", "gaits": "nominal"}, 10, "hybrid",
+                                     None),
+    "wide-library-seed25": ({"scenario": "footholds", "seed": 25},
+                            {"name": "clf-cbf-qp", "gaits": "library", "library": "wide"}, 30,
+                            "hybrid", None),
+    "ceiling": ({"scenario": "ceiling"}, {"name": "clf-cbf-qp", "gaits": "library"}, 10,
+                "hybrid", None),
+    "obstacle": ({"scenario": "obstacle"}, {"name": "clf-cbf-qp", "gaits": "library"}, 10,
+                 "hybrid", None),
+    "mass-1.1-noise-delay-seed1": ({"scenario": "footholds", "seed": 1},
+                                   {"name": "clf-cbf-qp", "gaits": "library"}, 10, "hybrid",
+                                   {"mass_scale": 1.1, "noise_q": 0.001, "noise_dq": 0.01,
+                                    "delay_ticks": 1, "noise_seed": 1}),
+    "mujoco-footholds-seed2": ({"scenario": "footholds", "seed": 2},
+                               {"name": "clf-cbf-qp", "gaits": "library"}, 10, "mujoco", None),
+}
+CAMPAIGN = {"seeds": tuple(range(10)), "steps": 10}
+CAMPAIGN_TIMING = ("wall_time_s", "qp_solve_ms", "tick_ms", "wall_s")
+"""Fields of a campaign run that are measured times, not results."""
+
+
+def digest(values: np.ndarray) -> str:
+    """sha256 of an array's dtype, shape and bytes: equal digests, `np.array_equal` arrays."""
+    values = np.ascontiguousarray(values)
+    h = hashlib.sha256(f"{values.dtype.str}{values.shape}".encode())
+    h.update(values.tobytes())
+    return h.hexdigest()
+
+
+def walk_record(result, summary: dict) -> dict:
+    """What the reference keeps of one walk (see the module docstring)."""
+    return {"ticks": {name: digest(getattr(result, name)) for name in TICK_ARRAYS},
+            "impacts": {name: getattr(result, name).tolist() for name in IMPACT_ARRAYS},
+            "completed": bool(result.completed), "failure": result.failure,
+            "step_lengths": [s.step_length for s in result.steps]}
+
+
+def run_case(name: str, robot=None, gait=None):
+    """(WalkResult, summary) of reference case `name`, run through the public API."""
+    from rabbit_cbf.simulator import ModelError
+    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+
+    terrain, controller, steps, simulator, error = CASES[name]
+    return run_walk(TerrainSpec(**terrain), ControllerSpec(**controller), steps,
+                    simulator=simulator,
+                    model_error=None if error is None else ModelError(**error),
+                    robot=robot, gait=gait, figures=False)
+
+
+def campaign_runs(runs: list[dict]) -> list[dict]:
+    """A campaign's per-seed records without their measured times, in seed order."""
+    return sorted(({k: v for k, v in run.items() if k not in CAMPAIGN_TIMING} for run in runs),
+                  key=lambda run: run["seed"])
+
+
+def run_reference_campaign(out: Path) -> list[dict]:
+    from rabbit_cbf.campaign import CampaignSpec, run_campaign
+
+    record = run_campaign(CampaignSpec(**CAMPAIGN), out, jobs=2, figure=False)
+    return campaign_runs(record["runs"])
+
+
+def record() -> None:
+    from rabbit_cbf.gait import Gait
+    from rabbit_cbf.robot import Rabbit
+
+    robot, gait = Rabbit(), Gait.load()
+    walks = {}
+    for name in CASES:
+        print(f"reference walk {name}", file=sys.stderr)
+        walks[name] = walk_record(*run_case(name, robot, gait))
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = run_reference_campaign(Path(tmp) / "campaign")
+    RECORD.write_text(json.dumps({"walks": walks, "campaign": runs}, indent=1) + "\n")
+    print(f"wrote {RECORD}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    record()
