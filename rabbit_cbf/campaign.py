@@ -51,7 +51,9 @@ from rabbit_cbf.outputs import (CAMPAIGN_FORMAT, LOCK_NAME, OutputError, RunDire
                                 publish_file, read_record, write_json_atomically)
 from rabbit_cbf.planner import LIBRARY_GAITS
 from rabbit_cbf.records import RecordCheck, field_name, json_type
-from rabbit_cbf.walk import MAX_STEPS, ControllerSpec, TerrainSpec, run_walk, walk_directory
+from rabbit_cbf.runs import ControllerSpec, WalkSpec
+from rabbit_cbf.runs.spec import MAX_STEPS
+from rabbit_cbf.runs.walk import Walk, check_walk, walk_directory
 
 CAMPAIGN_SCENARIOS = ("footholds",)
 """A campaign counts the steps that land on their footholds, so it needs footholds."""
@@ -145,87 +147,70 @@ def _overhead_run(head_room) -> tuple:
 
 @dataclass(frozen=True)
 class CampaignSpec:
-    """What a campaign runs: a foothold walk of `steps` steps for every seed in `seeds`, over
-    terrain drawn with min_step, max_step, width (m; None: `DEFAULT_TERRAIN`), with_obstacle
-    and the ceiling / obstacle options of `TerrainSpec` (ceiling_steps "random:N": drawn per
-    seed), under `controller` (resolved for the footholds scenario on construction).
-    Checked on construction, with the same checks as `walk`: every seed's terrain, and the
-    planner once per distinct head room (`_overhead_run`). At most `MAX_SEEDS` seeds, each
-    once, and at most `walk.MAX_STEPS` steps (`check_campaign_steps`: a campaign's walks are
-    held in memory)."""
+    """What a campaign runs: `walk` (a `WalkSpec` over random footholds) once per seed in
+    `seeds`, the terrain drawn from the seed (`walk_of`; its ceiling_steps "random:N" too) and
+    the model error's noise drawn from it. Checked on construction, with the same checks as
+    `walk`: every seed's terrain, and the planner once per distinct head room
+    (`_overhead_run`). At most `MAX_SEEDS` seeds, each once, and at most `MAX_STEPS` steps
+    (`check_campaign_steps`: a campaign's walks are held in memory)."""
 
+    walk: WalkSpec
     seeds: tuple
-    steps: int = 30
-    min_step: float | None = None
-    max_step: float | None = None
-    width: float | None = None
-    with_obstacle: bool = False
-    controller: ControllerSpec = ControllerSpec()
-    scenario: str = "footholds"
-    ceiling_height: float | None = None
-    ceiling_steps: tuple | str | None = None
-    obstacle_center: tuple | None = None
-    obstacle_radius: float | None = None
-    simulator: str = "hybrid"
-    model_error: object = None
-    """A `simulator.ModelError` (or None): the plant of every run; its noise is drawn from
-    the run's seed."""
 
     def __post_init__(self):
-        if self.scenario not in CAMPAIGN_SCENARIOS:
+        if not isinstance(self.walk, WalkSpec):
+            raise ValueError(f"walk must be a WalkSpec, got {self.walk!r}")
+        terrain = self.walk.terrain
+        if terrain.scenario not in CAMPAIGN_SCENARIOS:
             raise ValueError(f"a campaign counts landed footholds: scenario must be one of "
-                             f"{list(CAMPAIGN_SCENARIOS)}, got {self.scenario!r}")
-        from rabbit_cbf.walk import SIMULATORS
-
-        if self.simulator not in SIMULATORS:
-            raise ValueError(f"unknown simulator {self.simulator!r}; choose one of "
-                             f"{list(SIMULATORS)}")
-        from rabbit_cbf.simulator import ModelError
-
-        error = self.model_error or ModelError()
-        if not isinstance(error, ModelError):
-            raise ValueError(f"model_error must be a ModelError, got {error!r}")
-        if self.simulator == "hybrid" and error.torso_com_shift:
-            raise ValueError("a torso COM shift changes the geometry compiled into the hybrid "
-                             "model; use simulator='mujoco'")
-        object.__setattr__(self, "model_error", dataclasses.replace(error, noise_seed=0))
+                             f"{list(CAMPAIGN_SCENARIOS)}, got {terrain.scenario!r}")
+        if terrain.spacings is not None:
+            raise ValueError("a campaign draws each seed's footholds at random; explicit "
+                             "spacings give one terrain: walk it with rabbit-cbf walk "
+                             "--spacings")
+        if self.walk.start is not None:
+            raise ValueError("a campaign's walks start from the planner's start state; drop "
+                             "the walk spec's start")
+        # The template's own seed and noise seed are not the runs': record them as 0.
+        error = dataclasses.replace(self.walk.simulator.model_error, noise_seed=0)
+        object.__setattr__(self, "walk", dataclasses.replace(
+            self.walk, terrain=dataclasses.replace(terrain, seed=0),
+            simulator=dataclasses.replace(self.walk.simulator, model_error=error)))
         seeds = check_unique(self.seeds)
         if not seeds:
             raise ValueError("a campaign needs at least one seed")
         object.__setattr__(self, "seeds", seeds)
-        if not isinstance(self.controller, ControllerSpec):
-            raise ValueError(f"controller must be a ControllerSpec, got {self.controller!r}")
-        object.__setattr__(self, "controller", self.controller.resolve(self.scenario))
-        steps = check_campaign_steps(self.steps)
-        object.__setattr__(self, "steps", steps)
-        # Every seed's terrain is checked now, not in a worker halfway through the campaign.
-        from rabbit_cbf.walk import check_walk
-
-        template = self.terrain(seeds[0])
-        for name in ("min_step", "max_step", "width", "ceiling_height", "ceiling_steps",
-                     "obstacle_center", "obstacle_radius"):
-            object.__setattr__(self, name, getattr(template, name))
-        # Every seed's terrain is built. The planner's check (the crouched gaits pass under
-        # everything overhead; about 0.5 s) depends on the head room's run of steps under
-        # something, not on where in the walk that run lies (the planner pads both ends with
-        # open sky), so it runs once per distinct run: once for a random ceiling drawn per
-        # seed, a few times for an obstacle over each seed's footholds.
+        steps = check_campaign_steps(self.walk.steps)
+        # Every seed's terrain is built now, not in a worker halfway through the campaign.
+        # The planner's check (the crouched gaits pass under everything overhead; about
+        # 0.5 s) depends on the head room's run of steps under something, not on where in
+        # the walk that run lies (the planner pads both ends with open sky), so it runs once
+        # per distinct run: once for a random ceiling drawn per seed, a few times for an
+        # obstacle over each seed's footholds.
         checked: set = set()
         for seed in seeds:
-            terrain = self.terrain(seed)
-            room = _overhead_run(terrain.build(steps).head_room(steps))
+            walk = self.walk_of(seed)
+            room = _overhead_run(walk.terrain.build(steps).head_room(steps))
             if room not in checked:
-                check_walk(terrain, self.controller, steps, streamed=False)
+                check_walk(walk)
                 checked.add(room)
 
-    def terrain(self, seed: int) -> TerrainSpec:
-        """The terrain of seed `seed`: the one `walk --seed <seed>` with these options walks."""
-        return TerrainSpec(self.scenario, seed=seed, min_step=self.min_step,
-                           max_step=self.max_step, width=self.width,
-                           with_obstacle=self.with_obstacle, ceiling_height=self.ceiling_height,
-                           ceiling_steps=self.ceiling_steps,
-                           obstacle_center=self.obstacle_center,
-                           obstacle_radius=self.obstacle_radius)
+    def walk_of(self, seed: int) -> WalkSpec:
+        """The walk of seed `seed`: the one `walk --seed <seed>` with these options walks
+        (its terrain and its measurement noise drawn from the seed)."""
+        walk = self.walk
+        error = dataclasses.replace(walk.simulator.model_error, noise_seed=seed)
+        return dataclasses.replace(
+            walk, terrain=dataclasses.replace(walk.terrain, seed=seed),
+            simulator=dataclasses.replace(walk.simulator, model_error=error))
+
+    @property
+    def steps(self) -> int:
+        return self.walk.steps
+
+    @property
+    def controller(self) -> ControllerSpec:
+        return self.walk.controller
 
     def library_record(self) -> dict | None:
         """The spec's gait library (`GaitLibrary.describe`: file, name, grid, sha256), or None
@@ -240,9 +225,10 @@ class CampaignSpec:
     def reads_crouch_library(self) -> bool:
         """Whether the runs read the crouch library: library gaits under a ceiling or near an
         obstacle."""
+        terrain = self.walk.terrain
         return self.controller.gaits in LIBRARY_GAITS and (
-            self.ceiling_height is not None or self.ceiling_steps is not None
-            or self.with_obstacle or self.obstacle_center is not None)
+            terrain.ceiling_height is not None or terrain.ceiling_steps is not None
+            or terrain.with_obstacle or terrain.obstacle_center is not None)
 
     def input_files(self) -> dict:
         """{input name: the file's path or None} of every gait file the runs read
@@ -278,15 +264,15 @@ class CampaignSpec:
         file they do not read), so that `--resume` cannot mix gait versions."""
         library = self.library_record()
         inputs = self.input_hashes()
-        return {"scenario": self.scenario, "seeds": list(self.seeds), "steps": self.steps,
-                "min_step": self.min_step, "max_step": self.max_step, "width": self.width,
-                "with_obstacle": self.with_obstacle, "ceiling_height": self.ceiling_height,
-                "ceiling_steps": (list(self.ceiling_steps)
-                                  if isinstance(self.ceiling_steps, tuple)
-                                  else self.ceiling_steps),
-                "obstacle_center": (None if self.obstacle_center is None
-                                    else list(self.obstacle_center)),
-                "obstacle_radius": self.obstacle_radius, "controller": self.controller.name,
+        t, error = self.walk.terrain, self.walk.simulator.model_error
+        return {"scenario": t.scenario, "seeds": list(self.seeds), "steps": self.steps,
+                "min_step": t.min_step, "max_step": t.max_step, "width": t.width,
+                "with_obstacle": t.with_obstacle, "ceiling_height": t.ceiling_height,
+                "ceiling_steps": (list(t.ceiling_steps) if isinstance(t.ceiling_steps, tuple)
+                                  else t.ceiling_steps),
+                "obstacle_center": (None if t.obstacle_center is None
+                                    else list(t.obstacle_center)),
+                "obstacle_radius": t.obstacle_radius, "controller": self.controller.name,
                 "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit,
                 "library": library,
                 "reanchor": self.controller.reanchor,
@@ -294,9 +280,9 @@ class CampaignSpec:
                                   if self.controller.name == "clf-cbf-qp" else None),
                 "foothold_barriers": self.controller.foothold_barriers,
                 "qp_backend": self.controller.qp_backend or "clarabel",
-                "simulator": self.simulator,
-                "model_error": (None if self.model_error.is_nominal else
-                                {k: v for k, v in self.model_error.record().items()
+                "simulator": self.walk.simulator.name,
+                "model_error": (None if error.is_nominal else
+                                {k: v for k, v in error.record().items()
                                  if k != "noise_seed"}),
                 "inputs": inputs}
 
@@ -398,11 +384,9 @@ def run_seed(spec: CampaignSpec, seed: int, keep_dir: Path | None = None,
                            f"{_short(gait.sha256)}) is not the campaign's "
                            f"({_short(inputs['nominal_gait'])}); start the campaign afresh")
     start = time.perf_counter()
-    _, summary = run_walk(spec.terrain(seed), spec.controller, spec.steps,
-                          out=None if keep_dir is None else Path(keep_dir) / f"seed_{seed}",
-                          robot=robot, gait=gait, figures=False, stop_on_interrupt=False,
-                          simulator=spec.simulator,
-                          model_error=dataclasses.replace(spec.model_error, noise_seed=seed))
+    run_out = None if keep_dir is None else Path(keep_dir) / f"seed_{seed}"
+    summary = Walk(spec.walk_of(seed), robot, gait).run(run_out, figures=False,
+                                                        stop_on_interrupt=False).summary
     wall = time.perf_counter() - start
     # Before step 0 the trailing foot is on the ground behind the stance foot (the start is a
     # post-impact state): that distance is the length of the step before step 0.

@@ -122,9 +122,10 @@ class _JoinSeeds(argparse.Action):
 
 def _controller_spec(args):
     """The ControllerSpec of walk's, campaign's and step-lengths' controller options."""
-    from rabbit_cbf.walk import ControllerSpec
+    from rabbit_cbf.runs import ControllerSpec
 
-    return ControllerSpec(args.controller, args.gaits, reanchor=args.reanchor,
+    return ControllerSpec(args.controller, args.gaits, torque_limit=args.torque_limit,
+                          reanchor=args.reanchor,
                           barrier_gains=args.barrier_gains,
                           foothold_barriers=args.foothold_barriers,
                           qp_backend=args.qp_backend, library=args.library)
@@ -160,29 +161,49 @@ def _head_options(args) -> dict:
             "obstacle_radius": args.obstacle_radius}
 
 
+def _terrain_spec(args, scenario: str | None = None):
+    """The TerrainSpec of walk's and campaign's terrain options."""
+    from rabbit_cbf.runs import TerrainSpec
+
+    return TerrainSpec(scenario or args.scenario, seed=getattr(args, "seed", None),
+                       min_step=args.min_step, max_step=args.max_step, width=args.width,
+                       spacings=getattr(args, "spacings", None),
+                       with_obstacle=args.with_obstacle, **_head_options(args))
+
+
+def _simulator_spec(args):
+    """The SimulatorSpec of walk's and campaign's simulator and model-error options."""
+    from rabbit_cbf.runs import SimulatorSpec
+
+    return SimulatorSpec(args.simulator, model_error=_model_error(args))
+
+
 def _cmd_walk(args) -> int:
     from rabbit_cbf.errors import GaitLibraryError
-    from rabbit_cbf.walk import TerrainSpec, check_walk, describe_violations, run_walk
+    from rabbit_cbf.runs import Walk, WalkSpec
+    from rabbit_cbf.runs.spec import check_steps
 
     try:
-        terrain = TerrainSpec(args.scenario, seed=args.seed, min_step=args.min_step,
-                              max_step=args.max_step, width=args.width, spacings=args.spacings,
-                              with_obstacle=args.with_obstacle, **_head_options(args))
-        controller = _controller_spec(args).resolve(args.scenario)
-        steps = terrain.default_steps if args.steps is None else args.steps
-        model_error = _model_error(args)
-        if args.simulator == "hybrid" and model_error.torso_com_shift:
-            raise ValueError("--torso-com-shift changes the geometry compiled into the hybrid "
-                             "model; add --simulator mujoco")
-        if args.simulator != "hybrid":  # MuJoCo walks are held in memory: at most MAX_STEPS
-            from rabbit_cbf.walk import check_steps
-
-            check_steps(steps, streamed=False, simulator=args.simulator)
+        spec = WalkSpec(_terrain_spec(args), _controller_spec(args), _simulator_spec(args),
+                        args.steps)
+        # A walk into --out streams its records in the hybrid simulator only; MuJoCo's
+        # walks are held in memory: at most MAX_STEPS.
+        check_steps(spec.steps, streamed=spec.simulator.name == "hybrid",
+                    simulator=spec.simulator.name)
         # Refuses too few spacings, a ceiling beyond the walk, or a ceiling / obstacle lower
-        # than any planned gait can pass, before anything runs.
-        check_walk(terrain, controller, steps)
+        # than any planned gait can pass, before anything runs; the walk is built once.
+        walk = Walk(spec)
     except (ValueError, GaitLibraryError) as exc:
         return _bad_input("walk", exc)
+    return _run_and_report("walk", walk, args.out)
+
+
+def _run_and_report(command: str, walk, out: Path) -> int:
+    """Run `walk` into `out`, a line per step, and its outcome; the exit status."""
+    from rabbit_cbf.runs.summary import describe_violations
+
+    spec = walk.spec
+    steps, controller = spec.steps, spec.controller
 
     def progress(step):
         foothold = ("" if step.l_min is None else
@@ -193,22 +214,32 @@ def _cmd_walk(args) -> int:
         say(f"  step {step.index + 1:3d}/{steps}: length {step.step_length:.4f} m"
             f"{foothold}, duration {step.duration:.3f} s{impulse}")
 
-    say(f"walk: {args.scenario} scenario, {controller.name} controller, {controller.gaits} "
-        f"gaits, {steps} steps, {args.simulator} simulator")
-    _, summary = run_walk(terrain, controller, steps, out=args.out, progress=progress,
-                          simulator=args.simulator, model_error=model_error)
+    say(f"{command}: {spec.terrain.scenario} scenario, {controller.name} controller, "
+        f"{controller.gaits} gaits, {steps} steps, {spec.simulator.name} simulator")
+    summary = walk.run(out, progress).summary
     if summary["interrupted"]:
-        say(f"walk: {summary['failure'] or 'interrupted while drawing the figures'}; wrote "
-            f"the partial run to {args.out}",
+        say(f"{command}: {summary['failure'] or 'interrupted while drawing the figures'}; "
+            f"wrote the partial run to {out}",
             file=sys.stderr)
         return EXIT_INTERRUPTED
     status = "completed" if summary["completed"] else f"ended early: {summary['failure']}"
     violated = summary["constraint_violated"]
     if violated:
         status += f"; CONSTRAINT VIOLATED: {describe_violations(violated)}"
-    say(f"walk: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time factor "
-        f"{summary['real_time_factor']:.1f}; wrote {args.out}")
+    say(f"{command}: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time "
+        f"factor {summary['real_time_factor']:.1f}; wrote {out}")
     return EXIT_OK if summary["completed"] and not violated else EXIT_FAILED
+
+
+def _cmd_rerun(args) -> int:
+    from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.runs import Walk, WalkSpec
+
+    try:
+        walk = Walk(WalkSpec.from_summary(args.summary))
+    except (ValueError, GaitLibraryError) as exc:
+        return _bad_input("rerun", exc)
+    return _run_and_report("rerun", walk, args.out)
 
 
 def _cmd_campaign_table(args) -> int:
@@ -229,12 +260,12 @@ def _cmd_campaign_table(args) -> int:
 def _cmd_campaign(args) -> int:
     from rabbit_cbf.campaign import CampaignSpec, InputChanged, resumed_runs, run_campaign
     from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.runs import WalkSpec
 
     try:
-        spec = CampaignSpec(args.seeds, args.steps, args.min_step, args.max_step, args.width,
-                            args.with_obstacle, _controller_spec(args), args.scenario,
-                            **_head_options(args), simulator=args.simulator,
-                            model_error=_model_error(args))
+        walk = WalkSpec(_terrain_spec(args), _controller_spec(args), _simulator_spec(args),
+                        args.steps)
+        spec = CampaignSpec(walk, args.seeds)
         if args.resume:  # refused now, not after the workers start
             kept = len(resumed_runs(spec, Path(args.out)))
             say(f"campaign: resuming: {kept} of {len(spec.seeds)} runs already done")
@@ -243,7 +274,8 @@ def _cmd_campaign(args) -> int:
     jobs = min(args.jobs, len(spec.seeds))
     say(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
         f"{spec.controller.name} controller, {spec.controller.gaits} gaits, spacing "
-        f"[{spec.min_step}, {spec.max_step}] m, width {spec.width} m; {jobs} "
+        f"[{walk.terrain.min_step}, {walk.terrain.max_step}] m, width {walk.terrain.width} m; "
+        f"{jobs} "
         f"{'process' if jobs == 1 else 'worker processes'}")
     try:
         record = run_campaign(spec, args.out, jobs=jobs, keep_runs=args.keep_runs,
@@ -273,7 +305,8 @@ def _cmd_campaign(args) -> int:
 
 
 def _cmd_fig5(args) -> int:
-    from rabbit_cbf.walk import describe_violations, fig5_runs
+    from rabbit_cbf.paper_runs import fig5_runs
+    from rabbit_cbf.runs.summary import describe_violations
 
     def progress(scenario, controller, summary):
         violated = summary["constraint_violated"]
@@ -290,14 +323,17 @@ def _cmd_fig5(args) -> int:
 
 
 def _cmd_step_lengths(args) -> int:
-    from rabbit_cbf.walk import TerrainSpec, check_walk, foothold_runs
-
     from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.paper_runs import foothold_runs
+    from rabbit_cbf.runs import TerrainSpec, WalkSpec
+    from rabbit_cbf.runs.spec import check_steps
+    from rabbit_cbf.runs.walk import check_walk
 
     terrain = {k: getattr(args, k) for k in ("min_step", "max_step", "width")}
     try:
-        check_walk(TerrainSpec("footholds", **terrain),
-                   _controller_spec(args).resolve("footholds"), args.steps, streamed=False)
+        check_steps(args.steps, streamed=False)
+        check_walk(WalkSpec(TerrainSpec("footholds", **terrain), _controller_spec(args),
+                            steps=args.steps))
     except (ValueError, GaitLibraryError) as exc:
         return _bad_input("step-lengths", exc)
 
@@ -383,21 +419,21 @@ def _library_check(args, library, out: Path, low: float, high: float) -> int:
 
 def _cmd_compare_simulators(args) -> int:
     from rabbit_cbf import plotting
-    from rabbit_cbf.gait import Gait
-    from rabbit_cbf.robot import Rabbit
-    from rabbit_cbf.walk import run_walk
+    from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, WalkSpec
+    from rabbit_cbf.runs.walk import Walk, shared_models
 
     out = Path(args.out)
     with RunDirectory(out, outputs=("simulators.png", "simulators.json")):
-        robot, gait = Rabbit(), Gait.load()
+        robot, gait = shared_models()
         runs, record = {}, {"steps": args.steps, "controllers": {}}
         for controller in ("io-pd", "clf-qp"):
             for simulator in ("hybrid", "mujoco"):
                 say(f"compare-simulators: {controller} in {simulator}, {args.steps} steps "
                     f"...")
-                runs[(controller, simulator)], summary = run_walk(
-                    steps=args.steps, controller=controller, robot=robot, gait=gait,
-                    simulator=simulator)
+                walk = Walk(WalkSpec(controller=ControllerSpec(controller),
+                                     simulator=SimulatorSpec(simulator), steps=args.steps))
+                ran = walk.run()
+                runs[(controller, simulator)], summary = ran.result, ran.summary
                 record["controllers"].setdefault(controller, {})[simulator] = {
                     "completed": summary["completed"], "failure": summary["failure"],
                     "step_lengths": [s["step_length"] for s in summary["steps"]],
@@ -525,7 +561,9 @@ def build_parser() -> argparse.ArgumentParser:
     from rabbit_cbf.planner import GAIT_CHOICES
     from rabbit_cbf.qp import BACKENDS as QP_BACKENDS
     from rabbit_cbf.terrain import DEFAULT_TERRAIN
-    from rabbit_cbf.walk import CONTROLLERS, DEFAULT_STEPS, SCENARIOS
+    from rabbit_cbf.parameters import TORQUE_LIMIT
+    from rabbit_cbf.runs.spec import CONTROLLERS
+    from rabbit_cbf.runs.terrain_spec import DEFAULT_STEPS, SCENARIOS
 
     def terrain_options(p, with_seed: bool = True):
         if with_seed:
@@ -604,6 +642,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--no-reanchor", action="store_false", dest="reanchor",
                        help="ablation: do not re-anchor each step's outputs on its actual "
                             "post-impact state")
+        p.add_argument("--torque-limit", type=float, default=None, dest="torque_limit",
+                       metavar="N_M",
+                       help=f"N m, the symmetric actuator limit of the controller and of "
+                            f"both plants (default {TORQUE_LIMIT:g})")
 
     p = sub.add_parser("walk", help="simulate a walk and write its files")
     p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
@@ -622,6 +664,12 @@ def build_parser() -> argparse.ArgumentParser:
     head_options(p, "ceiling, footholds")
     p.add_argument("--out", required=True, type=_out_path, help="output directory (created)")
     p.set_defaults(run=_cmd_walk)
+    p = sub.add_parser("rerun", help="rerun a recorded walk from its summary.json (the same "
+                                     "trajectory, bit for bit)")
+    p.add_argument("summary", type=Path, metavar="SUMMARY_JSON",
+                   help="a walk's summary.json (its `spec` gives everything the walk was)")
+    p.add_argument("--out", required=True, type=_out_path, help="output directory (created)")
+    p.set_defaults(run=_cmd_rerun)
     p = sub.add_parser("campaign", help="one foothold walk per seed, in worker processes")
     p.add_argument("--scenario", choices=("footholds",), default="footholds")
     simulator_option(p)

@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from rabbit_cbf.terrain import DEFAULT_TERRAIN
-from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec
+from rabbit_cbf.runs.walk import Walk
 
 
 def random_pairs(n: int, seed: int = 0, low: float = DEFAULT_TERRAIN["min_step"],
@@ -32,8 +33,8 @@ def check_pair(L_prev: float, L_next: float, width: float = 0.04, robot=None,
     out = {"L_prev": float(L_prev), "L_next": float(L_next)}
     terrain = TerrainSpec("footholds", spacings=(float(L_prev), float(L_next)), width=width)
     for key, controller in (("clf_qp", "clf-qp"), ("clf_cbf_qp", "clf-cbf-qp")):
-        _, summary = run_walk(terrain, ControllerSpec(controller, "library", library=library), 2, robot=robot,
-                              figures=False)
+        spec = WalkSpec(terrain, ControllerSpec(controller, "library", library=library), steps=2)
+        summary = Walk(spec, robot).run(figures=False).summary
         steps = summary["steps"]
         # Each step's error against its own foothold's centre (relative to its stance foot,
         # so step 0's miss does not count again in step 1's). A step that misses its

@@ -48,6 +48,8 @@ class NominalPlanner:
     """One gait for every step (the paper's single-gait method)."""
 
     name = "nominal"
+    library = None
+    """No gait library (summary.json's `library` is null)."""
 
     def __init__(self, gait: Gait):
         self.gait = gait

@@ -231,3 +231,67 @@ class Obstacle:
     def record(self) -> dict:
         return {"obstacle_center": list(self.center), "obstacle_radius": self.radius,
                 "obstacle_lowest_point": [self.x, self.z]}
+
+
+NOMINAL_HEAD_PEAK = 1.4215
+"""m: the nominal gait's highest head (torso top) position above the stance foot."""
+DEFAULT_CEILING = Ceiling(height=1.39, steps=(2, 3, 4))
+"""A ceiling 3.2 cm below the nominal gait's highest head position (`NOMINAL_HEAD_PEAK`; the
+head is at 1.377 m at touchdown), over steps 2-4, so the robot walks 5 more steps after it."""
+DEFAULT_OBSTACLE = Obstacle(x=1.39, z=1.40, radius=0.10)
+"""An overhead obstacle whose lowest point is 2.2 cm below the nominal head's peak, at the
+world x where the nominal head peaks in step 3 (3 x 0.4504 m + 0.037 m)."""
+OBSTACLE_HEIGHT = DEFAULT_OBSTACLE.z
+"""m: the lowest point of the obstacle added to a foothold walk (`with_obstacle`)."""
+HEAD_REACH = 0.30
+"""m: how far the head's x can be from the hip's over a step (the torso, 0.625 m, leans at most
+0.4 rad in any library gait: 0.24 m; plus 6 cm). Over step k the hip moves from about
+half the previous step behind the stance foot to half this step ahead of it, so an obstacle
+is over step k if its disc overlaps that x range widened by HEAD_REACH (`Scenario.head_room`)."""
+RANDOM_CEILING = "random:"
+"""ceiling_steps "random:N": N consecutive ceiling steps at a position drawn from the seed."""
+
+
+@dataclass
+class Scenario:
+    """What a walk must respect (footholds, ceiling, obstacle, each optional) and its record
+    for summary.json (`params`)."""
+
+    name: str
+    footholds: Footholds | None = None
+    ceiling: Ceiling | None = None
+    obstacle: Obstacle | None = None
+
+    def params(self) -> dict:
+        record = {}
+        for part in (self.footholds, self.ceiling, self.obstacle):
+            if part is not None:
+                record.update(part.record())
+        return record
+
+    def head_room(self, steps: int, default_step: float = 0.45) -> list[float]:
+        """(steps,) m: per step, the lowest thing over the head (the ceiling's height in its
+        steps, the obstacle's lowest point in the steps whose head x range it overlaps; inf:
+        nothing). The obstacle's steps are predicted from the footholds' centres (or, without
+        footholds, `default_step` m steps from x = 0) and `HEAD_REACH`."""
+        room = [math.inf] * steps
+        if self.ceiling is not None:
+            for k in self.ceiling.steps:
+                if k < steps:
+                    room[k] = min(room[k], self.ceiling.height)
+        if self.obstacle is not None:
+            if self.footholds is not None:
+                centres = np.r_[0.0, self.footholds.intervals.mean(axis=1)]
+                lengths = np.diff(centres)
+            else:
+                centres = default_step * np.arange(steps + 1)
+                lengths = np.full(steps, default_step)
+            x_c, radius = self.obstacle.x, self.obstacle.radius
+            for k in range(steps):
+                previous = lengths[k - 1] if k > 0 else default_step
+                lo = centres[k] - previous / 2 - HEAD_REACH
+                hi = centres[k] + lengths[k] / 2 + HEAD_REACH
+                if lo < x_c + radius and hi > x_c - radius:
+                    room[k] = min(room[k], self.obstacle.z)
+        return room
+

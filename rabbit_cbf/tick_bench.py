@@ -35,7 +35,7 @@ from rabbit_cbf.qp import clarabel_backend
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.simulator import HybridSimulator
 from rabbit_cbf.timing import percentiles_us
-from rabbit_cbf.walk import ticks_at_limit
+from rabbit_cbf.runs.summary import ticks_at_limit
 
 MIN_TICKS = 10_000
 """docs/formats.md: the benchmark covers at least this many ticks of a real walk."""
@@ -165,7 +165,8 @@ def bench_backends(n_ticks: int, robot: Rabbit, gait: Gait, baseline_median_us: 
     `n_ticks` ticks: tick_us (median, p99, max), n_ticks, the solver's iterations per tick,
     the walk's real-time factor, and the naive baseline's median over the tick median."""
     from rabbit_cbf.qp import BACKENDS
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+    from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec
+    from rabbit_cbf.runs.walk import Walk
 
     out = {}
     dt = HybridSimulator(robot).config.control_dt
@@ -184,9 +185,9 @@ def bench_backends(n_ticks: int, robot: Rabbit, gait: Gait, baseline_median_us: 
                   "ratio_baseline_over_tick": baseline_median_us / report["tick_us"]["median"]}
         steps = _steps_for(n_ticks, gait, dt)
         progress(f"bench: {backend} backend: clf-cbf-qp library walk, {steps} steps ...")
-        _, summary = run_walk(TerrainSpec("footholds", seed=BACKEND_TERRAIN_SEED),
-                              ControllerSpec("clf-cbf-qp", qp_backend=backend), steps,
-                              robot=robot, gait=gait, figures=False)
+        spec = WalkSpec(TerrainSpec("footholds", seed=BACKEND_TERRAIN_SEED),
+                        ControllerSpec("clf-cbf-qp", qp_backend=backend), steps=steps)
+        summary = Walk(spec, robot, gait).run(figures=False).summary
         qp = summary["qp"]
         clf_cbf_qp = {"tick_us": qp["tick_us"], "n_ticks": qp["ticks"],
                       "iterations": qp["iterations"], "failures": qp["failures"],

@@ -22,6 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, WalkSpec
+from rabbit_cbf.runs.walk import Walk
+from rabbit_cbf.simulator import ModelError
+
 HERE = Path(__file__).resolve().parent
 RECORD = HERE / "walks.json"
 TICK_ARRAYS = ("t", "q", "dq", "u", "stance_x")
@@ -84,14 +88,15 @@ def walk_record(result, summary: dict) -> dict:
 
 def run_case(name: str, robot=None, gait=None):
     """(WalkResult, summary) of reference case `name`, run through the public API."""
-    from rabbit_cbf.simulator import ModelError
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+    record = Walk(case_spec(name), robot, gait).run(figures=False)
+    return record.result, record.summary
 
+
+def case_spec(name: str):
+    """The `WalkSpec` of reference case `name`."""
     terrain, controller, steps, simulator, error = CASES[name]
-    return run_walk(TerrainSpec(**terrain), ControllerSpec(**controller), steps,
-                    simulator=simulator,
-                    model_error=None if error is None else ModelError(**error),
-                    robot=robot, gait=gait, figures=False)
+    return WalkSpec(TerrainSpec(**terrain), ControllerSpec(**controller),
+                    SimulatorSpec(simulator, model_error=ModelError(**(error or {}))), steps)
 
 
 def campaign_runs(runs: list[dict]) -> list[dict]:
@@ -103,7 +108,9 @@ def campaign_runs(runs: list[dict]) -> list[dict]:
 def run_reference_campaign(out: Path) -> list[dict]:
     from rabbit_cbf.campaign import CampaignSpec, run_campaign
 
-    record = run_campaign(CampaignSpec(**CAMPAIGN), out, jobs=2, figure=False)
+    spec = CampaignSpec(WalkSpec(TerrainSpec("footholds"), steps=CAMPAIGN["steps"]),
+                        CAMPAIGN["seeds"])
+    record = run_campaign(spec, out, jobs=2, figure=False)
     return campaign_runs(record["runs"])
 
 

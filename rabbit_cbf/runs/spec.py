@@ -1,0 +1,377 @@
+"""One spec per walk: `WalkSpec(terrain, controller, simulator, steps, start)`, frozen, checked
+on construction, serialised whole into summary.json (`record`) and back (`from_record`,
+`from_summary`), so a recorded walk reruns itself bit for bit.
+
+    from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec, run
+    record = run(WalkSpec(TerrainSpec("footholds", seed=0), ControllerSpec("clf-cbf-qp"),
+                          steps=30), out="out/footholds")
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import numbers
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rabbit_cbf import state as st
+from rabbit_cbf.controllers import ClfCbfQp, ClfQp, IoPd
+from rabbit_cbf.gait import Gait
+from rabbit_cbf.planner import GAIT_CHOICES, LIBRARY_GAITS
+from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.runs.terrain_spec import DEFAULT_STEPS, SCENARIOS, TerrainSpec
+from rabbit_cbf.simulator import HybridSimulator, ModelError, SimConfig
+from rabbit_cbf.terrain import Scenario
+
+CONTROLLERS = {"io-pd": IoPd, "clf-qp": ClfQp, "clf-cbf-qp": ClfCbfQp}
+DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": "clf-cbf-qp",
+                      "obstacle": "clf-cbf-qp"}
+"""The controller of each scenario when none is given: the nominal gait needs no barriers."""
+DEFAULT_GAITS = {"nominal": "nominal", "footholds": "library", "ceiling": "library",
+                 "obstacle": "library"}
+"""The step planner of each scenario when none is given (`rabbit_cbf.planner`): footholds ask
+for a different step length every step, and a ceiling or an obstacle for crouched steps under
+it, which the gait library (and its crouched families) plan for; the nominal scenario walks
+the nominal gait's 0.45 m steps."""
+
+def _checked_gains(gains) -> tuple:
+    """barrier_gains as ((name, float), ...), or a ValueError naming the gain that is not a
+    (name, finite number) pair."""
+    try:
+        pairs = list(dict(gains).items())
+    except (TypeError, ValueError):
+        raise ValueError(f"barrier_gains must be (name, value) pairs or a dict, got "
+                         f"{gains!r}") from None
+    checked = []
+    for name, value in pairs:
+        if not isinstance(name, str):
+            raise ValueError(f"a barrier gain's name must be a string, got {name!r}")
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) \
+                or not math.isfinite(value):
+            raise ValueError(f"barrier gain {name} must be a finite number, got {value!r}")
+        checked.append((name, float(value)))
+    return tuple(checked)
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """The controller of a walk and the gaits it tracks; checked on construction.
+
+    name: one of `CONTROLLERS`, or None: the scenario's `DEFAULT_CONTROLLER`.
+    gaits: the step planner, one of `rabbit_cbf.planner.GAIT_CHOICES` ("library": the gait
+        library with one-step preview; "nominal": the paper's single gait for every step), or
+        None: the scenario's `DEFAULT_GAITS`.
+    torque_limit: N m, the controller's symmetric torque limit, or None: the controller's own
+        default. summary.json's u_max is read back from the built controller.
+    `resolve(scenario)` fills the scenario's defaults in.
+    """
+
+    name: str | None = None
+    gaits: str | None = None
+    torque_limit: float | None = None
+    reanchor: bool = True
+    """Re-anchor each step's outputs on its actual post-impact state (the library planner's
+    and the clf-cbf-qp's); False is the "no re-anchoring" ablation."""
+    barrier_gains: tuple = ()
+    """clf-cbf-qp: ((name, value), ...) overriding `rabbit_cbf.barriers.BarrierGains` fields
+    (and the gaits' defaults, `barriers.LIBRARY_GAINS` for library gaits)."""
+    foothold_barriers: bool = True
+    """clf-cbf-qp: False leaves the foothold barrier rows out (the contact, clearance and
+    torque rows stay; the simulator still checks every landing)."""
+    qp_backend: str | None = None
+    """clf-qp, clf-cbf-qp: the QP solver, one of `rabbit_cbf.qp.BACKENDS` (None: the default,
+    Clarabel)."""
+    library: str | None = None
+    """Library gaits: the gait library, a name of `rabbit_cbf.gait_library.LIBRARY_FILES`
+    ("standard": 0.20-0.65 m, "wide": 0.15-0.75 m) or a library file's path; None: the
+    standard one."""
+
+    def __post_init__(self):
+        for field, choices in (("name", sorted(CONTROLLERS)), ("gaits", list(GAIT_CHOICES))):
+            value = getattr(self, field)
+            if value is not None and (not isinstance(value, str) or value not in choices):
+                what = "controller" if field == "name" else "gaits"
+                raise ValueError(f"unknown {what} {value!r}; choose from {choices}")
+        for field in ("reanchor", "foothold_barriers"):
+            if not isinstance(getattr(self, field), (bool, np.bool_)):
+                raise ValueError(f"{field} must be True or False, got {getattr(self, field)!r}")
+            object.__setattr__(self, field, bool(getattr(self, field)))
+        if self.qp_backend is not None and not isinstance(self.qp_backend, str):
+            raise ValueError(f"qp_backend must be a backend name, got {self.qp_backend!r}")
+        if self.library is not None and not isinstance(self.library, (str, Path)):
+            raise ValueError(f"library must be a library name or a file path, got "
+                             f"{self.library!r}")
+        if self.torque_limit is not None:
+            limit = self.torque_limit
+            if (isinstance(limit, bool) or not isinstance(limit, (int, float, np.floating))
+                    or not (math.isfinite(limit) and limit > 0)):
+                raise ValueError(f"torque_limit must be a finite number > 0 N m, got {limit!r}")
+            object.__setattr__(self, "torque_limit", float(limit))
+        object.__setattr__(self, "barrier_gains", _checked_gains(self.barrier_gains))
+        if (self.barrier_gains or not self.foothold_barriers) and self.name not in (
+                None, "clf-cbf-qp"):
+            raise ValueError(f"barrier gains and foothold_barriers are options of the "
+                             f"clf-cbf-qp controller, not of {self.name} (with no controller "
+                             f"given, a scenario's default: io-pd for nominal); choose "
+                             f"clf-cbf-qp or drop them")
+        if self.qp_backend is not None:
+            from rabbit_cbf.qp import BACKENDS
+
+            if self.qp_backend not in BACKENDS:
+                raise ValueError(f"unknown QP backend {self.qp_backend!r}; choose from "
+                                 f"{list(BACKENDS)}")
+            if self.name == "io-pd":
+                raise ValueError("io-pd solves no QP: a QP backend (--qp-backend) is an option "
+                                 "of clf-qp and clf-cbf-qp")
+        if self.library is not None:
+            object.__setattr__(self, "library", str(self.library))
+            if self.gaits is not None and self.gaits not in LIBRARY_GAITS:
+                # (resolve() comes here too, with a scenario's default gaits filled in.)
+                raise ValueError(f"a gait library (--library {self.library}) is an option of "
+                                 f"the library gaits {list(LIBRARY_GAITS)}, not of "
+                                 f"{self.gaits} gaits (nominal is the nominal scenario's "
+                                 f"default); give --gaits library, or drop --library")
+        self.gains()  # unknown names or bad values are refused now
+
+    def gains(self):
+        """The clf-cbf-qp's `BarrierGains`: the gaits' defaults with `barrier_gains` on top."""
+        from rabbit_cbf.barriers import BarrierGains, default_gains
+
+        base = dataclasses.asdict(default_gains(self.gaits))
+        unknown = [k for k, _ in self.barrier_gains if k not in base]
+        if unknown:
+            raise ValueError(f"unknown barrier gain(s) {unknown}; choose from {sorted(base)}")
+        return BarrierGains(**{**base, **dict(self.barrier_gains)})
+
+    def resolve(self, scenario: str) -> ControllerSpec:
+        """This spec with `scenario`'s default controller and gaits filled in."""
+        if scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {scenario!r}; choose from {list(SCENARIOS)}")
+        spec = dataclasses.replace(self, name=self.name or DEFAULT_CONTROLLER[scenario],
+                                   gaits=self.gaits or DEFAULT_GAITS[scenario])
+        # (replace() has re-run __post_init__'s checks on the resolved controller name.)
+        if not spec.reanchor and not (spec.gaits in LIBRARY_GAITS or spec.name == "clf-cbf-qp"):
+            raise ValueError(f"reanchor=False (--no-reanchor) changes nothing for {spec.name} "
+                             f"with {spec.gaits} gaits (only the library planners and the "
+                             f"clf-cbf-qp re-anchor); drop it")
+        if not spec.foothold_barriers and scenario != "footholds":
+            raise ValueError(f"foothold_barriers=False (--no-foothold-barriers) is for the "
+                             f"footholds scenario; {scenario} has no footholds")
+        return spec
+
+    def build(self, robot: Rabbit, gait: Gait, scenario: Scenario | None = None):
+        """The controller (name must be resolved), with the scenario's barriers."""
+        if self.name is None:
+            raise ValueError("ControllerSpec.build needs a controller name; call "
+                             "resolve(scenario) first")
+        return make_controller(self.name, robot, gait, scenario, self.torque_limit,
+                               self.reanchor, self.gains(), self.foothold_barriers,
+                               self.qp_backend)
+
+def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | None = None,
+                    torque_limit: float | None = None, reanchor: bool = True, gains=None,
+                    foothold_barriers: bool = True, qp_backend: str | None = None):
+    """The named controller; clf-cbf-qp gets the scenario's barriers. torque_limit: N m, or
+    None for the controller's default. reanchor: False switches the clf-cbf-qp's output
+    re-anchoring off (the other controllers never re-anchor themselves). gains: the
+    clf-cbf-qp's `BarrierGains` (None: the defaults); foothold_barriers: False leaves its
+    foothold rows out. qp_backend: the QP solver of clf-qp and clf-cbf-qp
+    (`rabbit_cbf.qp.BACKENDS`; None: the default, Clarabel)."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
+    options = {} if torque_limit is None else {"torque_limit": torque_limit}
+    if qp_backend is not None and name != "io-pd":
+        options["qp_backend"] = qp_backend
+    if name == "clf-cbf-qp" and scenario is not None:
+        options.update(footholds=scenario.footholds if foothold_barriers else None,
+                       ceiling=scenario.ceiling, obstacle=scenario.obstacle)
+    if name == "clf-cbf-qp":
+        options.update(reanchor=bool(reanchor), gains=gains)
+    return CONTROLLERS[name](robot, gait, **options)
+
+
+
+SIMULATORS = ("hybrid", "mujoco")
+"""The simulators a walk can run in (`SimulatorSpec.build`)."""
+
+
+@dataclass(frozen=True)
+class SimulatorSpec:
+    """The plant a walk runs in; checked on construction.
+
+    name: one of `SIMULATORS`: "hybrid" (ours, rigid impacts) or "mujoco" (`mujoco_sim`,
+        compliant contact).
+    config: the simulator's options (`simulator.SimConfig`: 1 ms ticks, RK4 x 4).
+    model_error: how the simulated robot differs from the controller's model
+        (`simulator.ModelError`: mass and friction scales, measurement noise and its seed,
+        one tick of delay, a torso COM shift (MuJoCo only)).
+    """
+
+    name: str = "hybrid"
+    config: SimConfig = field(default_factory=SimConfig)
+    model_error: ModelError = field(default_factory=ModelError)
+
+    def __post_init__(self):
+        if self.name not in SIMULATORS:
+            raise ValueError(f"unknown simulator {self.name!r}; choose one of "
+                             f"{list(SIMULATORS)}")
+        if not isinstance(self.config, SimConfig):
+            raise ValueError(f"config must be a SimConfig, got {self.config!r}")
+        if not isinstance(self.model_error, ModelError):
+            raise ValueError(f"model_error must be a ModelError, got {self.model_error!r}")
+        if self.name == "hybrid" and self.model_error.torso_com_shift:
+            raise ValueError("a torso COM shift changes the geometry compiled into the hybrid "
+                             "model; use the mujoco simulator (--simulator mujoco)")
+
+    def build(self, robot: Rabbit):
+        """The simulator: `HybridSimulator` or `mujoco_sim.MujocoSimulator` (same `run`
+        interface, same `WalkResult`)."""
+        if self.name == "hybrid":
+            return HybridSimulator(robot, self.config, self.model_error)
+        from rabbit_cbf.mujoco_sim import MujocoSimulator
+
+        return MujocoSimulator(robot, self.config, model_error=self.model_error)
+
+    def record(self) -> dict:
+        return {"name": self.name, "config": dataclasses.asdict(self.config),
+                "model_error": self.model_error.record()}
+
+    @classmethod
+    def from_record(cls, record: dict) -> SimulatorSpec:
+        return cls(record["name"], SimConfig(**record["config"]),
+                   ModelError(**record["model_error"]))
+
+
+@dataclass(frozen=True)
+class StartState:
+    """A walk's initial state: q (5,) rad and dq (5,) rad/s (`state` indices), kept as
+    tuples of floats (the spec is frozen and serialises exactly)."""
+
+    q: tuple
+    dq: tuple
+
+    def __post_init__(self):
+        for name in ("q", "dq"):
+            values = np.asarray(getattr(self, name), dtype=float)
+            if values.shape != (st.N_Q,) or not np.isfinite(values).all():
+                raise ValueError(f"the start state's {name} must be {st.N_Q} finite numbers, "
+                                 f"got {getattr(self, name)!r}")
+            object.__setattr__(self, name, tuple(float(v) for v in values))
+
+
+MAX_STREAMED_STEPS = 1_000_000
+"""Steps of one walk written to an output directory at most (its records stream to disk in
+parts, `rabbit_cbf.streaming`; 10^6 steps are about 10 days of walking)."""
+MAX_STEPS = 1000
+"""Steps of a walk returned in memory (`run` without `out`) at most: the whole trajectory and
+the controller's per-tick records are kept in memory. Measured (clf-cbf-qp over footholds,
+peak RSS): 1.3 MB a step without figures, 1.8 MB with (20 steps 171 MB, 200 steps 498 MB), so
+1000 steps peak near 2 GB. Longer studies: a campaign, or walks in parts (`start` from the
+last one's end)."""
+
+
+def check_steps(steps, streamed: bool = True, simulator: str = "hybrid"):
+    """`steps` as given, if it is None or a whole number in [1, `MAX_STREAMED_STEPS`] (a walk
+    written to an output directory streams its records, `rabbit_cbf.streaming`) or, for a walk
+    returned in memory (streamed=False), [1, `MAX_STEPS`]; else ValueError (a float such as
+    2.5 is refused, not rounded)."""
+    if steps is None:
+        return None
+    if isinstance(steps, bool) or not isinstance(steps, numbers.Integral):
+        raise ValueError(f"steps must be a whole number >= 1, got {steps!r}")
+    if streamed and not 1 <= steps <= MAX_STREAMED_STEPS:
+        raise ValueError(f"steps must be in [1, {MAX_STREAMED_STEPS}], got {steps}")
+    if not streamed and not 1 <= steps <= MAX_STEPS:
+        if simulator != "hybrid":
+            raise ValueError(f"steps must be in [1, {MAX_STEPS}] in {simulator}, got {steps}: "
+                             f"its walks are held in memory (only the hybrid simulator "
+                             f"streams longer walks to disk)")
+        raise ValueError(f"steps must be in [1, {MAX_STEPS}] for a walk returned in memory "
+                         f"(no out=), got {steps}: its whole trajectory is kept, about 2 MB "
+                         f"a step; give out= and the walk streams its records to disk")
+    return int(steps)
+
+
+
+
+SPEC_FORMAT = "rabbit-cbf/walk-spec/1"
+"""The `format` of a recorded `WalkSpec` (summary.json's `spec`)."""
+
+
+@dataclass(frozen=True)
+class WalkSpec:
+    """Everything a walk is a function of; checked on construction.
+
+    terrain: `TerrainSpec` (what the robot walks on). controller: `ControllerSpec`, resolved
+    on construction for the terrain's scenario (its `DEFAULT_CONTROLLER` and `DEFAULT_GAITS`
+    filled in). simulator: `SimulatorSpec`. steps: the number of steps (None:
+    `terrain.default_steps`), in [1, `MAX_STREAMED_STEPS`] (a walk held in memory: at most
+    `MAX_STEPS`, checked by `run`). start: `StartState`, or None: the planner's start state
+    (the planned gaits' periodic post-impact state, stance foot at x = 0, in the middle of
+    the starting foothold). The gaits are the shipped ones (`Gait.load`, the library of
+    `controller.library`).
+    """
+
+    terrain: TerrainSpec = field(default_factory=TerrainSpec)
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    simulator: SimulatorSpec = field(default_factory=SimulatorSpec)
+    steps: int | None = None
+    start: StartState | None = None
+
+    def __post_init__(self):
+        for name, kind in (("terrain", TerrainSpec), ("controller", ControllerSpec),
+                           ("simulator", SimulatorSpec)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"{name} must be a {kind.__name__}, got "
+                                 f"{getattr(self, name)!r}")
+        if self.start is not None and not isinstance(self.start, StartState):
+            raise ValueError(f"start must be a StartState or None, got {self.start!r}")
+        object.__setattr__(self, "controller", self.controller.resolve(self.terrain.scenario))
+        steps = self.terrain.default_steps if self.steps is None else self.steps
+        object.__setattr__(self, "steps", check_steps(steps))
+
+    def record(self) -> dict:
+        """The spec as JSON-ready data (summary.json's `spec`); `from_record` reads it back."""
+        controller = dataclasses.asdict(self.controller)
+        controller["barrier_gains"] = dict(self.controller.barrier_gains)
+        return {"format": SPEC_FORMAT, "terrain": dataclasses.asdict(self.terrain),
+                "controller": controller, "simulator": self.simulator.record(),
+                "steps": self.steps,
+                "start": None if self.start is None else dataclasses.asdict(self.start)}
+
+    @classmethod
+    def from_record(cls, record: dict) -> WalkSpec:
+        """The spec `record` (`WalkSpec.record`) was written from; ValueError if it is not
+        one."""
+        if not isinstance(record, dict) or record.get("format") != SPEC_FORMAT:
+            raise ValueError(f"not a recorded walk spec (format {SPEC_FORMAT!r})")
+        try:
+            terrain = TerrainSpec(**record["terrain"])
+            controller = ControllerSpec(**record["controller"])
+            simulator = SimulatorSpec.from_record(record["simulator"])
+            start = None if record["start"] is None else StartState(**record["start"])
+            return cls(terrain, controller, simulator, record["steps"], start)
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"a recorded walk spec that does not read back: {exc}") from None
+
+    @classmethod
+    def from_summary(cls, path: Path | str) -> WalkSpec:
+        """The spec of the walk that wrote `path` (a summary.json): rerunning it gives the same
+        trajectory."""
+        path = Path(path)
+        try:
+            summary = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{path}: cannot read a walk's summary.json ({exc})") from None
+        if not isinstance(summary, dict) or "spec" not in summary:
+            raise ValueError(f"{path} records no walk spec (summary.json of a walk run by "
+                             f"rabbit-cbf walk or run(); older runs did not record it): "
+                             f"rerun it from its command line instead")
+        try:
+            return cls.from_record(summary["spec"])
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None

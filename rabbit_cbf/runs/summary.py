@@ -1,0 +1,211 @@
+"""A walk's summary.json record (docs/formats.md), field by field: from its `WalkResult`, its
+controller's report and its scenario."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rabbit_cbf import parameters as par
+from rabbit_cbf import state as st
+from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.simulator import WalkResult
+from rabbit_cbf.terrain import Scenario
+
+
+def head_clearance(robot: Rabbit, result: WalkResult, scenario: Scenario) -> dict:
+    """Smallest head clearance over the run, m (negative: the head went through), and where.
+
+    ceiling_min_m: min of (ceiling height - head z) over the ticks of the ceiling steps;
+    obstacle_min_m: min of (|head - obstacle centre| - radius) over every tick. None where the
+    scenario has no such thing or the run never reached it. ceiling_min_at / obstacle_min_at:
+    {"step", "t"} of that tick (None likewise).
+    """
+    clearance = {"ceiling_min_m": None, "obstacle_min_m": None, "ceiling_min_at": None,
+                 "obstacle_min_at": None}
+    if not result.t.size or (scenario.ceiling is None and scenario.obstacle is None):
+        return clearance
+    head_index = st.POINT_NAMES.index("torso_top")
+    points = robot.lib.bind("points")
+    head = np.array([points(q)[:, head_index].copy() for q in result.q])  # views: copy
+    head[:, 0] += result.stance_x
+    step_of_tick = result.step_of_tick()
+    gaps = {}
+    if scenario.ceiling is not None:
+        gap = np.full(len(head), np.inf)
+        under = np.isin(step_of_tick, scenario.ceiling.steps)
+        gap[under] = scenario.ceiling.height - head[under, 1]
+        if under.any():
+            gaps["ceiling"] = gap
+    if scenario.obstacle is not None:
+        centre = np.array(scenario.obstacle.center)
+        gaps["obstacle"] = np.linalg.norm(head - centre, axis=1) - scenario.obstacle.radius
+    for name, gap in gaps.items():
+        tick = int(np.argmin(gap))
+        clearance[f"{name}_min_m"] = float(gap[tick])
+        clearance[f"{name}_min_at"] = {"step": int(step_of_tick[tick]),
+                                       "t": float(result.t[tick])}
+    return clearance
+
+
+def constraint_violations(clearance: dict) -> list[dict] | None:
+    """summary.json's `constraint_violated`: per head constraint the head went through (its
+    clearance < 0 at some sample), {"constraint", "depth_m" (> 0), "step", "t"} of the
+    deepest sample; None if none was violated."""
+    found = [{"constraint": name, "depth_m": -clearance[f"{name}_min_m"],
+              **clearance[f"{name}_min_at"]}
+             for name in ("ceiling", "obstacle")
+             if clearance.get(f"{name}_min_m") is not None and clearance[f"{name}_min_m"] < 0]
+    return found or None
+
+
+def describe_violations(violations: list[dict]) -> str:
+    """One line: 'the head went 3.2 cm into the ceiling in step 3 (t = 2.712 s)'."""
+    where = {"ceiling": "into the ceiling", "obstacle": "into the obstacle"}
+    return "; ".join(f"the head went {100 * v['depth_m']:.1f} cm {where[v['constraint']]} in "
+                     f"step {v['step']} (t = {v['t']:.3f} s)" for v in violations)
+
+
+AT_LIMIT_TOL = 1e-3
+"""N m: a torque this close to the limit counts as saturated (a QP's active torque row is met
+to the solver's tolerance, about 1e-7 N m)."""
+NO_TIMING = {"median": None, "p99": None, "max": None}
+
+
+def ticks_at_limit(u: np.ndarray, u_max: float = par.TORQUE_LIMIT) -> int:
+    """Ticks (rows of u (N, 4), N m) with some |u_i| at the limit u_max N m, within
+    `AT_LIMIT_TOL`. Walks pass their controller's `torque_limit`; the default is every
+    controller's default limit (for `tick_bench`, whose ClfQp keeps it)."""
+    return int((np.abs(u) >= u_max - AT_LIMIT_TOL).any(axis=1).sum()) if u.size else 0
+
+
+def qp_summary(report: dict, u: np.ndarray, u_max: float | None) -> dict:
+    """summary.json's `qp` record from a controller's report (io-pd has no QP: zero failures,
+    null timings). failures: ticks that used the fallback torque; fresh_solves: ticks the
+    reused solver could not answer and a freshly built one was asked; outcomes: ticks per
+    outcome (`rabbit_cbf.qp.OUTCOMES`); saturated_ticks: ticks with some |u_i| at the
+    controller's limit u_max N m (within `AT_LIMIT_TOL`), whether the QP put it there or io-pd
+    clipped it (null if u_max is not known)."""
+    return {"ticks": int(report.get("ticks", 0)), "failures": int(report.get("failures", 0)),
+            "fresh_solves": int(report.get("fresh_solves", 0)),
+            "backend": report.get("backend"),
+            "outcomes": dict(report.get("outcomes", {})),
+            "iterations": report.get("iterations"),
+            "solve_us": report.get("solve_us", NO_TIMING),
+            "tick_us": report.get("tick_us", NO_TIMING),
+            "max_slack": report.get("max_slack"),
+            "saturated_ticks": None if u_max is None else ticks_at_limit(u, u_max)}
+
+
+def contact_forces(robot: Rabbit, result: WalkResult, plant: dict | None = None) -> np.ndarray:
+    """(N, 2) N: the stance foot's ground reaction (F_t, F_n) at every recorded tick, for the
+    torque applied there: the generated `stance_dynamics` gives ddq, `stance_force` the force
+    that holds the stance foot still under it. plant: {"model_params", "mass_scale"} of a
+    simulated robot with a model error (`simulator.ModelError`), else the nominal model."""
+    ddq_fn = robot.lib.bind("stance_dynamics")  # private buffers: model params stay preloaded
+    scale = 1.0 if plant is None else float(plant["mass_scale"])
+    ddq_fn.inputs[3][:] = robot.model_params if plant is None else plant["model_params"]
+    force_fn = robot.lib.bind("stance_force")
+    force_fn.share_input(2, ddq_fn.outputs[0])  # F from this tick's ddq, no copy
+    q_in, dq_in, u_in = ddq_fn.inputs[:3]
+    fq_in, fdq_in = force_fn.inputs[:2]
+    force = force_fn.outputs[0]
+    reaction = np.empty((len(result.t), 2))
+    for i, (q, dq, u) in enumerate(zip(result.q, result.dq, result.u)):
+        q_in[:] = q
+        dq_in[:] = dq
+        u_in[:] = u / scale
+        ddq_fn.call()
+        fq_in[:] = q
+        fdq_in[:] = dq
+        force_fn.call()
+        reaction[i] = force
+    return reaction * scale if scale != 1.0 else reaction
+
+
+def contact_summary(robot: Rabbit, result: WalkResult) -> dict:
+    """summary.json's `contact`: the stance foot's reaction over the recorded ticks
+    (`contact_forces`).
+
+    min_normal_force_N: the smallest F_n, N (<= 0 means the foot would lift off; the
+    simulator ends the run there). max_friction_ratio: the largest |F_t| / F_n over the ticks
+    with F_n > 0 (above the ground's 0.6 the foot slips). Both null for a run without ticks.
+    """
+    if not result.t.size:
+        return {"min_normal_force_N": None, "max_friction_ratio": None}
+    measured = result.extra.get("per_tick", {}).get("mujoco_contact_force")
+    # MuJoCo measures its contact force; the hybrid model's is computed from the dynamics.
+    reaction = measured if measured is not None else contact_forces(
+        robot, result, result.extra.get("plant"))
+    tangential, normal = reaction[:, 0], reaction[:, 1]
+    pressed = normal > 0
+    return {"min_normal_force_N": float(normal.min()),
+            "max_friction_ratio": (float((np.abs(tangential[pressed]) / normal[pressed]).max())
+                                   if pressed.any() else None)}
+
+
+def barrier_summary(result: WalkResult) -> dict | None:
+    """For controllers with barriers: the smallest h of each barrier over the run and the
+    first tick where one went negative (the step it happened in, or null if h >= 0 throughout).
+    None for controllers without barriers."""
+
+    h = result.extra.get("per_tick", {}).get("barrier_h")
+    if h is None:
+        return None
+    n = len(h)
+    min_h = {name: (float(np.nanmin(h[:, i])) if np.isfinite(h[:, i]).any() else None)
+             for i, name in enumerate(st.BARRIERS)}
+    negative = np.argwhere(np.nan_to_num(h, nan=np.inf) < 0)
+    first = None
+    if negative.size:
+        tick, which = negative[0]
+        t = float(result.t[:n][tick])
+        step = int(result.step_of_tick(t))
+        first = {"barrier": st.BARRIERS[which], "step": step, "t": t, "h": float(h[tick, which])}
+    return {"min_h": min_h, "first_violation": first,
+            "soft_fallbacks": int(result.extra.get("soft_fallbacks", 0))}
+
+
+def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_time: float,
+              scenario_params: dict | None = None, u_max: float | None = None) -> dict:
+    """The summary.json record of docs/formats.md (plus timing). u_max: N m, the controller's
+    `torque_limit` (`run_walk` passes it); None records null and no saturated-tick count."""
+    max_abs = float(np.abs(result.u).max()) if result.u.size else 0.0
+    extra = result.extra
+    simulated = float(result.t[-1] - result.t[0]) if result.t.size else 0.0
+    return {
+        "scenario": scenario,
+        "controller": controller,
+        "seed": seed,
+        "completed": bool(result.completed),
+        "failure": result.failure,
+        "u_max": u_max,
+        "max_abs_torque": max_abs,
+        "max_abs_torque_per_joint": np.abs(result.u).max(axis=0).tolist() if result.u.size
+        else [0.0] * 4,
+        "steps": [{"index": s.index, "l_min": s.l_min, "l_max": s.l_max,
+                   "step_length": s.step_length, "in_range": s.in_range,
+                   "duration": s.duration, "impulse": None if s.impulse is None else list(s.impulse),
+                   "valid": s.valid}
+                  for s in result.steps],
+        "qp": qp_summary(extra, result.u, u_max),
+        "barriers": barrier_summary(result),
+        "scenario_params": scenario_params or {},
+        "simulated_time_s": simulated,
+        "wall_time_s": wall_time,
+        "real_time_factor": simulated / wall_time if wall_time > 0 else None,
+    }
+
+
+def pad_rows(values: np.ndarray, n: int) -> np.ndarray:
+    """Per-tick controller records padded to the trajectory's n rows. A run that ends at a
+    touchdown records that state without a controller call: its row is NaN (-1 for integer
+    records)."""
+    values = np.asarray(values)
+    missing = n - len(values)
+    if missing <= 0:
+        return values
+    fill = -1 if np.issubdtype(values.dtype, np.integer) else np.nan
+    return np.concatenate([values, np.full((missing, *values.shape[1:]), fill,
+                                           dtype=values.dtype)])
+
+

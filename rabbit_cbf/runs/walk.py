@@ -1,0 +1,311 @@
+"""Run a walk: `run(spec, out=None, progress=None, figures=True) -> WalkRecord`, and write what
+`rabbit-cbf walk` writes (docs/formats.md): summary.json (the spec whole, so the walk reruns
+itself: `WalkSpec.from_summary`), trajectory.npz and the scenario's PNG figures.
+
+`Walk(spec)` builds the walk once: the terrain (`scenario`), handed to the controller (its
+barriers), the planner (the head room per step) and the simulator's foothold judge; then
+`Walk.run` simulates it. `run` is the two in one call.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rabbit_cbf.gait import Gait
+from rabbit_cbf.outputs import SUMMARY_NAME, RunDirectory
+from rabbit_cbf.planner import LIBRARY_GAITS, make_planner
+from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.runs.spec import MAX_STEPS, WalkSpec, check_steps
+from rabbit_cbf.runs.summary import (constraint_violations, contact_summary, head_clearance,
+                                     pad_rows, summarize)
+from rabbit_cbf.simulator import WalkResult
+from rabbit_cbf.streaming import STREAM_STEPS, SummaryMerger, TrajectoryStream
+from rabbit_cbf.terrain import Scenario
+
+_SHARED_MODELS: dict = {}
+
+
+def shared_models() -> tuple[Rabbit, Gait]:
+    """This process's robot model and nominal gait, loaded once and reused by every walk
+    (loading the compiled model and the gait file each walk would cost more than a short
+    walk)."""
+    if not _SHARED_MODELS:
+        _SHARED_MODELS["models"] = (Rabbit(), Gait.load())
+    return _SHARED_MODELS["models"]
+
+
+@dataclass
+class WalkRecord:
+    """What a walk gave: its spec, its summary.json record and, for a walk held in memory,
+    its `WalkResult` (trajectory and steps; None for a walk streamed to disk, whose
+    trajectory is out/trajectory.npz)."""
+
+    spec: WalkSpec
+    summary: dict
+    result: WalkResult | None
+
+    @property
+    def completed(self) -> bool:
+        return bool(self.summary["completed"])
+
+    @property
+    def failure(self) -> str | None:
+        return self.summary["failure"]
+
+
+def check_walk(spec: WalkSpec) -> Scenario:
+    """Everything a walk of `spec` would refuse, checked without building a controller or
+    simulating: the terrain for its steps and, for the library planners, that every ceiling
+    and obstacle leaves a head room the crouched gaits pass (ValueError; `GaitLibraryError`
+    for a missing library file). Returns the scenario."""
+    scenario = spec.terrain.build(spec.steps)
+    if spec.controller.gaits in LIBRARY_GAITS:
+        make_planner(spec.controller.gaits, None, spec.controller.reanchor,
+                     head_room=scenario.head_room(spec.steps), library=spec.controller.library)
+    return scenario
+
+
+class Walk:
+    """A walk of `spec`, built and ready to `run`. Public parts (read them, or wrap one to
+    instrument a walk): robot, gait (the nominal gait), scenario (the terrain, built once),
+    controller, planner, simulator. robot, gait: reuse loaded ones (default `shared_models`).
+    """
+
+    def __init__(self, spec: WalkSpec, robot: Rabbit | None = None, gait: Gait | None = None):
+        if not isinstance(spec, WalkSpec):
+            raise ValueError(f"a walk is run from a WalkSpec, got {spec!r}")
+        shared = shared_models() if robot is None or gait is None else None
+        self.spec = spec
+        self.robot = robot or shared[0]
+        self.gait = gait or shared[1]
+        self.scenario = spec.terrain.build(spec.steps)
+        self.controller = spec.controller.build(self.robot, self.gait, self.scenario)
+        self.planner = make_planner(spec.controller.gaits, self.gait, spec.controller.reanchor,
+                                    head_room=self.scenario.head_room(spec.steps),
+                                    library=spec.controller.library)
+        self.simulator = spec.simulator.build(self.robot)
+
+    @property
+    def footholds(self):
+        """Step k's foothold relative to its stance foot, the simulator's foothold judge
+        (`terrain.Footholds.limits`), or None without footholds."""
+        return None if self.scenario.footholds is None else self.scenario.footholds.limits
+
+    def run(self, out: Path | str | None = None, progress=None, figures: bool = True, *,
+            stop_on_interrupt: bool = True) -> WalkRecord:
+        """Simulate the walk; write its files into `out` (if given). progress:
+        callable(StepRecord) after each impact. figures: draw the PNGs into `out`.
+        stop_on_interrupt: Ctrl-C / SIGTERM end the walk at its next tick and the partial run
+        is returned and written (`stop_on_signals`); False leaves the signals alone (a
+        campaign handles them itself). A walk written to `out` in the hybrid simulator
+        streams its records to disk in parts (`MAX_STEPS` bounds the others)."""
+        spec, sim = self.spec, self.simulator
+        # Only the hybrid simulator streams: a part starts from the last one's post-impact
+        # state, which is the whole state of the hybrid model but not of MuJoCo's contact.
+        check_steps(spec.steps, streamed=out is not None and spec.simulator.name == "hybrid",
+                    simulator=spec.simulator.name)
+        start_q, start_dq = self.planner.start_state()  # the planned gaits' periodic start
+        q0, dq0 = ((start_q, start_dq) if spec.start is None
+                   else (np.array(spec.start.q), np.array(spec.start.dq)))
+        # The output directory is taken before anything runs: a bad --out fails now, and no
+        # other run can write into it until this one has written its files.
+        run_dir = walk_directory(out) if out is not None else None
+        stopped = (lambda: sim.stop_reason is not None) if stop_on_interrupt else None
+        try:
+            with stop_on_signals(sim) if stop_on_interrupt else contextlib.nullcontext():
+                if (run_dir is not None and spec.steps > STREAM_STEPS
+                        and spec.simulator.name == "hybrid"):
+                    return WalkRecord(spec, self._run_streamed(run_dir, q0, dq0, progress,
+                                                               figures, stopped), None)
+                start = time.perf_counter()
+                result = sim.run(self.controller, q0, dq0, spec.steps, footholds=self.footholds,
+                                 progress=progress, planner=self.planner)
+                summary = self.summary(result, time.perf_counter() - start)
+                if run_dir is not None:  # an interrupt now waits until the files are whole
+                    write_outputs(result, summary, run_dir, self.robot, self.gait, figures,
+                                  self.scenario, u_max=float(self.controller.torque_limit),
+                                  stop=stopped)
+        finally:
+            if run_dir is not None:
+                run_dir.release()
+        return WalkRecord(spec, summary, result)
+
+    def summary(self, result: WalkResult, wall: float, planner_record=None) -> dict:
+        """summary.json of a finished (or stopped) walk, or of one part of a streamed one."""
+        spec, ctrl = self.spec, self.controller
+        summary = summarize(result, scenario=spec.terrain.scenario, controller=ctrl.name,
+                            seed=spec.terrain.seed, wall_time=wall,
+                            scenario_params=self.scenario.params(),
+                            u_max=float(ctrl.torque_limit))
+        summary["interrupted"] = self.simulator.stop_reason is not None
+        summary["simulator"] = spec.simulator.name
+        error = spec.simulator.model_error
+        summary["model_error"] = None if error.is_nominal else error.record()
+        summary["gaits"] = spec.controller.gaits
+        library = self.planner.library
+        summary["library"] = None if library is None else library.describe()
+        summary["planner"] = self.planner.record() if planner_record is None else planner_record
+        summary["contact"] = contact_summary(self.robot, result)
+        summary["clearance"] = head_clearance(self.robot, result, self.scenario)
+        summary["constraint_violated"] = constraint_violations(summary["clearance"])
+        summary["spec"] = spec.record()
+        return summary
+
+def _run_streamed(run_dir, sim, ctrl, planner, q, dq, steps, limits, progress, figures,
+                  terrain, controller, robot, gait, scen, seed, stopped=None) -> dict:
+    """A walk of more than `STREAM_STEPS` steps in parts of that many (`rabbit_cbf.streaming`):
+    every part's records go to disk as soon as it ends; the figures show the first part.
+    Returns the summary; its `steps` and `planner` lists only for at most `MAX_STEPS` steps
+    (longer ones are in summary.json only)."""
+    scratch = run_dir.scratch("stream")
+    stream, merger = TrajectoryStream(scratch / "arrays"), SummaryMerger(scratch)
+    figure_files: list[Path] = []
+    def _run_streamed(self, run_dir: RunDirectory, q, dq, progress, figures, stopped) -> dict:
+        """A walk of more than `STREAM_STEPS` steps in parts of that many
+        (`rabbit_cbf.streaming`): every part's records go to disk as soon as it ends; the
+        figures show the first part. Returns the summary; its `steps` and `planner` lists
+        only for at most `MAX_STEPS` steps (longer ones are in summary.json only)."""
+        sim, ctrl, steps = self.simulator, self.controller, self.spec.steps
+        scratch = run_dir.scratch("stream")
+        stream, merger = TrajectoryStream(scratch / "arrays"), SummaryMerger(scratch)
+        figure_files: list[Path] = []
+        k, t, x, previous = 0, 0.0, 0.0, None
+        while True:
+            n = min(STREAM_STEPS, steps - k)
+            ctrl.reset_records()  # each part's controller records start afresh
+            start = time.perf_counter()
+            part = sim.run(ctrl, q, dq, n, footholds=self.footholds, t0=t, stance_x0=x,
+                           progress=progress, planner=self.planner, first_step=k,
+                           previous_length=previous)
+            summary = self.summary(part, time.perf_counter() - start,
+                                   planner_record=self.planner.drain_record())
+            stream.append({"t": part.t, "q": part.q, "dq": part.dq, "u": part.u,
+                           "stance_x": part.stance_x,
+                           **{name: pad_rows(values, len(part.t)) for name, values
+                              in part.extra.get("per_tick", {}).items()}})
+            stream.append({"impact_t": part.impact_t, "impact_q": part.impact_q,
+                           "impact_dq": part.impact_dq})
+            if k == 0 and figures and part.t.size:
+                from rabbit_cbf import plotting
+
+                figure_files = plotting.walk_figures(self.robot, self.gait, part, scratch,
+                                                     self.scenario,
+                                                     u_max=float(ctrl.torque_limit),
+                                                     stop=stopped)
+            merger.add(summary, getattr(ctrl, "tick_s", ()), getattr(ctrl, "solve_s", ()),
+                       t_first=float(part.t[0]) if part.t.size else None,
+                       t_last=float(part.t[-1]) if part.t.size else None)
+            if not part.completed or k + n >= steps:
+                break
+            # The next part starts where this one's last impact left the robot.
+            post = sim.reset(part.impact_q[-1], part.impact_dq[-1])
+            q, dq = post.q, post.dq
+            previous = part.steps[-1].step_length
+            x = part.stance_x[-1] + previous
+            t = float(part.impact_t[-1])
+            k += n
+            del part
+        summary = merger.summary
+        if stopped is not None and stopped():
+            summary["interrupted"] = True  # (also when it came while the figures were drawn)
+        summary["streamed"] = {"parts_of_steps": STREAM_STEPS,
+                               "steps_recorded": merger.steps.count,
+                               "figures_show_steps": min(STREAM_STEPS, steps)}
+
+        def write_files(staging: Path) -> list[Path]:
+            written = [stream.write_npz(staging / "trajectory.npz")]
+            for path in figure_files:
+                written.append(Path(path).replace(staging / Path(path).name))
+            return written
+
+        if merger.steps.count <= MAX_STEPS:  # small enough to hand back whole
+            summary["steps"], summary["planner"] = merger.steps.read(), merger.planner.read()
+        # (summary.json's lists are spliced from disk either way: `SummaryMerger.write_summary`)
+        run_dir.publish(summary, write_files, write_summary=merger.write_summary)
+        return summary
+
+
+def run(spec: WalkSpec, out: Path | str | None = None, progress=None,
+        figures: bool = True) -> WalkRecord:
+    """Build the walk of `spec` and run it (`Walk(spec).run(out, progress, figures)`):
+    simulate it and, with `out`, write its files there. Returns its `WalkRecord`."""
+    return Walk(spec).run(out, progress, figures)
+
+
+@contextlib.contextmanager
+def stop_on_signals(sim):
+    """While inside: SIGINT (Ctrl-C) and SIGTERM ask `sim` to stop at its next tick
+    (`request_stop`), so the walk ends as "interrupted at step k, t = ..." and its partial
+    run is written whole. A second Ctrl-C interrupts at once (KeyboardInterrupt). Only in the
+    main thread, and not where SIGINT is ignored (a campaign's worker processes: the
+    campaign handles the interrupt)."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is signal.SIG_IGN):
+        yield
+        return
+
+    def handler(signum, frame):
+        if sim.stop_reason is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        sim.request_stop(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+WALK_FILES = ("trajectory.npz", "stick_figure.png", "joints_torques.png", "phase_portrait.png",
+              "head_constraint.png", "barriers.png", "step_lengths.png", "footholds_5_steps.png",
+              "walk.gif")
+"""Every file besides summary.json a walk can write (`plotting.walk_figures` names the
+figures): an older run's are cleared from a reused directory."""
+
+
+def write_outputs(result: WalkResult, summary: dict, out, robot: Rabbit, gait: Gait,
+                  figures: bool = True, scenario: Scenario | None = None, *,
+                  u_max: float, stop=None) -> list[Path]:
+    """Write summary.json, trajectory.npz and (figures) the PNGs into `out`: a path (locked
+    for the writing) or a `RunDirectory` already held (`rabbit_cbf.outputs`: the previous
+    run's files cleared, every file renamed into place whole, summary.json last, listing
+    them in `files`). u_max: N m, the controller's torque limit, drawn on the torque plot.
+    stop: callable() -> bool (an interrupt arrived): the figures stop at once and the run is
+    written with those drawn so far, summary["interrupted"] true."""
+    per_tick = {name: pad_rows(values, len(result.t))  # qp_outcome, qp_slack, clf_V, ...
+                for name, values in result.extra.get("per_tick", {}).items()}
+
+    def write_files(staging: Path) -> list[Path]:
+        path = staging / "trajectory.npz"
+        np.savez_compressed(path, t=result.t, q=result.q, dq=result.dq, u=result.u,
+                            stance_x=result.stance_x, impact_t=result.impact_t,
+                            impact_q=result.impact_q, impact_dq=result.impact_dq, **per_tick)
+        written = [path]
+        if figures and result.t.size:
+            from rabbit_cbf import plotting
+
+            written += plotting.walk_figures(robot, gait, result, staging, scenario,
+                                             u_max=u_max, stop=stop)
+        if stop is not None and stop():
+            summary["interrupted"] = True  # (the walk itself may have completed)
+        return written
+
+    if isinstance(out, RunDirectory):
+        return out.publish(summary, write_files)
+    with walk_directory(out) as run:
+        return run.publish(summary, write_files)
+
+
+def walk_directory(out) -> RunDirectory:
+    """`out` taken for a walk (`outputs.RunDirectory`: its record summary.json, its outputs
+    `WALK_FILES`)."""
+    return RunDirectory(out, record=SUMMARY_NAME, outputs=WALK_FILES)
+
