@@ -32,7 +32,8 @@ import numpy as np
 
 from rabbit_cbf import mujoco_model as mjm
 from rabbit_cbf import state as st
-from rabbit_cbf.robot import Rabbit, as_vector
+from rabbit_cbf import parameters as par
+from rabbit_cbf.robot import Rabbit, as_vector, finite_number
 from rabbit_cbf.simulator import (
     MIN_HIP_HEIGHT,
     MIN_STEP_LENGTH,
@@ -69,7 +70,8 @@ class MujocoSimulator:
     name = "mujoco"
 
     def __init__(self, robot: Rabbit, config: SimConfig | None = None, generated_dir=None,
-                 model_error: ModelError | None = None):
+                 model_error: ModelError | None = None,
+                 actuator_limit: float = par.TORQUE_LIMIT):
         import mujoco
 
         self._mj = mujoco
@@ -79,6 +81,10 @@ class MujocoSimulator:
         """How the simulated robot differs from `robot` (`simulator.ModelError`), applied to
         MuJoCo's model: masses and inertias, damping and Coulomb friction, the torso COM."""
         self.model, self.data = mjm.load_model(generated_dir)
+        self.actuator_limit = finite_number(actuator_limit, "actuator_limit", unit="N m")
+        """N m: MuJoCo clips every motor's torque at +-this (its actuators' ctrlrange; the
+        walk's controller spec's torque limit, `runs.spec.SimulatorSpec.build`)."""
+        self.model.actuator_ctrlrange[:] = (-self.actuator_limit, self.actuator_limit)
         self._apply_model_error()
         steps = self.config.control_dt / self.model.opt.timestep
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:

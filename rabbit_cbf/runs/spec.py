@@ -227,14 +227,17 @@ class SimulatorSpec:
             raise ValueError("a torso COM shift changes the geometry compiled into the hybrid "
                              "model; use the mujoco simulator (--simulator mujoco)")
 
-    def build(self, robot: Rabbit):
+    def build(self, robot: Rabbit, actuator_limit: float):
         """The simulator: `HybridSimulator` or `mujoco_sim.MujocoSimulator` (same `run`
-        interface, same `WalkResult`)."""
+        interface, same `WalkResult`). actuator_limit: N m, the walk's torque limit (its
+        controller's): MuJoCo's motors clip there (their ctrlrange); the hybrid plant applies
+        the controller's torque, which the controller clips at the same limit."""
         if self.name == "hybrid":
             return HybridSimulator(robot, self.config, self.model_error)
         from rabbit_cbf.mujoco_sim import MujocoSimulator
 
-        return MujocoSimulator(robot, self.config, model_error=self.model_error)
+        return MujocoSimulator(robot, self.config, model_error=self.model_error,
+                               actuator_limit=actuator_limit)
 
     def record(self) -> dict:
         return {"name": self.name, "config": dataclasses.asdict(self.config),

@@ -90,7 +90,7 @@ class Walk:
         self.planner = make_planner(spec.controller.gaits, self.gait, spec.controller.reanchor,
                                     head_room=self.scenario.head_room(spec.steps),
                                     library=spec.controller.library)
-        self.simulator = spec.simulator.build(self.robot)
+        self.simulator = spec.simulator.build(self.robot, float(self.controller.torque_limit))
 
     @property
     def footholds(self):
@@ -145,6 +145,8 @@ class Walk:
                             scenario_params=self.scenario.params(),
                             u_max=float(ctrl.torque_limit))
         summary["interrupted"] = self.simulator.stop_reason is not None
+        # Both plants' torque limit is the controller's (`SimulatorSpec.build`).
+        summary["actuator_limit_N_m"] = float(ctrl.torque_limit)
         summary["simulator"] = spec.simulator.name
         error = spec.simulator.model_error
         summary["model_error"] = None if error.is_nominal else error.record()

@@ -1,0 +1,130 @@
+"""One spec, one run, one record (rabbit_cbf.runs): a recorded walk reruns itself bit for bit,
+and the spec's torque limit is the limit in both plants."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from rabbit_cbf.cli import main
+from rabbit_cbf.runs import (ControllerSpec, SimulatorSpec, StartState, TerrainSpec, Walk,
+                             WalkSpec)
+from rabbit_cbf.simulator import ModelError, SimConfig
+
+TRAJECTORY_ARRAYS = ("t", "q", "dq", "u", "stance_x", "impact_t", "impact_q", "impact_dq")
+
+RERUN_GRID = {
+    "io-pd, nominal": WalkSpec(steps=2),
+    "clf-qp, a start state, 2 substeps": WalkSpec(
+        controller=ControllerSpec("clf-qp"),
+        simulator=SimulatorSpec(config=SimConfig(substeps=2)), steps=2,
+        start=StartState((0.2, -0.35, 0.3, 0.25, 0.05), (0.5, 0.0, 0.0, 0.0, 1.2))),
+    "clf-cbf-qp footholds, library, a barrier gain, no re-anchoring": WalkSpec(
+        TerrainSpec("footholds", seed=4),
+        ControllerSpec("clf-cbf-qp", barrier_gains={"far_gamma_b": 90.0}, reanchor=False),
+        steps=2),
+    "library-periodic, wide library, daqp, no foothold barriers": WalkSpec(
+        TerrainSpec("footholds", seed=5, min_step=0.2, max_step=0.7),
+        ControllerSpec("clf-cbf-qp", "library-periodic", library="wide", qp_backend="daqp",
+                       foothold_barriers=False), steps=2),
+    "nominal gait over spacings, torque limit 130": WalkSpec(
+        TerrainSpec("footholds", spacings=(0.42, 0.47)),
+        ControllerSpec("clf-cbf-qp", "nominal", torque_limit=130.0)),
+    "ceiling, random ceiling steps": WalkSpec(
+        TerrainSpec("footholds", seed=2, ceiling_height=1.39, ceiling_steps="random:1"),
+        steps=5),
+    "obstacle": WalkSpec(TerrainSpec("obstacle"), steps=2),
+    "model error: mass, friction, noise, delay": WalkSpec(
+        TerrainSpec("footholds", seed=1),
+        simulator=SimulatorSpec(model_error=ModelError(
+            mass_scale=1.05, friction_scale=0.9, noise_q=0.001, noise_dq=0.01, delay_ticks=1,
+            noise_seed=7)), steps=2),
+    "mujoco, torso COM shift": WalkSpec(
+        controller=ControllerSpec("clf-qp"),
+        simulator=SimulatorSpec("mujoco", model_error=ModelError(torso_com_shift=0.01)),
+        steps=2),
+}
+
+
+def trajectory(path) -> dict:
+    with np.load(path) as npz:
+        return {name: npz[name] for name in npz.files}
+
+
+@pytest.mark.parametrize("name", list(RERUN_GRID))
+def test_a_recorded_walk_reruns_itself_bit_for_bit(name, tmp_path):
+    spec = RERUN_GRID[name]
+    Walk(spec).run(tmp_path / "first", figures=False)
+    recorded = WalkSpec.from_summary(tmp_path / "first" / "summary.json")
+    assert recorded == spec
+    Walk(recorded).run(tmp_path / "again", figures=False)
+    first = trajectory(tmp_path / "first" / "trajectory.npz")
+    again = trajectory(tmp_path / "again" / "trajectory.npz")
+    assert sorted(first) == sorted(again) and set(TRAJECTORY_ARRAYS) <= set(first)
+    for array in first:
+        assert np.array_equal(first[array], again[array], equal_nan=True), array
+
+
+def test_the_cli_reruns_a_recorded_walk(tmp_path):
+    assert main(["walk", "--scenario", "footholds", "--seed", "3", "--steps", "2",
+                 "--barrier-gain", "far_gamma_b=95", "--out", str(tmp_path / "a")]) == 0
+    assert main(["rerun", str(tmp_path / "a" / "summary.json"), "--out",
+                 str(tmp_path / "b")]) == 0
+    a, b = (trajectory(tmp_path / d / "trajectory.npz") for d in "ab")
+    for array in TRAJECTORY_ARRAYS:
+        assert np.array_equal(a[array], b[array]), array
+    summary = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert summary["spec"]["controller"]["barrier_gains"] == {"far_gamma_b": 95.0}
+
+
+def test_rerun_refuses_a_summary_without_a_spec(tmp_path, capsys):
+    (tmp_path / "summary.json").write_text(json.dumps({"scenario": "nominal"}))
+    assert main(["rerun", str(tmp_path / "summary.json"), "--out", str(tmp_path / "b")]) == 2
+    assert "records no walk spec" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
+    (tmp_path / "bad.json").write_text("{")
+    assert main(["rerun", str(tmp_path / "bad.json"), "--out", str(tmp_path / "b")]) == 2
+    assert "cannot read a walk's summary.json" in capsys.readouterr().err
+
+
+def test_a_spec_record_reads_back_equal():
+    for spec in RERUN_GRID.values():
+        assert WalkSpec.from_record(json.loads(json.dumps(spec.record()))) == spec
+    with pytest.raises(ValueError, match="not a recorded walk spec"):
+        WalkSpec.from_record({"terrain": {}})
+
+
+@pytest.mark.parametrize("simulator", ["hybrid", "mujoco"])
+def test_the_specs_torque_limit_is_the_limit_in_both_plants(simulator, tmp_path):
+    """120 N m in the controller spec: the controller clips and the QP holds there, MuJoCo's
+    motors clip there (their ctrlrange), and summary.json records it for both plants."""
+    walk = Walk(WalkSpec(controller=ControllerSpec("clf-qp", torque_limit=120.0),
+                         simulator=SimulatorSpec(simulator), steps=3))
+    if simulator == "mujoco":
+        assert np.array_equal(walk.simulator.model.actuator_ctrlrange,
+                              np.tile([-120.0, 120.0], (4, 1)))
+    summary = walk.run(tmp_path, figures=False).summary
+    assert summary["u_max"] == summary["actuator_limit_N_m"] == 120.0
+    assert summary["spec"]["controller"]["torque_limit"] == 120.0
+    assert summary["max_abs_torque"] <= 120.0 + 1e-9
+    # At 50 N m (below the walk's peak in both plants: 56 and 114 N m at 150) the limit is
+    # active, and held.
+    tight = Walk(WalkSpec(controller=ControllerSpec("clf-qp", torque_limit=50.0),
+                          simulator=SimulatorSpec(simulator), steps=3)).run(figures=False)
+    assert tight.summary["qp"]["saturated_ticks"] > 0
+    assert np.abs(tight.result.u).max() <= 50.0 + 1e-9
+
+
+def test_torque_limit_is_a_walk_and_campaign_option(tmp_path):
+    assert main(["walk", "--controller", "clf-qp", "--steps", "1", "--torque-limit", "120",
+                 "--out", str(tmp_path / "w")]) in (0, 1)
+    summary = json.loads((tmp_path / "w" / "summary.json").read_text())
+    assert summary["u_max"] == 120.0
+    assert main(["walk", "--steps", "1", "--torque-limit", "-5", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert main(["campaign", "--seeds", "0", "--steps", "1", "--jobs", "1",
+                 "--torque-limit", "140", "--out", str(tmp_path / "c")]) in (0, 1)
+    record = json.loads((tmp_path / "c" / "campaign.json").read_text())
+    assert record["spec"]["torque_limit"] == 140.0 and record["runs"][0]["u_max"] == 140.0
