@@ -306,15 +306,12 @@ def _models():
     return _MODELS["robot"], _MODELS["gait"]
 
 
-def failure_reason(failure: str | None) -> str | None:
-    """The short category of a failure message: the text before its first ':' ("missed
-    foothold", "fall", "stance foot slips", ...), without the "(step k, t = ...)" every
-    failure ends with; "interrupted" for a stopped run; None for a completed run."""
-    if failure is None:
-        return None
-    if failure.startswith("interrupted"):
-        return "interrupted"
-    return failure.split(":", 1)[0].split(" (step ", 1)[0].strip()
+def failure_reason(summary: dict) -> str | None:
+    """The short category of a walk's failure (`monitors.REASONS`: "missed foothold",
+    "fall", "stance foot slips", "interrupted", ...) from its summary's `failure_record`;
+    None for a completed run."""
+    record = summary.get("failure_record")
+    return None if record is None else record["reason"]
 
 
 def run_record(summary: dict, steps: int, start_step_length: float,
@@ -346,7 +343,7 @@ def run_record(summary: dict, steps: int, start_step_length: float,
     return {"seed": summary["seed"], "steps_landed": landed,
             "steps_tried": steps if completed else min(steps, landed + 1),
             "completed": completed, "failure": summary["failure"],
-            "failure_reason": failure_reason(summary["failure"]),
+            "failure_reason": failure_reason(summary),
             "u_max": summary["u_max"], "max_abs_torque": summary["max_abs_torque"],
             "min_normal_force_N": contact["min_normal_force_N"],
             "max_friction_ratio": contact["max_friction_ratio"],

@@ -32,11 +32,11 @@ import numpy as np
 
 from rabbit_cbf import mujoco_model as mjm
 from rabbit_cbf import state as st
+from rabbit_cbf import monitors
 from rabbit_cbf import parameters as par
+from rabbit_cbf.monitors import MIN_HIP_HEIGHT
 from rabbit_cbf.robot import Rabbit, as_vector, finite_number
 from rabbit_cbf.simulator import (
-    MIN_HIP_HEIGHT,
-    MIN_STEP_LENGTH,
     ModelError,
     SimConfig,
     StepRecord,
@@ -150,15 +150,11 @@ class MujocoSimulator:
         or None."""
         t, foot_x = touchdown
         x_sw = foot_x - stance_x
-        if x_sw < MIN_STEP_LENGTH:
-            return (f"scuff: swing foot touched the ground at x = {x_sw:.3f} m, less than "
-                    f"{MIN_STEP_LENGTH} m in front of the stance foot")
+        if x_sw < monitors.MIN_STEP_LENGTH:
+            return monitors.short_touchdown(x_sw)
         # No impulse: MuJoCo's contact spreads the impact over a few milliseconds.
         steps.append(StepRecord(k, t_step, t, x_sw, None, *limits))
-        failure = None
-        if steps[-1].in_range is False:
-            failure = (f"missed foothold: step {k} landed {x_sw:.4f} m ahead of the stance "
-                       f"foot, outside its foothold [{limits[0]:.4f}, {limits[1]:.4f}] m")
+        failure = monitors.landed(k, x_sw, limits)
         if progress:
             progress(steps[-1])
         return failure
@@ -202,15 +198,15 @@ class MujocoSimulator:
         start_step(controller, planner, 0, stance_x, q, dq, None, limits)
         while k < n_steps and failure is None:
             if self.stop_reason is not None:
-                failure = f"interrupted at step {k}, t = {t:.3f} s ({self.stop_reason})"
+                failure = monitors.interrupted(k, t, self.stop_reason)
                 break
             q, dq = mjm.from_mujoco(data.qpos, data.qvel, stance)
             if not math.isfinite(float(q.sum() + dq.sum())):
-                failure = "non-finite state"
+                failure = monitors.non_finite()
                 break
             u = np.array(act(q, dq), dtype=float)
             if u.shape != (st.N_U,) or not math.isfinite(float(u.sum())):
-                failure = f"controller returned a non-finite or mis-shaped torque {u!r}"
+                failure = monitors.bad_torque(u)
                 break
             hip_z = float(data.qpos[1])
             head_z = float(self._site_xz(self._head_site)[1])
@@ -219,14 +215,14 @@ class MujocoSimulator:
             rec.tick(t, q, dq, u, stance_x)
             contact_force.append(force if force is not None else (0.0, 0.0))
             if hip_z < MIN_HIP_HEIGHT:
-                failure = f"fall: hip height {hip_z:.3f} m < {MIN_HIP_HEIGHT} m"
+                failure = monitors.hip_too_low(hip_z)
                 break
             if head_z < 0:
-                failure = f"fall: torso_top below the ground (z = {head_z:.3f} m)"
+                failure = monitors.below_ground("torso_top", head_z)
                 break
             if abs(stance_foot[0] - stance_anchor) > MAX_STANCE_SLIP:
-                failure = (f"stance foot slips: it slid {stance_foot[0] - stance_anchor:+.3f} m "
-                           f"along the ground (more than {MAX_STANCE_SLIP} m)")
+                failure = monitors.slip_distance(stance_foot[0] - stance_anchor,
+                                                 MAX_STANCE_SLIP)
                 break
             data.ctrl[:] = self._ctrl_order(u, stance)
             swing = mjm.LEGS[1 - mjm.LEGS.index(stance)]
@@ -254,8 +250,7 @@ class MujocoSimulator:
                         break
             if touchdown is None or (not settled and failure is None):
                 if touchdown is None and t - t_step > cfg.max_step_duration:
-                    failure = (f"theta not progressing: step {k} lasted {t - t_step:.2f} s "
-                               f"> {cfg.max_step_duration} s")
+                    failure = monitors.timeout(k, t - t_step, cfg.max_step_duration)
                 if touchdown is not None and not steps_recorded:
                     failure = self._record_step(steps, k, t_step, touchdown, stance_x, limits,
                                                 progress)
@@ -281,8 +276,8 @@ class MujocoSimulator:
                 limits = footholds(k, stance_x) if footholds else (None, None)
                 start_step(controller, planner, k, stance_x, q, dq, x_sw,
                                             limits)
-        if failure is not None and not failure.startswith("interrupted"):
-            failure += f" (step {k}, t = {t:.4f} s)"
+        if failure is not None and failure.kind != "interrupted":
+            failure = failure.at(k, t)
         extra = controller.report() if hasattr(controller, "report") else {}
         extra.setdefault("per_tick", {})["mujoco_contact_force"] = np.array(
             contact_force, dtype=float).reshape(-1, 2)

@@ -25,38 +25,32 @@ import numpy as np
 
 from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
+from rabbit_cbf import monitors
+from rabbit_cbf.monitors import MIN_HIP_HEIGHT, SWING_FOOT_PENETRATION, Failure
 from rabbit_cbf.robot import Rabbit, as_vector, finite_number
 
 GUARD_TIME_TOL = 1e-9
 """s, width of the bracket the touchdown time is located to."""
-MIN_STEP_LENGTH = 0.10
-"""m: a touchdown closer than this in front of the stance foot is a scuff, not a step."""
-SWING_FOOT_PENETRATION = 1e-3
-"""m: the swing foot this far below the ground outside a touchdown is a failure (the margin
-absorbs round-off right after an impact, where the trailing foot starts at z = 0)."""
-MIN_HIP_HEIGHT = 0.45
-"""m: the hip below this height is a fall (it is ~0.75 m when walking)."""
 
 
-def stance_failure(check: list) -> str | None:
+
+def stance_failure(check: list) -> Failure | None:
     """Why a state is not a valid walking state, from its `stance_check` values (7,): the
     heights of the stance knee, hip, torso top, swing knee and swing foot (m above the stance
     foot) and the stance foot's reaction (F_t, F_n) (N); None if it is valid."""
     stance_knee, hip, head, swing_knee, swing_foot, f_t, f_n = check
     if hip < MIN_HIP_HEIGHT:
-        return f"fall: hip height {hip:.3f} m < {MIN_HIP_HEIGHT} m"
+        return monitors.hip_too_low(hip)
     for name, z in (("stance_knee", stance_knee), ("torso_top", head),
                     ("swing_knee", swing_knee)):
         if z < 0:
-            return f"fall: {name} below the ground (z = {z:.3f} m)"
+            return monitors.below_ground(name, z)
     if swing_foot < -SWING_FOOT_PENETRATION:
-        return (f"scuff: swing foot {-swing_foot * 1000:.1f} mm below the ground without a "
-                f"touchdown (it crossed the ground moving up, or started below it)")
+        return monitors.swing_foot_below_ground(-swing_foot)
     if f_n <= 0:
-        return f"stance foot lifts off: normal force {f_n:.1f} N"
+        return monitors.lift_off(f_n)
     if abs(f_t) > par.GROUND_FRICTION * f_n:
-        return (f"stance foot slips: |tangential/normal| = {abs(f_t) / f_n:.2f} "
-                f"> {par.GROUND_FRICTION}")
+        return monitors.slip_ratio(abs(f_t) / f_n)
     return None
 
 
@@ -217,9 +211,12 @@ class WalkResult:
     steps: list
     completed: bool
     failure: str | None
+    """The failure's one-line message (summary.json's `failure`), or None."""
     extra: dict = field(default_factory=dict)
     first_step: int = 0
     """Index of the walk's step this result starts with (a part of a streamed walk)."""
+    failure_record: Failure | None = None
+    """The failure as fields (`monitors.Failure`: kind, detail, step, t), or None."""
 
     def step_of_tick(self, t=None) -> np.ndarray:
         """Step index (from 0) of each time in `t` (default: every recorded tick): step k
@@ -245,7 +242,9 @@ class _Recorder:
             return np.array(x, dtype=float).reshape(-1, width) if width else np.array(x, float)
         return WalkResult(arr(self.t, 0), arr(self.q, 5), arr(self.dq, 5), arr(self.u, 4),
                           arr(self.stance_x, 0), arr(self.impact_t, 0), arr(self.impact_q, 5),
-                          arr(self.impact_dq, 5), steps, completed, failure, extra, first_step)
+                          arr(self.impact_dq, 5), steps, completed,
+                          None if failure is None else failure.message, extra, first_step,
+                          failure)
 
 
 class HybridSimulator:
@@ -336,7 +335,7 @@ class HybridSimulator:
         q_td, dq_td = self.flow(q, dq, u, hi)
         return hi, q_td, dq_td
 
-    def stance_check(self, q, dq, u) -> str | None:
+    def stance_check(self, q, dq, u) -> Failure | None:
         """Reason the state (finite: `run` checks that first) under torque u is not a valid
         walking state, or None."""
         return stance_failure(self._check(q, dq, u * self._torque_scale).tolist())
@@ -344,14 +343,14 @@ class HybridSimulator:
     def _impact_check(self, post, q_plus, dq_plus):
         t_imp, n_imp = post.impulse
         if n_imp <= 0:
-            return f"invalid impact: normal impulse {n_imp:.3f} N s <= 0"
+            return monitors.invalid_impact(f"normal impulse {n_imp:.3f} N s <= 0")
         if abs(t_imp) > par.GROUND_FRICTION * n_imp:
-            return (f"invalid impact: foot slips at touchdown, |t/n| = {abs(t_imp) / n_imp:.2f} "
-                    f"> {par.GROUND_FRICTION}")
+            return monitors.invalid_impact(f"foot slips at touchdown, |t/n| = "
+                                           f"{abs(t_imp) / n_imp:.2f} > {par.GROUND_FRICTION}")
         _, vz_trailing, _ = self.guard(q_plus, dq_plus)
         if vz_trailing <= 0:
-            return (f"invalid impact: the trailing foot does not lift off (vertical velocity "
-                    f"{vz_trailing:.3f} m/s)")
+            return monitors.invalid_impact(f"the trailing foot does not lift off (vertical "
+                                           f"velocity {vz_trailing:.3f} m/s)")
         return None
 
 
@@ -405,17 +404,17 @@ class HybridSimulator:
         failed_step = None  # the step a failure at an impact belongs to
         while k < n_steps and failure is None:
             if self.stop_reason is not None:
-                failure = f"interrupted at step {k}, t = {t:.3f} s ({self.stop_reason})"
+                failure = monitors.interrupted(k, t, self.stop_reason)
                 break
             # One sum instead of two isfinite passes: a NaN or inf anywhere makes it non-finite.
             if not isfinite(q.sum() + dq.sum() if state_sum is None else state_sum):
-                failure = "non-finite state"
+                failure = monitors.non_finite()
                 break  # never recorded: every recorded array is finite
             u = act(q, dq)
             if type(u) is not np.ndarray or u.dtype != np.float64:
                 u = np.asarray(u, dtype=float)
             if u.shape != u_shape:
-                failure = f"controller returned a non-finite or mis-shaped torque {u!r}"
+                failure = monitors.bad_torque(u)
                 break
             crossing = None  # the state at the start of the substep the swing foot lands in
             if tick is not None:
@@ -426,11 +425,12 @@ class HybridSimulator:
                 tick.call()
                 valid, landing, u_finite = status_out.tolist()
                 if not u_finite:
-                    failure = f"controller returned a non-finite or mis-shaped torque {u!r}"
+                    failure = monitors.bad_torque(u)
                     break
                 if not valid:
                     check = check_out.tolist()
-                    failure = stance_failure(check) or f"invalid state: check values {check}"
+                    failure = stance_failure(check) or Failure("invalid-state",
+                                                               f"check values {check}")
                 rec.tick(t, q, dq, u, stance_x)
                 if failure:
                     break
@@ -447,7 +447,7 @@ class HybridSimulator:
                                 (q_sub[:, i - 1].copy(), dq_sub[:, i - 1].copy()))
             else:
                 if not isfinite(u.sum()):
-                    failure = f"controller returned a non-finite or mis-shaped torque {u!r}"
+                    failure = monitors.bad_torque(u)
                     break
                 failure = self.stance_check(q, dq, u)
                 rec.tick(t, q, dq, u, stance_x)
@@ -477,17 +477,15 @@ class HybridSimulator:
                     state_sum = None
             if crossing is None:
                 if t - t_step > cfg.max_step_duration:
-                    failure = (f"theta not progressing: step {k} lasted {t - t_step:.2f} s "
-                               f"> {cfg.max_step_duration} s")
+                    failure = monitors.timeout(k, t - t_step, cfg.max_step_duration)
                 continue
             # Touchdown inside this substep: locate it, then the impact and the next step.
             q, dq = crossing
             dt, q_m, dq_m = self._locate_touchdown(q, dq, u, h)
             t += dt
             x_sw = self.guard(q_m, dq_m)[2]
-            if x_sw < MIN_STEP_LENGTH:
-                failure = (f"scuff: swing foot touched the ground at x = {x_sw:.3f} m, "
-                           f"less than {MIN_STEP_LENGTH} m in front of the stance foot")
+            if x_sw < monitors.MIN_STEP_LENGTH:
+                failure = monitors.short_touchdown(x_sw)
                 rec.tick(t, q_m, dq_m, u, stance_x)
                 break
             post = self.reset(q_m, dq_m)
@@ -498,10 +496,8 @@ class HybridSimulator:
                                     tuple(float(v) for v in post.impulse), *limits))
             failure = self._impact_check(post, post.q, post.dq)
             steps[-1].valid = failure is None
-            if failure is None and steps[-1].in_range is False:
-                failure = (f"missed foothold: step {k} landed {x_sw:.4f} m ahead of the "
-                           f"stance foot, outside its foothold [{limits[0]:.4f}, "
-                           f"{limits[1]:.4f}] m")
+            if failure is None:
+                failure = monitors.landed(k, x_sw, limits)
             if failure:
                 failed_step = k  # a failure here belongs to the step that just ended
             if progress:
@@ -514,8 +510,8 @@ class HybridSimulator:
             if k < n_steps and failure is None:
                 limits = footholds(k, stance_x) if footholds else (None, None)
                 start_step(controller, planner, k, stance_x, q, dq, x_sw, limits)
-        if failure is not None and not failure.startswith("interrupted"):
-            failure += f" (step {k if failed_step is None else failed_step}, t = {t:.4f} s)"
+        if failure is not None and failure.kind != "interrupted":
+            failure = failure.at(k if failed_step is None else failed_step, t)
         extra = controller.report() if hasattr(controller, "report") else {}
         if not self.model_error.is_nominal:
             extra["plant"] = {"model_params": self._plant_params,

@@ -151,7 +151,7 @@ class SummaryMerger:
 
     @staticmethod
     def _fold(merged: dict, part: dict) -> None:
-        for key in ("completed", "failure", "interrupted"):
+        for key in ("completed", "failure", "failure_record", "interrupted"):
             merged[key] = part[key]
         merged["max_abs_torque"] = max(merged["max_abs_torque"], part["max_abs_torque"])
         merged["max_abs_torque_per_joint"] = np.maximum(

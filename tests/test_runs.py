@@ -128,3 +128,35 @@ def test_torque_limit_is_a_walk_and_campaign_option(tmp_path):
                  "--torque-limit", "140", "--out", str(tmp_path / "c")]) in (0, 1)
     record = json.loads((tmp_path / "c" / "campaign.json").read_text())
     assert record["spec"]["torque_limit"] == 140.0 and record["runs"][0]["u_max"] == 140.0
+
+
+@pytest.mark.parametrize("simulator", ["hybrid", "mujoco"])
+def test_a_missed_foothold_is_judged_alike_in_both_plants(simulator):
+    """One monitor judges both plants: a clf-qp walk of the nominal 0.45 m gait over footholds
+    0.45 m and then 0.25 m apart misses the second, and both record it as fields."""
+    spec = WalkSpec(TerrainSpec("footholds", spacings=(0.45, 0.25)),
+                    ControllerSpec("clf-qp", "nominal"), SimulatorSpec(simulator))
+    summary = Walk(spec).run(figures=False).summary
+    record = summary["failure_record"]
+    assert record["kind"] == "missed-foothold" and record["reason"] == "missed foothold"
+    assert record["step"] == 1 and record["t"] > 0
+    assert summary["failure"] == (f"missed foothold: {record['detail']} (step 1, "
+                                  f"t = {record['t']:.4f} s)")
+    assert record["detail"].startswith("step 1 landed ")
+
+
+def test_a_failure_is_fields_and_the_campaign_counts_its_kind(tmp_path):
+    from rabbit_cbf.campaign import failure_reason
+    from rabbit_cbf.monitors import Failure
+
+    walk = Walk(WalkSpec(steps=3))
+    q0, dq0 = walk.planner.start_state()
+    summary = Walk(WalkSpec(steps=3, start=StartState(q0, 0.6 * dq0))).run(
+        figures=False).summary  # too slow a start: the swing foot drags (a scuff)
+    record = summary["failure_record"]
+    assert record["kind"] == "scuff" and summary["failure"].startswith("scuff: ")
+    assert summary["failure"].endswith(f"(step {record['step']}, t = {record['t']:.4f} s)")
+    assert failure_reason(summary) == record["reason"]
+    assert failure_reason({"failure_record": None}) is None
+    with pytest.raises(ValueError, match="unknown failure kind"):
+        Failure("tripped")

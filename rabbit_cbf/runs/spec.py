@@ -23,7 +23,7 @@ from rabbit_cbf.controllers import ClfCbfQp, ClfQp, IoPd
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.planner import GAIT_CHOICES, LIBRARY_GAITS
 from rabbit_cbf.robot import Rabbit
-from rabbit_cbf.runs.terrain_spec import DEFAULT_STEPS, SCENARIOS, TerrainSpec
+from rabbit_cbf.runs.terrain_spec import SCENARIOS, TerrainSpec
 from rabbit_cbf.simulator import HybridSimulator, ModelError, SimConfig
 from rabbit_cbf.terrain import Scenario
 
@@ -91,15 +91,15 @@ class ControllerSpec:
     standard one."""
 
     def __post_init__(self):
-        for field, choices in (("name", sorted(CONTROLLERS)), ("gaits", list(GAIT_CHOICES))):
-            value = getattr(self, field)
+        for name, choices in (("name", sorted(CONTROLLERS)), ("gaits", list(GAIT_CHOICES))):
+            value = getattr(self, name)
             if value is not None and (not isinstance(value, str) or value not in choices):
-                what = "controller" if field == "name" else "gaits"
+                what = "controller" if name == "name" else "gaits"
                 raise ValueError(f"unknown {what} {value!r}; choose from {choices}")
-        for field in ("reanchor", "foothold_barriers"):
-            if not isinstance(getattr(self, field), (bool, np.bool_)):
-                raise ValueError(f"{field} must be True or False, got {getattr(self, field)!r}")
-            object.__setattr__(self, field, bool(getattr(self, field)))
+        for name in ("reanchor", "foothold_barriers"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, bool(getattr(self, name)))
         if self.qp_backend is not None and not isinstance(self.qp_backend, str):
             raise ValueError(f"qp_backend must be a backend name, got {self.qp_backend!r}")
         if self.library is not None and not isinstance(self.library, (str, Path)):

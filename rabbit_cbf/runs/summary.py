@@ -178,6 +178,8 @@ def summarize(result: WalkResult, *, scenario: str, controller: str, seed, wall_
         "seed": seed,
         "completed": bool(result.completed),
         "failure": result.failure,
+        "failure_record": (None if result.failure_record is None
+                           else result.failure_record.record()),
         "u_max": u_max,
         "max_abs_torque": max_abs,
         "max_abs_torque_per_joint": np.abs(result.u).max(axis=0).tolist() if result.u.size

@@ -160,15 +160,6 @@ class Walk:
         summary["spec"] = spec.record()
         return summary
 
-def _run_streamed(run_dir, sim, ctrl, planner, q, dq, steps, limits, progress, figures,
-                  terrain, controller, robot, gait, scen, seed, stopped=None) -> dict:
-    """A walk of more than `STREAM_STEPS` steps in parts of that many (`rabbit_cbf.streaming`):
-    every part's records go to disk as soon as it ends; the figures show the first part.
-    Returns the summary; its `steps` and `planner` lists only for at most `MAX_STEPS` steps
-    (longer ones are in summary.json only)."""
-    scratch = run_dir.scratch("stream")
-    stream, merger = TrajectoryStream(scratch / "arrays"), SummaryMerger(scratch)
-    figure_files: list[Path] = []
     def _run_streamed(self, run_dir: RunDirectory, q, dq, progress, figures, stopped) -> dict:
         """A walk of more than `STREAM_STEPS` steps in parts of that many
         (`rabbit_cbf.streaming`): every part's records go to disk as soon as it ends; the
