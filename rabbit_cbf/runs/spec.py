@@ -268,7 +268,7 @@ class StartState:
 
 MAX_STREAMED_STEPS = 1_000_000
 """Steps of one walk written to an output directory at most (its records stream to disk in
-parts, `rabbit_cbf.streaming`; 10^6 steps are about 10 days of walking)."""
+parts, `rabbit_cbf.runs.streaming`; 10^6 steps are about 10 days of walking)."""
 MAX_STEPS = 1000
 """Steps of a walk returned in memory (`run` without `out`) at most: the whole trajectory and
 the controller's per-tick records are kept in memory. Measured (clf-cbf-qp over footholds,
@@ -279,7 +279,7 @@ last one's end)."""
 
 def check_steps(steps, streamed: bool = True, simulator: str = "hybrid"):
     """`steps` as given, if it is None or a whole number in [1, `MAX_STREAMED_STEPS`] (a walk
-    written to an output directory streams its records, `rabbit_cbf.streaming`) or, for a walk
+    written to an output directory streams its records, `rabbit_cbf.runs.streaming`) or, for a walk
     returned in memory (streamed=False), [1, `MAX_STEPS`]; else ValueError (a float such as
     2.5 is refused, not rounded)."""
     if steps is None:

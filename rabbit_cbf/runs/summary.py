@@ -211,3 +211,106 @@ def pad_rows(values: np.ndarray, n: int) -> np.ndarray:
                                            dtype=values.dtype)])
 
 
+
+
+# --- how each field folds across the parts of a streamed walk --------------------------------
+def _first(a, b):
+    return a
+
+
+def _last(a, b):
+    return b
+
+
+def _sum(a, b):
+    return None if a is None or b is None else a + b
+
+
+def _max(a, b):
+    return a if b is None else b if a is None else max(a, b)
+
+
+def _min(a, b):
+    return a if b is None else b if a is None else min(a, b)
+
+
+def _per_joint_max(a, b):
+    return np.maximum(a, b).tolist()
+
+
+def _concat(a, b):
+    return (a or []) + (b or [])
+
+
+def _outcomes(a, b):
+    return {name: a.get(name, 0) + b.get(name, 0) for name in {**a, **b}}
+
+
+def _first_violation(a, b):
+    return a or b
+
+
+def _timing(a, b):
+    """{median, p99, max}: the max folds here; the streaming merger recomputes the median
+    and p99 from its histograms of every tick."""
+    return {**a, "max": _max(a["max"], b["max"])}
+
+
+DERIVED = "derived"
+"""A field computed from the merged ones (`fold`'s last pass), not folded itself."""
+
+SUMMARY_FIELDS = {
+    "scenario": _first, "controller": _first, "seed": _first,
+    "completed": _last, "failure": _last, "failure_record": _last, "interrupted": _last,
+    "u_max": _first, "actuator_limit_N_m": _first,
+    "max_abs_torque": _max, "max_abs_torque_per_joint": _per_joint_max,
+    "steps": _concat, "planner": _concat,
+    "qp": {"ticks": _sum, "failures": _sum, "fresh_solves": _sum, "backend": _first,
+           "outcomes": _outcomes, "iterations": DERIVED, "solve_us": _timing,
+           "tick_us": _timing, "max_slack": _max, "saturated_ticks": _sum},
+    "barriers": {"min_h": DERIVED, "first_violation": _first_violation,
+                 "soft_fallbacks": _sum},
+    "scenario_params": _first,
+    "simulated_time_s": DERIVED, "wall_time_s": _sum, "real_time_factor": DERIVED,
+    "simulator": _first, "model_error": _first, "gaits": _first, "library": _first,
+    "contact": {"min_normal_force_N": _min, "max_friction_ratio": _max},
+    "clearance": DERIVED, "constraint_violated": DERIVED, "spec": _first,
+}
+"""Every field of a walk's summary.json (docs/formats.md) and how it folds across the parts of a
+streamed walk (`fold`): the first part's, the last part's, summed, the extreme, concatenated,
+or derived from the merged fields. An unstreamed walk is the one-part case."""
+
+
+def fold(merged: dict, part: dict) -> None:
+    """Fold the summary of a streamed walk's next `part` into `merged` (in place), field by
+    field as `SUMMARY_FIELDS` says; then the derived fields: the QP's mean iterations
+    weighted by ticks, the barriers' smallest h, the head clearances (the smallest and where)
+    and `constraint_violated` from the merged clearances (the same as one walk's)."""
+    ticks = (merged["qp"]["ticks"], part["qp"]["ticks"])
+    iterations = (merged["qp"].get("iterations"), part["qp"].get("iterations"))
+    _fold_fields(SUMMARY_FIELDS, merged, part)
+    if iterations[0] and iterations[1]:
+        merged["qp"]["iterations"] = {
+            "mean": (iterations[0]["mean"] * ticks[0] + iterations[1]["mean"] * ticks[1])
+            / (ticks[0] + ticks[1]),
+            "max": max(iterations[0]["max"], iterations[1]["max"])}
+    if merged.get("barriers") and part.get("barriers"):
+        b, nb = merged["barriers"]["min_h"], part["barriers"]["min_h"]
+        merged["barriers"]["min_h"] = {k: _min(b[k], nb[k]) for k in b}
+    cl, ncl = merged["clearance"], part["clearance"]
+    for name in ("ceiling", "obstacle"):
+        a, b = cl[f"{name}_min_m"], ncl[f"{name}_min_m"]
+        if b is not None and (a is None or b < a):
+            cl[f"{name}_min_m"], cl[f"{name}_min_at"] = b, ncl[f"{name}_min_at"]
+    merged["constraint_violated"] = constraint_violations(cl)
+
+
+def _fold_fields(fields: dict, merged: dict, part: dict) -> None:
+    for name, how in fields.items():
+        if how is DERIVED or name not in part:
+            continue
+        if isinstance(how, dict):
+            if merged.get(name) and part.get(name):
+                _fold_fields(how, merged[name], part[name])
+            continue
+        merged[name] = how(merged.get(name), part[name])

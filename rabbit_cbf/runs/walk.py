@@ -26,7 +26,7 @@ from rabbit_cbf.runs.spec import MAX_STEPS, WalkSpec, check_steps
 from rabbit_cbf.runs.summary import (constraint_violations, contact_summary, head_clearance,
                                      pad_rows, summarize)
 from rabbit_cbf.simulator import WalkResult
-from rabbit_cbf.streaming import STREAM_STEPS, SummaryMerger, TrajectoryStream
+from rabbit_cbf.runs.streaming import STREAM_STEPS, SummaryMerger, TrajectoryStream
 from rabbit_cbf.terrain import Scenario
 
 _SHARED_MODELS: dict = {}
@@ -162,7 +162,7 @@ class Walk:
 
     def _run_streamed(self, run_dir: RunDirectory, q, dq, progress, figures, stopped) -> dict:
         """A walk of more than `STREAM_STEPS` steps in parts of that many
-        (`rabbit_cbf.streaming`): every part's records go to disk as soon as it ends; the
+        (`rabbit_cbf.runs.streaming`): every part's records go to disk as soon as it ends; the
         figures show the first part. Returns the summary; its `steps` and `planner` lists
         only for at most `MAX_STEPS` steps (longer ones are in summary.json only)."""
         sim, ctrl, steps = self.simulator, self.controller, self.spec.steps

@@ -1,12 +1,12 @@
 """Long walks in bounded memory: a walk of more than `STREAM_STEPS` steps with an output
-directory runs in parts of `STREAM_STEPS` steps (`walk.run_walk`), and nothing grows with
+directory runs in parts of `STREAM_STEPS` steps (`runs.walk.Walk.run`), and nothing grows with
 its length:
 
 - `TrajectoryStream` appends each part's per-tick and per-impact arrays to raw files in a
   scratch directory inside the run directory, and at the end streams them into
   trajectory.npz (zip64, deflated: the same file `np.load` reads for a short walk);
-- `SummaryMerger` folds each part's summary into the walk's: sums, extremes, the first
-  barrier violation, and the tick-time percentiles from a histogram of `HISTOGRAM_BINS`
+- `SummaryMerger` folds each part's summary into the walk's (`runs.summary.fold`: each field
+  as `SUMMARY_FIELDS` says), and the tick-time percentiles from a histogram of `HISTOGRAM_BINS`
   log-spaced bins (0.1% wide: the median and p99 of a streamed walk are exact to 0.1%; the
   max is exact); the per-step records (`steps`, `planner`) go to JSON-lines files and are
   spliced into summary.json as it is written (`write_summary`).
@@ -28,6 +28,7 @@ import numpy as np
 from numpy.lib import format as npy_format
 
 from rabbit_cbf.outputs import publish_file
+from rabbit_cbf.runs.summary import fold
 
 STREAM_STEPS = 100
 """Steps per part of a streamed walk (about 150 MB of records: 1.3-1.8 MB a step)."""
@@ -95,14 +96,6 @@ class JsonLines:
                 out.write(("," if i else "") + "\n" + indent + line.rstrip("\n"))
 
 
-def _min(a, b):
-    return b if a is None else a if b is None else min(a, b)
-
-
-def _max(a, b):
-    return b if a is None else a if b is None else max(a, b)
-
-
 class SummaryMerger:
     """Folds the summaries of a streamed walk's parts into one (module docstring)."""
 
@@ -130,7 +123,7 @@ class SummaryMerger:
         if merged is None:
             self.summary = part
         else:
-            self._fold(merged, part)
+            fold(merged, part)  # (runs.summary.SUMMARY_FIELDS: how each field folds)
         if t_last is not None and self._t_first is not None:
             simulated = t_last - self._t_first
             self.summary["simulated_time_s"] = simulated
@@ -148,47 +141,6 @@ class SummaryMerger:
         centres = np.sqrt(HISTOGRAM_BINS[:-1] * HISTOGRAM_BINS[1:]) * 1e6
         at = lambda p: float(centres[np.searchsorted(cumulative, p * total)])  # noqa: E731
         return {"median": at(0.5), "p99": at(0.99), "max": summary["qp"][key]["max"]}
-
-    @staticmethod
-    def _fold(merged: dict, part: dict) -> None:
-        for key in ("completed", "failure", "failure_record", "interrupted"):
-            merged[key] = part[key]
-        merged["max_abs_torque"] = max(merged["max_abs_torque"], part["max_abs_torque"])
-        merged["max_abs_torque_per_joint"] = np.maximum(
-            merged["max_abs_torque_per_joint"], part["max_abs_torque_per_joint"]).tolist()
-        merged["wall_time_s"] += part["wall_time_s"]
-        qp, new = merged["qp"], part["qp"]
-        ticks = qp["ticks"] + new["ticks"]
-        if qp.get("iterations") and new.get("iterations"):
-            qp["iterations"] = {
-                "mean": (qp["iterations"]["mean"] * qp["ticks"]
-                         + new["iterations"]["mean"] * new["ticks"]) / ticks,
-                "max": max(qp["iterations"]["max"], new["iterations"]["max"])}
-        for key in ("failures", "fresh_solves", "saturated_ticks"):
-            if qp.get(key) is not None and new.get(key) is not None:
-                qp[key] += new[key]
-        qp["ticks"] = ticks
-        for name, count in new.get("outcomes", {}).items():
-            qp["outcomes"][name] = qp["outcomes"].get(name, 0) + count
-        qp["max_slack"] = _max(qp.get("max_slack"), new.get("max_slack"))
-        for key in ("solve_us", "tick_us"):
-            qp[key]["max"] = _max(qp[key]["max"], new[key]["max"])
-        if merged.get("barriers") and part.get("barriers"):
-            b, nb = merged["barriers"], part["barriers"]
-            b["min_h"] = {k: _min(b["min_h"][k], nb["min_h"][k]) for k in b["min_h"]}
-            b["first_violation"] = b["first_violation"] or nb["first_violation"]
-            b["soft_fallbacks"] += nb["soft_fallbacks"]
-        c, nc = merged["contact"], part["contact"]
-        c["min_normal_force_N"] = _min(c["min_normal_force_N"], nc["min_normal_force_N"])
-        c["max_friction_ratio"] = _max(c["max_friction_ratio"], nc["max_friction_ratio"])
-        cl, ncl = merged["clearance"], part["clearance"]
-        for name in ("ceiling", "obstacle"):
-            a, b = cl[f"{name}_min_m"], ncl[f"{name}_min_m"]
-            if b is not None and (a is None or b < a):
-                cl[f"{name}_min_m"], cl[f"{name}_min_at"] = b, ncl[f"{name}_min_at"]
-        if part.get("constraint_violated"):
-            merged["constraint_violated"] = (merged.get("constraint_violated") or []) + \
-                part["constraint_violated"]
 
     def write_summary(self, path: Path, summary: dict) -> None:
         """summary.json: `summary` with the `steps` and `planner` lists streamed in from disk
