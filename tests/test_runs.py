@@ -160,3 +160,25 @@ def test_a_failure_is_fields_and_the_campaign_counts_its_kind(tmp_path):
     assert failure_reason({"failure_record": None}) is None
     with pytest.raises(ValueError, match="unknown failure kind"):
         Failure("tripped")
+
+
+def test_every_summary_field_is_defined_once_with_its_fold(tmp_path):
+    """summary.json's fields are exactly `SUMMARY_FIELDS` (plus the run directory's `format`
+    and `files`), and docs/formats.md documents each of them."""
+    from pathlib import Path
+
+    from rabbit_cbf.runs.summary import SUMMARY_FIELDS
+
+    Walk(WalkSpec(TerrainSpec("obstacle"), steps=1)).run(tmp_path, figures=False)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary) - {"format", "files"} == set(SUMMARY_FIELDS)
+    for name, how in SUMMARY_FIELDS.items():
+        if isinstance(how, dict) and summary[name] is not None:
+            assert set(summary[name]) == set(how), name
+    import re
+
+    formats = (Path(__file__).resolve().parents[1] / "docs" / "formats.md").read_text()
+    documented = {name for row in re.findall(r"^\| ([^|]+) \|", formats, re.M)
+                  for name in re.findall(r"`(\w+)`", row)}
+    missing = [name for name in SUMMARY_FIELDS if name not in documented]
+    assert not missing, f"docs/formats.md does not document {missing}"
