@@ -38,6 +38,7 @@ from rabbit_cbf.monitors import MIN_HIP_HEIGHT
 from rabbit_cbf.robot import Rabbit, as_vector, finite_number
 from rabbit_cbf.simulator import (
     ModelError,
+    Resume,
     SimConfig,
     StepRecord,
     WalkResult,
@@ -168,10 +169,16 @@ class MujocoSimulator:
             -self._coulomb * (2 / math.pi) * np.arctan(self._smoothing * qvel))
 
     # --- the run ---------------------------------------------------------------------------
-    def run(self, controller, q0, dq0, n_steps: int, *, footholds=None, t0: float = 0.0,
-            stance_x0: float = 0.0, progress=None, planner=None) -> WalkResult:
+    def run(self, controller, q0, dq0, n_steps: int, *, footholds=None, progress=None,
+            planner=None, resume: Resume | None = None) -> WalkResult:
         """Walk n_steps steps from the hybrid state (q0, dq0), leg "a" on the ground at world
-        x stance_x0 (arguments as `HybridSimulator.run`)."""
+        x resume.stance_x (arguments as `HybridSimulator.run`; a MuJoCo walk is not streamed:
+        `resume` gives only its start time and place)."""
+        resume = resume or Resume()
+        if (resume.step, resume.previous_length) != (0, None):
+            raise ValueError("a MuJoCo walk starts at step 0 (its contact state is not a "
+                             "hybrid post-impact state to continue from)")
+        t0, stance_x0 = resume.t, resume.stance_x
 
         q = as_vector(q0, "q0", st.N_Q).copy()
         dq = as_vector(dq0, "dq0", st.N_Q).copy()

@@ -225,6 +225,18 @@ class WalkResult:
                                                  side="right")
 
 
+@dataclass(frozen=True)
+class Resume:
+    """Where a run continues a walk (a streamed walk's next part): t (s) and the stance foot's
+    world x (m) at its start, its first step's index, and the length of the step before it
+    (m; None: the planner's own start)."""
+
+    t: float = 0.0
+    stance_x: float = 0.0
+    step: int = 0
+    previous_length: float | None = None
+
+
 class _Recorder:
     def __init__(self):
         self.t, self.q, self.dq, self.u, self.stance_x = [], [], [], [], []
@@ -355,9 +367,8 @@ class HybridSimulator:
 
 
     # --- the run -----------------------------------------------------------------------------
-    def run(self, controller, q0, dq0, n_steps: int, *, footholds=None, t0: float = 0.0,
-            stance_x0: float = 0.0, progress=None, planner=None, first_step: int = 0,
-            previous_length: float | None = None) -> WalkResult:
+    def run(self, controller, q0, dq0, n_steps: int, *, footholds=None, progress=None,
+            planner=None, resume: Resume | None = None) -> WalkResult:
         """Walk n_steps steps from (q0, dq0) (typically a post-impact state).
 
         footholds: optional callable (k, stance_x) -> (l_min, l_max), step k's foothold
@@ -365,9 +376,10 @@ class HybridSimulator:
         lands outside it ends the run ("missed foothold"). progress: optional
         callable(step_record) after each impact. planner: optional step planner
         (`rabbit_cbf.planner`): at the start of every step its `plan(StepContext)` gives the
-        gait handed to `controller.set_gait` before `controller.begin_step`. first_step,
-        previous_length: continue a walk (a streamed walk's next part): the first step's
-        index and the length of the step before it; the steps are numbered on from there.
+        gait handed to `controller.set_gait` before `controller.begin_step`. resume: continue
+        a walk (a streamed walk's next part, `Resume`): its time, the stance foot's world x,
+        the first step's index and the length of the step before it; the steps are numbered
+        on from there.
         """
         q = as_vector(q0, "q0", st.N_Q).copy()
         dq = as_vector(dq0, "dq0", st.N_Q).copy()
@@ -377,12 +389,13 @@ class HybridSimulator:
         h = cfg.control_dt / cfg.substeps
         rec = _Recorder()
         steps: list[StepRecord] = []
-        t, stance_x, t_step = t0, stance_x0, t0
+        resume = resume or Resume()
+        t, stance_x, t_step = resume.t, resume.stance_x, resume.t
         failure = None
-        k = first_step
+        k = first_step = resume.step
         n_steps += first_step  # the index the run stops at
         limits = footholds(k, stance_x) if footholds else (None, None)
-        start_step(controller, planner, k, stance_x, q, dq, previous_length, limits)
+        start_step(controller, planner, k, stance_x, q, dq, resume.previous_length, limits)
         rk4, swing = self._rk4, self._swing_after
         q_in, dq_in, u_in, h_in = rk4.inputs[:4]
         q_out, dq_out = rk4.outputs

@@ -168,32 +168,15 @@ class ControllerSpec:
         if self.name is None:
             raise ValueError("ControllerSpec.build needs a controller name; call "
                              "resolve(scenario) first")
-        return make_controller(self.name, robot, gait, scenario, self.torque_limit,
-                               self.reanchor, self.gains(), self.foothold_barriers,
-                               self.qp_backend)
-
-def make_controller(name: str, robot: Rabbit, gait: Gait, scenario: Scenario | None = None,
-                    torque_limit: float | None = None, reanchor: bool = True, gains=None,
-                    foothold_barriers: bool = True, qp_backend: str | None = None):
-    """The named controller; clf-cbf-qp gets the scenario's barriers. torque_limit: N m, or
-    None for the controller's default. reanchor: False switches the clf-cbf-qp's output
-    re-anchoring off (the other controllers never re-anchor themselves). gains: the
-    clf-cbf-qp's `BarrierGains` (None: the defaults); foothold_barriers: False leaves its
-    foothold rows out. qp_backend: the QP solver of clf-qp and clf-cbf-qp
-    (`rabbit_cbf.qp.BACKENDS`; None: the default, Clarabel)."""
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
-    options = {} if torque_limit is None else {"torque_limit": torque_limit}
-    if qp_backend is not None and name != "io-pd":
-        options["qp_backend"] = qp_backend
-    if name == "clf-cbf-qp" and scenario is not None:
-        options.update(footholds=scenario.footholds if foothold_barriers else None,
-                       ceiling=scenario.ceiling, obstacle=scenario.obstacle)
-    if name == "clf-cbf-qp":
-        options.update(reanchor=bool(reanchor), gains=gains)
-    return CONTROLLERS[name](robot, gait, **options)
-
-
+        options = {} if self.torque_limit is None else {"torque_limit": self.torque_limit}
+        if self.qp_backend is not None and self.name != "io-pd":
+            options["qp_backend"] = self.qp_backend
+        if self.name == "clf-cbf-qp":  # the barriers of the scenario (and the gains)
+            if scenario is not None:
+                options.update(footholds=scenario.footholds if self.foothold_barriers else None,
+                               ceiling=scenario.ceiling, obstacle=scenario.obstacle)
+            options.update(reanchor=self.reanchor, gains=self.gains())
+        return CONTROLLERS[self.name](robot, gait, **options)
 
 SIMULATORS = ("hybrid", "mujoco")
 """The simulators a walk can run in (`SimulatorSpec.build`)."""

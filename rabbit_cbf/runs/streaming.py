@@ -13,7 +13,7 @@ its length:
 
 A part continues the walk exactly: the simulator starts it at the post-impact state of the
 last one's final impact, with the same time, stance position, step index and previous step
-length (`HybridSimulator.run(first_step=..., previous_length=...)`), so a streamed walk is
+length (`HybridSimulator.run(resume=Resume(...))`), so a streamed walk is
 the same walk as an unstreamed one (a test compares them bit for bit).
 """
 

@@ -25,7 +25,7 @@ from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.runs.spec import MAX_STEPS, WalkSpec, check_steps
 from rabbit_cbf.runs.summary import (constraint_violations, contact_summary, head_clearance,
                                      pad_rows, summarize)
-from rabbit_cbf.simulator import WalkResult
+from rabbit_cbf.simulator import Resume, WalkResult
 from rabbit_cbf.runs.streaming import STREAM_STEPS, SummaryMerger, TrajectoryStream
 from rabbit_cbf.terrain import Scenario
 
@@ -129,13 +129,21 @@ class Walk:
                                  progress=progress, planner=self.planner)
                 summary = self.summary(result, time.perf_counter() - start)
                 if run_dir is not None:  # an interrupt now waits until the files are whole
-                    write_outputs(result, summary, run_dir, self.robot, self.gait, figures,
-                                  self.scenario, u_max=float(self.controller.torque_limit),
-                                  stop=stopped)
+                    draw = ((lambda staging: self.draw_figures(result, staging, stopped))
+                            if figures else None)
+                    write_outputs(result, summary, run_dir, draw, stopped)
         finally:
             if run_dir is not None:
                 run_dir.release()
         return WalkRecord(spec, summary, result)
+
+    def draw_figures(self, result: WalkResult, directory: Path, stop=None) -> list[Path]:
+        """The walk's figures (`plotting.walk_figures`) drawn into `directory`; stop:
+        callable() -> bool, asked between figures."""
+        from rabbit_cbf import plotting
+
+        return plotting.walk_figures(self.robot, self.gait, result, directory, self.scenario,
+                                     u_max=float(self.controller.torque_limit), stop=stop)
 
     def summary(self, result: WalkResult, wall: float, planner_record=None) -> dict:
         """summary.json of a finished (or stopped) walk, or of one part of a streamed one."""
@@ -174,9 +182,8 @@ class Walk:
             n = min(STREAM_STEPS, steps - k)
             ctrl.reset_records()  # each part's controller records start afresh
             start = time.perf_counter()
-            part = sim.run(ctrl, q, dq, n, footholds=self.footholds, t0=t, stance_x0=x,
-                           progress=progress, planner=self.planner, first_step=k,
-                           previous_length=previous)
+            part = sim.run(ctrl, q, dq, n, footholds=self.footholds, progress=progress,
+                           planner=self.planner, resume=Resume(t, x, k, previous))
             summary = self.summary(part, time.perf_counter() - start,
                                    planner_record=self.planner.drain_record())
             stream.append({"t": part.t, "q": part.q, "dq": part.dq, "u": part.u,
@@ -186,12 +193,7 @@ class Walk:
             stream.append({"impact_t": part.impact_t, "impact_q": part.impact_q,
                            "impact_dq": part.impact_dq})
             if k == 0 and figures and part.t.size:
-                from rabbit_cbf import plotting
-
-                figure_files = plotting.walk_figures(self.robot, self.gait, part, scratch,
-                                                     self.scenario,
-                                                     u_max=float(ctrl.torque_limit),
-                                                     stop=stopped)
+                figure_files = self.draw_figures(part, scratch, stopped)
             merger.add(summary, getattr(ctrl, "tick_s", ()), getattr(ctrl, "solve_s", ()),
                        t_first=float(part.t[0]) if part.t.size else None,
                        t_last=float(part.t[-1]) if part.t.size else None)
@@ -264,15 +266,14 @@ WALK_FILES = ("trajectory.npz", "stick_figure.png", "joints_torques.png", "phase
 figures): an older run's are cleared from a reused directory."""
 
 
-def write_outputs(result: WalkResult, summary: dict, out, robot: Rabbit, gait: Gait,
-                  figures: bool = True, scenario: Scenario | None = None, *,
-                  u_max: float, stop=None) -> list[Path]:
-    """Write summary.json, trajectory.npz and (figures) the PNGs into `out`: a path (locked
-    for the writing) or a `RunDirectory` already held (`rabbit_cbf.outputs`: the previous
-    run's files cleared, every file renamed into place whole, summary.json last, listing
-    them in `files`). u_max: N m, the controller's torque limit, drawn on the torque plot.
-    stop: callable() -> bool (an interrupt arrived): the figures stop at once and the run is
-    written with those drawn so far, summary["interrupted"] true."""
+def write_outputs(result: WalkResult, summary: dict, out, draw=None, stop=None) -> list[Path]:
+    """Write summary.json, trajectory.npz and the figures into `out`: a path (locked for the
+    writing) or a `RunDirectory` already held (`rabbit_cbf.outputs`: the previous run's
+    files cleared, every file renamed into place whole, summary.json last, listing them in
+    `files`). draw: callable(directory) -> [paths] drawing the figures there (None: none;
+    `Walk.draw_figures`). stop: callable() -> bool (an interrupt arrived): summary
+    ["interrupted"] true (the figures stop at once, and the run is written with those drawn
+    so far)."""
     per_tick = {name: pad_rows(values, len(result.t))  # qp_outcome, qp_slack, clf_V, ...
                 for name, values in result.extra.get("per_tick", {}).items()}
 
@@ -282,11 +283,8 @@ def write_outputs(result: WalkResult, summary: dict, out, robot: Rabbit, gait: G
                             stance_x=result.stance_x, impact_t=result.impact_t,
                             impact_q=result.impact_q, impact_dq=result.impact_dq, **per_tick)
         written = [path]
-        if figures and result.t.size:
-            from rabbit_cbf import plotting
-
-            written += plotting.walk_figures(robot, gait, result, staging, scenario,
-                                             u_max=u_max, stop=stop)
+        if draw is not None and result.t.size:
+            written += draw(staging)
         if stop is not None and stop():
             summary["interrupted"] = True  # (the walk itself may have completed)
         return written
