@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from rabbit_cbf.console import say
+from rabbit_cbf.options import non_negative_int
 from rabbit_cbf.outputs import RunDirectory, write_json_atomically
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_ARGS, EXIT_GENERATED_CODE = 0, 1, 2, 3
@@ -61,51 +62,6 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
-
-
-def _ceiling_step(text: str) -> int | str:
-    """--ceiling-steps: a step index >= 0, or random:N (checked by `TerrainSpec`)."""
-    if text.startswith("random:"):
-        return text
-    try:
-        return _non_negative_int(text)
-    except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"expected a step index >= 0 or random:N, got "
-                                         f"{text!r}") from None
-
-
-def _gain(text: str) -> tuple[str, float]:
-    """--barrier-gain NAME=VALUE."""
-    name, sep, value = text.partition("=")
-    try:
-        if not sep:
-            raise ValueError
-        return name.strip(), float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE (e.g. far_gamma_b=100), got "
-                                         f"{text!r}") from None
-
-
-def _spacings(text: str) -> tuple[float, ...]:
-    """--spacings: comma-separated centre spacings in m ("0.30,0.58,0.45"); the values are
-    checked by `TerrainSpec` (finite, each larger than the width)."""
-    items = [item.strip() for item in text.split(",")]
-    try:
-        return tuple(float(item) for item in items)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated centre spacings in m, e.g. 0.30,0.58,0.45; got "
-            f"{text!r}") from None
-
-
 class _JoinSeeds(argparse.Action):
     """--seeds A-B C D,E: the tokens joined and parsed once (`campaign.parse_seeds`: each seed
     once, at most `campaign.MAX_SEEDS`, counted before any range is expanded)."""
@@ -122,23 +78,19 @@ class _JoinSeeds(argparse.Action):
 
 def _controller_spec(args):
     """The ControllerSpec of walk's, campaign's and step-lengths' controller options."""
+    from rabbit_cbf.options import from_args
     from rabbit_cbf.runs import ControllerSpec
 
-    return ControllerSpec(args.controller, args.gaits, torque_limit=args.torque_limit,
-                          reanchor=args.reanchor,
-                          barrier_gains=args.barrier_gains,
-                          foothold_barriers=args.foothold_barriers,
-                          qp_backend=args.qp_backend, library=args.library)
+    return ControllerSpec(**from_args(args, ControllerSpec))
 
 
 def _model_error(args):
-    """The `simulator.ModelError` of walk's and campaign's model-error options."""
+    """The `simulator.ModelError` of walk's and campaign's model-error options (its noise
+    drawn from the walk's seed)."""
+    from rabbit_cbf.options import from_args
     from rabbit_cbf.simulator import ModelError
 
-    return ModelError(mass_scale=args.mass_scale, friction_scale=args.friction_scale,
-                      noise_q=args.noise[0], noise_dq=args.noise[1],
-                      delay_ticks=args.delay_ticks, torso_com_shift=args.torso_com_shift,
-                      noise_seed=getattr(args, "seed", 0) or 0)
+    return ModelError(**from_args(args, ModelError), noise_seed=getattr(args, "seed", 0) or 0)
 
 
 def _bad_input(command: str, exc: ValueError) -> int:
@@ -146,36 +98,29 @@ def _bad_input(command: str, exc: ValueError) -> int:
     return EXIT_BAD_ARGS
 
 
-def _head_options(args) -> dict:
-    """walk's and campaign's ceiling / obstacle options as TerrainSpec keywords."""
-    steps = args.ceiling_steps
-    if steps is not None:
+def _terrain_spec(args, **fixed):
+    """The TerrainSpec of walk's and campaign's terrain options (fixed: fields the command
+    sets itself)."""
+    from rabbit_cbf.options import from_args
+    from rabbit_cbf.runs import TerrainSpec
+
+    values = {**from_args(args, TerrainSpec), **fixed}
+    steps = values.get("ceiling_steps")
+    if steps is not None:  # --ceiling-steps K ... or one random:N
         randoms = [k for k in steps if isinstance(k, str)]
         if randoms and len(steps) > 1:
             raise ValueError(f"--ceiling-steps takes step indices or one random:N, got "
                              f"{' '.join(map(str, steps))}")
-        steps = randoms[0] if randoms else tuple(steps)
-    return {"ceiling_height": args.ceiling_height, "ceiling_steps": steps,
-            "obstacle_center": (None if args.obstacle_center is None
-                                else tuple(args.obstacle_center)),
-            "obstacle_radius": args.obstacle_radius}
-
-
-def _terrain_spec(args, scenario: str | None = None):
-    """The TerrainSpec of walk's and campaign's terrain options."""
-    from rabbit_cbf.runs import TerrainSpec
-
-    return TerrainSpec(scenario or args.scenario, seed=getattr(args, "seed", None),
-                       min_step=args.min_step, max_step=args.max_step, width=args.width,
-                       spacings=getattr(args, "spacings", None),
-                       with_obstacle=args.with_obstacle, **_head_options(args))
+        values["ceiling_steps"] = randoms[0] if randoms else tuple(steps)
+    return TerrainSpec(**values)
 
 
 def _simulator_spec(args):
     """The SimulatorSpec of walk's and campaign's simulator and model-error options."""
+    from rabbit_cbf.options import from_args
     from rabbit_cbf.runs import SimulatorSpec
 
-    return SimulatorSpec(args.simulator, model_error=_model_error(args))
+    return SimulatorSpec(**from_args(args, SimulatorSpec), model_error=_model_error(args))
 
 
 def _cmd_walk(args) -> int:
@@ -558,110 +503,32 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rabbit-cbf", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    from rabbit_cbf.planner import GAIT_CHOICES
+    from rabbit_cbf.campaign import CAMPAIGN_SCENARIOS
+    from rabbit_cbf.options import add_options
     from rabbit_cbf.qp import BACKENDS as QP_BACKENDS
+    from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec
+    from rabbit_cbf.runs.terrain_spec import DEFAULT_STEPS
+    from rabbit_cbf.simulator import ModelError
     from rabbit_cbf.terrain import DEFAULT_TERRAIN
-    from rabbit_cbf.parameters import TORQUE_LIMIT
-    from rabbit_cbf.runs.spec import CONTROLLERS
-    from rabbit_cbf.runs.terrain_spec import DEFAULT_STEPS, SCENARIOS
 
-    def terrain_options(p, with_seed: bool = True):
-        if with_seed:
-            p.add_argument("--seed", type=_non_negative_int, default=None,
-                           help="footholds: random seed of the terrain (default 0; echoed in "
-                                "summary.json)")
-        p.add_argument("--min-step", type=float, default=None, dest="min_step",
-                       help=f"footholds: smallest centre spacing, m (default "
-                            f"{DEFAULT_TERRAIN['min_step']})")
-        p.add_argument("--max-step", type=float, default=None, dest="max_step",
-                       help=f"footholds: largest centre spacing, m (default "
-                            f"{DEFAULT_TERRAIN['max_step']:.2f})")
-        p.add_argument("--width", type=float, default=None,
-                       help=f"footholds: width, m (default {DEFAULT_TERRAIN['width']})")
-
-    def head_options(p, scenarios: str):
-        p.add_argument("--ceiling-height", type=float, default=None, dest="ceiling_height",
-                       metavar="H", help=f"{scenarios}: a ceiling H m above the ground "
-                                         f"(default 1.39, 3 cm below the nominal head peak)")
-        p.add_argument("--ceiling-steps", type=_ceiling_step, nargs="+", default=None,
-                       dest="ceiling_steps", metavar="K",
-                       help=f"{scenarios}: the steps under the ceiling, 0-based (default "
-                            f"2 3 4), or random:N for N consecutive steps drawn from the seed")
-        p.add_argument("--obstacle-center", type=float, nargs=2, default=None,
-                       dest="obstacle_center", metavar=("X", "Z"),
-                       help="obstacle, footholds: an overhead disc centred at world (X, Z) m "
-                            "(default 1.39 1.50)")
-        p.add_argument("--obstacle-radius", type=float, default=None, dest="obstacle_radius",
-                       metavar="R", help="obstacle, footholds: its radius, m (default 0.10)")
+    def terrain_options(p, skip=(), **changes):
+        add_options(p, TerrainSpec, skip, **changes)
 
     def simulator_option(p):
-        p.add_argument("--simulator", choices=("hybrid", "mujoco"), default="hybrid",
-                       help="the simulator: hybrid (ours: rigid impacts, pinned stance foot; "
-                            "default) or mujoco (MuJoCo's compliant contact and friction "
-                            "cone, generated/rabbit.xml)")
-        g = p.add_argument_group("model error (the simulated robot differs from the "
-                                 "controller's model)")
-        g.add_argument("--mass-scale", type=float, default=1.0, dest="mass_scale",
-                       help="every link's mass and inertia times this (e.g. 1.1 for +10%%)")
-        g.add_argument("--friction-scale", type=float, default=1.0, dest="friction_scale",
-                       help="the joint friction times this (e.g. 0.7 for -30%%)")
-        g.add_argument("--noise", type=float, nargs=2, default=(0.0, 0.0),
-                       metavar=("Q_STD", "DQ_STD"),
-                       help="Gaussian noise on the angles (rad) and rates (rad/s) the "
-                            "controller measures")
-        g.add_argument("--delay-ticks", type=int, default=0, dest="delay_ticks",
-                       choices=(0, 1), help="1: the torque is applied one tick late")
-        g.add_argument("--torso-com-shift", type=float, default=0.0, dest="torso_com_shift",
-                       help="m, the torso's COM moved along the torso (MuJoCo only)")
+        add_options(p, SimulatorSpec)
+        add_options(p.add_argument_group("model error (the simulated robot differs from the "
+                                         "controller's model)"), ModelError)
 
     def controller_options(p):
-        p.add_argument("--controller", choices=sorted(CONTROLLERS), default=None,
-                       help="default: io-pd for nominal, clf-cbf-qp for the other scenarios")
-        p.add_argument("--gaits", choices=GAIT_CHOICES, default=None,
-                       help="the gait of each step: 'library' (the gait library, one-step "
-                            "preview of the next foothold, crouched under a ceiling or an "
-                            "obstacle) or 'nominal' (the paper's one gait for every step); "
-                            "default: nominal for the nominal scenario, else library; "
-                            "'library-periodic' (an ablation): the library's periodic gait "
-                            "of the next step alone")
-        p.add_argument("--library", default=None, metavar="NAME|PATH",
-                       help="library gaits: the gait library, 'standard' (step lengths "
-                            "0.20-0.65 m, the default) or 'wide' (0.15-0.75 m, for spacings "
-                            "beyond the paper's), or a library file built by python -m "
-                            "codegen.gait_library --grid A:B --out PATH")
-        p.add_argument("--barrier-gain", type=_gain, action="append", default=[],
-                       dest="barrier_gains", metavar="NAME=VALUE",
-                       help="clf-cbf-qp: override one BarrierGains field (repeatable), e.g. "
-                            "far_gamma_b=100")
-        p.add_argument("--no-foothold-barriers", action="store_false",
-                       dest="foothold_barriers",
-                       help="clf-cbf-qp: leave the foothold barrier rows out (an ablation)")
-        p.add_argument("--qp-backend", choices=QP_BACKENDS, default=None, dest="qp_backend",
-                       help="clf-qp, clf-cbf-qp: the QP solver (default clarabel; daqp: the "
-                            "dual active-set solver)")
-        p.add_argument("--no-reanchor", action="store_false", dest="reanchor",
-                       help="ablation: do not re-anchor each step's outputs on its actual "
-                            "post-impact state")
-        p.add_argument("--torque-limit", type=float, default=None, dest="torque_limit",
-                       metavar="N_M",
-                       help=f"N m, the symmetric actuator limit of the controller and of "
-                            f"both plants (default {TORQUE_LIMIT:g})")
+        add_options(p, ControllerSpec)
 
     p = sub.add_parser("walk", help="simulate a walk and write its files")
-    p.add_argument("--scenario", choices=SCENARIOS, default="nominal")
+    terrain_options(p)
     controller_options(p)
     simulator_option(p)
     p.add_argument("--steps", type=_positive_int, default=None,
                    help=f"number of steps (default {DEFAULT_STEPS}, or one per --spacings "
                         f"entry)")
-    terrain_options(p)
-    p.add_argument("--spacings", type=_spacings, default=None,
-                   help="footholds: explicit centre spacings in m, one per step, "
-                        "comma-separated (e.g. 0.30,0.58,0.45), instead of --seed/--min-step/"
-                        "--max-step; at least --steps of them")
-    p.add_argument("--with-obstacle", action="store_true", dest="with_obstacle",
-                   help="footholds: add an overhead obstacle above the third foothold")
-    head_options(p, "ceiling, footholds")
     p.add_argument("--out", required=True, type=_out_path, help="output directory (created)")
     p.set_defaults(run=_cmd_walk)
     p = sub.add_parser("rerun", help="rerun a recorded walk from its summary.json (the same "
@@ -671,16 +538,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=_out_path, help="output directory (created)")
     p.set_defaults(run=_cmd_rerun)
     p = sub.add_parser("campaign", help="one foothold walk per seed, in worker processes")
-    p.add_argument("--scenario", choices=("footholds",), default="footholds")
     simulator_option(p)
     p.add_argument("--seeds", nargs="+", required=True, action=_JoinSeeds,
                    help="seeds: ranges and single seeds, e.g. 0-49, '0 1 2' or 0,3,7")
     p.add_argument("--steps", type=_positive_int, default=30,
                    help="steps per walk (default 30)")
-    terrain_options(p, with_seed=False)
-    p.add_argument("--with-obstacle", action="store_true", dest="with_obstacle",
-                   help="add an overhead obstacle above the third foothold")
-    head_options(p, "every walk")
+    terrain_options(p, skip=("seed", "spacings"),
+                    scenario={"choices": CAMPAIGN_SCENARIOS, "default": "footholds"})
     controller_options(p)
     p.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
                    help=f"worker processes (default: the CPU count, {os.cpu_count()})")
@@ -700,10 +564,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "with the row's label after '=' (default: the directory's name)")
     p.set_defaults(run=_cmd_campaign_table)
     p = sub.add_parser("step-lengths", help="foothold walks for several seeds (paper Fig. 6)")
-    p.add_argument("--seeds", type=_non_negative_int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=non_negative_int, nargs="+", default=[0, 1, 2])
     p.add_argument("--steps", type=_positive_int, default=30)
     controller_options(p)
-    terrain_options(p, with_seed=False)
+    terrain_options(p, skip=("scenario", "seed", "spacings", "with_obstacle",
+                             "ceiling_height", "ceiling_steps", "obstacle_center",
+                             "obstacle_radius"))
     p.add_argument("--out", required=True, type=_out_path, help="output directory")
     p.set_defaults(run=_cmd_step_lengths)
     p = sub.add_parser("fig5", help="walks under the ceiling and past the obstacle, with and "
@@ -725,7 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-step", type=float, default=DEFAULT_TERRAIN["max_step"],
                    dest="max_step",
                    help="m, the pairs' upper end (0.75 for the wide library's terrain)")
-    p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--width", type=float, default=DEFAULT_TERRAIN["width"],
                    help="foothold width, m")
     p.add_argument("--out", required=True, type=_out_path, help="output directory")

@@ -27,6 +27,7 @@ from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
 from rabbit_cbf import monitors
 from rabbit_cbf.monitors import MIN_HIP_HEIGHT, SWING_FOOT_PENETRATION, Failure
+from rabbit_cbf.options import FIELD_DEFAULT, option
 from rabbit_cbf.robot import Rabbit, as_vector, finite_number
 
 GUARD_TIME_TOL = 1e-9
@@ -130,13 +131,25 @@ class ModelError:
     R/s and its impulse s times, and the ground reaction is s times the nominal one.
     """
 
-    mass_scale: float = 1.0
-    friction_scale: float = 1.0
-    noise_q: float = 0.0
+    mass_scale: float = field(default=1.0, metadata=option(
+        "--mass-scale", "every link's mass and inertia times this (e.g. 1.1 for +10%%)",
+        shown=FIELD_DEFAULT, type=float))
+    friction_scale: float = field(default=1.0, metadata=option(
+        "--friction-scale", "the joint friction times this (e.g. 0.7 for -30%%)",
+        shown=FIELD_DEFAULT, type=float))
+    noise_q: float = field(default=0.0, metadata=option(
+        "--noise", "Gaussian noise on the angles (rad) and rates (rad/s) the controller "
+        "measures", shown=FIELD_DEFAULT, pair=("noise_q", "noise_dq"), type=float, nargs=2,
+        metavar=("Q_STD", "DQ_STD")))
     noise_dq: float = 0.0
-    delay_ticks: int = 0
+    delay_ticks: int = field(default=0, metadata=option(
+        "--delay-ticks", "1: the torque is applied one tick late", shown=FIELD_DEFAULT,
+        type=int, choices=(0, 1)))
     noise_seed: int = 0
-    torso_com_shift: float = 0.0
+    """The noise generator's seed (a walk: its terrain seed; a campaign: each run's seed)."""
+    torso_com_shift: float = field(default=0.0, metadata=option(
+        "--torso-com-shift", "m, the torso's COM moved along the torso (MuJoCo only)",
+        shown=FIELD_DEFAULT, type=float))
 
     def __post_init__(self):
         for name in ("mass_scale", "friction_scale"):

@@ -18,11 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
 from rabbit_cbf.controllers import ClfCbfQp, ClfQp, IoPd
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.planner import GAIT_CHOICES, LIBRARY_GAITS
+from rabbit_cbf.qp import BACKENDS as QP_BACKENDS
+from rabbit_cbf.qp import DEFAULT_BACKEND as QP_DEFAULT_BACKEND
 from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.options import FIELD_DEFAULT, gain, option
 from rabbit_cbf.runs.terrain_spec import SCENARIOS, TerrainSpec
 from rabbit_cbf.simulator import HybridSimulator, ModelError, SimConfig
 from rabbit_cbf.terrain import Scenario
@@ -70,22 +74,43 @@ class ControllerSpec:
     `resolve(scenario)` fills the scenario's defaults in.
     """
 
-    name: str | None = None
-    gaits: str | None = None
-    torque_limit: float | None = None
-    reanchor: bool = True
+    name: str | None = field(default=None, metadata=option(
+        "--controller", "the controller; default: io-pd for nominal, clf-cbf-qp for the other "
+        "scenarios", choices=sorted(CONTROLLERS), dest="controller"))
+    gaits: str | None = field(default=None, metadata=option(
+        "--gaits", "the gait of each step: 'library' (the gait library, one-step preview of "
+        "the next foothold, crouched under a ceiling or an obstacle) or 'nominal' (the "
+        "paper's one gait for every step); default: nominal for the nominal scenario, else "
+        "library; 'library-periodic' (an ablation): the library's periodic gait of the next "
+        "step alone", choices=GAIT_CHOICES))
+    torque_limit: float | None = field(default=None, metadata=option(
+        "--torque-limit", "N m, the symmetric actuator limit of the controller and of both "
+        "plants", shown=lambda: par.TORQUE_LIMIT, type=float, metavar="N_M"))
+    reanchor: bool = field(default=True, metadata=option(
+        "--no-reanchor", "ablation: do not re-anchor each step's outputs on its actual "
+        "post-impact state", action="store_false"))
     """Re-anchor each step's outputs on its actual post-impact state (the library planner's
     and the clf-cbf-qp's); False is the "no re-anchoring" ablation."""
-    barrier_gains: tuple = ()
+    barrier_gains: tuple = field(default=(), metadata=option(
+        "--barrier-gain", "clf-cbf-qp: override one BarrierGains field (repeatable), e.g. "
+        "far_gamma_b=100", type=gain, action="append", metavar="NAME=VALUE"))
     """clf-cbf-qp: ((name, value), ...) overriding `rabbit_cbf.barriers.BarrierGains` fields
     (and the gaits' defaults, `barriers.LIBRARY_GAINS` for library gaits)."""
-    foothold_barriers: bool = True
+    foothold_barriers: bool = field(default=True, metadata=option(
+        "--no-foothold-barriers", "clf-cbf-qp: leave the foothold barrier rows out (an "
+        "ablation)", action="store_false"))
     """clf-cbf-qp: False leaves the foothold barrier rows out (the contact, clearance and
     torque rows stay; the simulator still checks every landing)."""
-    qp_backend: str | None = None
+    qp_backend: str | None = field(default=None, metadata=option(
+        "--qp-backend", "clf-qp, clf-cbf-qp: the QP solver (daqp: the dual active-set "
+        "solver)", shown=QP_DEFAULT_BACKEND, choices=QP_BACKENDS))
     """clf-qp, clf-cbf-qp: the QP solver, one of `rabbit_cbf.qp.BACKENDS` (None: the default,
     Clarabel)."""
-    library: str | None = None
+    library: str | None = field(default=None, metadata=option(
+        "--library", "library gaits: the gait library, 'standard' (step lengths 0.20-0.65 m) "
+        "or 'wide' (0.15-0.75 m, for spacings beyond the paper's), or a library file built "
+        "by python -m gaitopt.library --grid A:B --out PATH", shown="standard",
+        metavar="NAME|PATH"))
     """Library gaits: the gait library, a name of `rabbit_cbf.gait_library.LIBRARY_FILES`
     ("standard": 0.20-0.65 m, "wide": 0.15-0.75 m) or a library file's path; None: the
     standard one."""
@@ -194,7 +219,10 @@ class SimulatorSpec:
         one tick of delay, a torso COM shift (MuJoCo only)).
     """
 
-    name: str = "hybrid"
+    name: str = field(default="hybrid", metadata=option(
+        "--simulator", "the simulator: hybrid (ours: rigid impacts, pinned stance foot) or "
+        "mujoco (MuJoCo's compliant contact and friction cone, generated/rabbit.xml)",
+        shown=FIELD_DEFAULT, choices=SIMULATORS, dest="simulator"))
     config: SimConfig = field(default_factory=SimConfig)
     model_error: ModelError = field(default_factory=ModelError)
 

@@ -3,11 +3,14 @@ filled in and checked once, on construction); `build(steps)` gives the walk's `S
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from rabbit_cbf.options import FIELD_DEFAULT, ceiling_step, non_negative_int, option
+from rabbit_cbf.options import spacings as spacings_arg
 from rabbit_cbf.terrain import (DEFAULT_CEILING, DEFAULT_OBSTACLE, DEFAULT_TERRAIN,
                                 OBSTACLE_HEIGHT, RANDOM_CEILING, Ceiling, Footholds, Obstacle,
                                 Scenario, check_foothold_parameters, check_spacings)
@@ -18,17 +21,14 @@ DEFAULT_SEED = 0
 DEFAULT_STEPS = 10
 """Steps of a walk when none are given (a walk over explicit spacings: one per spacing)."""
 
-_CLI_FLAG = {"seed": "--seed", "min_step": "--min-step", "max_step": "--max-step",
-             "width": "--width", "spacings": "--spacings", "with_obstacle": "--with-obstacle",
-             "ceiling_height": "--ceiling-height", "ceiling_steps": "--ceiling-steps",
-             "obstacle_center": "--obstacle-center", "obstacle_radius": "--obstacle-radius"}
 CEILING_OPTIONS = ("ceiling_height", "ceiling_steps")
 OBSTACLE_OPTIONS = ("obstacle_center", "obstacle_radius")
 
 
 def _named(names) -> str:
     """'seed (--seed), min_step (--min-step)': a spec field with its command-line flag."""
-    return ", ".join(f"{n} ({_CLI_FLAG[n]})" for n in names)
+    flags = {f.name: f.metadata["cli"]["flag"] for f in dataclasses.fields(TerrainSpec)}
+    return ", ".join(f"{n} ({flags[n]})" for n in names)
 
 
 @dataclass(frozen=True)
@@ -57,17 +57,41 @@ class TerrainSpec:
         (1.39, 1.50) and 0.10); its lowest point must be above the ground.
     """
 
-    scenario: str = "nominal"
-    seed: int | None = None
-    min_step: float | None = None
-    max_step: float | None = None
-    width: float | None = None
-    spacings: tuple | None = None
-    with_obstacle: bool = False
-    ceiling_height: float | None = None
-    ceiling_steps: tuple | str | None = None
-    obstacle_center: tuple | None = None
-    obstacle_radius: float | None = None
+    scenario: str = field(default="nominal", metadata=option(
+        "--scenario", "what the robot walks on", shown=FIELD_DEFAULT, choices=SCENARIOS))
+    seed: int | None = field(default=None, metadata=option(
+        "--seed", "footholds: random seed of the terrain (echoed in summary.json)",
+        shown=DEFAULT_SEED, type=non_negative_int))
+    min_step: float | None = field(default=None, metadata=option(
+        "--min-step", "footholds: smallest centre spacing, m",
+        shown=lambda: DEFAULT_TERRAIN["min_step"], type=float))
+    max_step: float | None = field(default=None, metadata=option(
+        "--max-step", "footholds: largest centre spacing, m",
+        shown=lambda: DEFAULT_TERRAIN["max_step"], type=float))
+    width: float | None = field(default=None, metadata=option(
+        "--width", "footholds: width, m", shown=lambda: DEFAULT_TERRAIN["width"], type=float))
+    spacings: tuple | None = field(default=None, metadata=option(
+        "--spacings", "footholds: explicit centre spacings in m, one per step, "
+        "comma-separated (e.g. 0.30,0.58,0.45), instead of --seed/--min-step/--max-step; at "
+        "least --steps of them", type=spacings_arg))
+    with_obstacle: bool = field(default=False, metadata=option(
+        "--with-obstacle", "footholds: add an overhead obstacle above the third foothold",
+        action="store_true"))
+    ceiling_height: float | None = field(default=None, metadata=option(
+        "--ceiling-height", "ceiling, footholds: a ceiling H m above the ground (3 cm below "
+        "the nominal head peak)", shown=lambda: DEFAULT_CEILING.height, type=float,
+        metavar="H"))
+    ceiling_steps: tuple | str | None = field(default=None, metadata=option(
+        "--ceiling-steps", "ceiling, footholds: the steps under the ceiling, 0-based, or "
+        "random:N for N consecutive steps drawn from the seed",
+        shown=lambda: DEFAULT_CEILING.steps, type=ceiling_step, nargs="+", metavar="K"))
+    obstacle_center: tuple | None = field(default=None, metadata=option(
+        "--obstacle-center", "obstacle, footholds: an overhead disc centred at world (X, Z) m",
+        shown=lambda: (DEFAULT_OBSTACLE.x, DEFAULT_OBSTACLE.z + DEFAULT_OBSTACLE.radius),
+        type=float, nargs=2, metavar=("X", "Z")))
+    obstacle_radius: float | None = field(default=None, metadata=option(
+        "--obstacle-radius", "obstacle, footholds: its radius, m",
+        shown=lambda: DEFAULT_OBSTACLE.radius, type=float, metavar="R"))
 
     def __post_init__(self):
         def fill(name, value):  # the dataclass is frozen: defaults are set this way, once
