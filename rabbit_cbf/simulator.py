@@ -348,7 +348,13 @@ class HybridSimulator:
         return dataclasses.replace(post, impulse=post.impulse * self.model_error.mass_scale)
 
     def _locate_touchdown(self, q, dq, u, h):
-        """Bisect the RK4 step length in (0, h] where the swing foot height reaches zero."""
+        """Bisect the RK4 step length in (0, h] where the swing foot height reaches zero.
+
+        Kept over `scipy.optimize.brentq`, measured (issue 22, nominal io-pd touchdown,
+        200 repeats): brentq takes 5 evaluations and 56 us against the bisection's 170 us,
+        but that saves 0.3% of a step's compute (about 900 ticks of about 40 us) and moves
+        the touchdown time by 5e-10 s (inside GUARD_TIME_TOL), which changes every walk's
+        bits: the reference runs (tests/reference) hold them."""
         lo, hi = 0.0, h
         while hi - lo > GUARD_TIME_TOL:
             mid = 0.5 * (lo + hi)
