@@ -22,7 +22,12 @@ def return_map(sim: HybridSimulator, controller, q_minus, dq_minus):
 
 
 def fixed_point(sim: HybridSimulator, controller, q_minus, dq_minus, iterations: int = 30):
-    """Iterate P from (q-, dq-); returns the last pre-impact state and the last change (inf-norm)."""
+    """Iterate P from (q-, dq-); returns the last pre-impact state and the last change (inf-norm).
+
+    Kept over `scipy.optimize.root` (measured, issue 22, io-pd nominal gait): 15 iterations
+    take 1.0 s to a residual of 6e-7; root (hybr, xtol 1e-12) takes 63 return-map
+    evaluations, 2.5 s, to 2e-12. The orbit is a contraction, so iterating is the cheaper
+    answer at the accuracy the eigenvalue analysis needs; root is the one for 1e-12."""
     x = np.concatenate([q_minus, dq_minus])
     change = np.inf
     for _ in range(iterations):
