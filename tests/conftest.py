@@ -49,3 +49,4 @@ def walking_pre_impact_state(step_length: float = 0.45, knee: float = 0.25,
     q = np.array([stance_femur - torso, swing_femur - torso, knee, knee, torso])
     dq = np.array([0.0, swing_hip_rate, 0.0, 0.0, pitch_rate])
     return q, dq
+

@@ -17,9 +17,9 @@ from rabbit_cbf.cli import main
 from rabbit_cbf.controllers import ClfQp
 from rabbit_cbf.gait import GAITS_DIR, Gait
 from rabbit_cbf.outputs import CAMPAIGN_FORMAT
+from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
+from rabbit_cbf.runs.summary import contact_forces, ticks_at_limit
 from rabbit_cbf.terrain import Footholds
-from rabbit_cbf.walk import (ControllerSpec, TerrainSpec, contact_forces, run_walk,
-                             ticks_at_limit)
 
 CAMPAIGN = ["campaign", "--seeds", "0-1", "--steps", "3", "--gaits", "nominal",
             "--controller", "clf-cbf-qp"]
@@ -154,8 +154,8 @@ def test_walk_over_spacings(robot, gait, tmp_path):
     """The Python API and the command line walk the same explicit terrain; --steps defaults to
     the number of spacings."""
     spacings = [0.45, 0.46]
-    result, summary = run_walk(TerrainSpec("footholds", spacings=spacings),
-                               ControllerSpec("clf-cbf-qp", "nominal"), robot=robot, gait=gait)
+    summary = Walk(WalkSpec(TerrainSpec("footholds", spacings=spacings),
+                            ControllerSpec("clf-cbf-qp", "nominal")), robot, gait).run().summary
     assert len(summary["steps"]) == 2 and summary["completed"], summary["failure"]
     params = summary["scenario_params"]
     assert summary["seed"] is None and params["seed"] is None
@@ -194,22 +194,14 @@ def test_cli_refuses_unreadable_spacings(tmp_path, capsys):
     assert "comma-separated centre spacings" in capsys.readouterr().err
 
 
-def test_run_walk_refuses_a_spec_and_keywords_together(robot, gait):
-    with pytest.raises(ValueError, match=r"do not also pass \['seed'\]"):
-        run_walk(TerrainSpec("footholds"), seed=3, robot=robot, gait=gait)
-    with pytest.raises(ValueError, match=r"do not also pass \['gaits'\]"):
-        run_walk("nominal", ControllerSpec("io-pd"), gaits="nominal", robot=robot, gait=gait)
-    with pytest.raises(TypeError, match="unexpected keyword"):
-        run_walk("nominal", stepz=3, robot=robot, gait=gait)
-
-
 # --- the controller's torque limit and the contact record -----------------------------------
 def test_u_max_is_the_controllers_torque_limit(robot, gait, tmp_path, monkeypatch):
     """summary.json's u_max, its saturated-tick count and the torque plot's limit line all
     come from the controller: a ClfQp built with 120 N m reports 120; a 45 N m limit (below
     the gait's 55.5 N m peak) saturates, and the ticks are counted at 45, not 150."""
-    _, summary = run_walk(steps=1, ctrl=ClfQp(robot, gait, torque_limit=120), robot=robot,
-                          gait=gait)
+    walk = Walk(WalkSpec(controller=ControllerSpec("clf-qp"), steps=1), robot, gait)
+    walk.controller = ClfQp(robot, gait, torque_limit=120)
+    summary = walk.run().summary
     assert summary["u_max"] == 120.0 and summary["controller"] == "clf-qp"
     from rabbit_cbf import plotting
 
@@ -218,16 +210,14 @@ def test_u_max_is_the_controllers_torque_limit(robot, gait, tmp_path, monkeypatc
     monkeypatch.setattr(plotting, "plot_joints_and_torques",
                         lambda result, path, u_max: drawn.append(u_max) or original(
                             result, path, u_max))
-    result, summary = run_walk(controller=ControllerSpec("clf-qp", torque_limit=45), steps=2,
-                               robot=robot, gait=gait, out=tmp_path)
+    record = Walk(WalkSpec(controller=ControllerSpec("clf-qp", torque_limit=45), steps=2),
+                  robot, gait).run(tmp_path)
+    result, summary = record.result, record.summary
     assert summary["u_max"] == 45.0 and drawn == [45.0]
     assert np.abs(result.u).max() <= 45.0 + 1e-9
     at_45 = ticks_at_limit(result.u, 45.0)
     assert summary["qp"]["saturated_ticks"] == at_45 > 50
     assert ticks_at_limit(result.u, par.TORQUE_LIMIT) == 0
-    with pytest.raises(ValueError, match="ctrl= is a ready clf-qp controller"):
-        run_walk(controller=ControllerSpec("clf-qp", torque_limit=45), steps=1,
-                 ctrl=ClfQp(robot, gait), robot=robot, gait=gait)
 
 
 def test_contact_forces_balance_the_momentum(robot, gait):
@@ -236,7 +226,8 @@ def test_contact_forces_balance_the_momentum(robot, gait):
     one is zero: the robot's momentum is the same at both ends of the step. Trapezoid rule on
     the 1 ms ticks (measured errors 2e-4 relative and 1e-3 N s). summary.json's contact
     record is the extremes of the same forces."""
-    result, summary = run_walk(steps=1, robot=robot, gait=gait)
+    record = Walk(WalkSpec(steps=1), robot, gait).run()
+    result, summary = record.result, record.summary
     force = contact_forces(robot, result)
     t = np.r_[result.t, result.impact_t[0]]
     force = np.vstack([force, force[-1]])  # held to the touchdown inside the last tick
@@ -337,9 +328,9 @@ def test_campaign_run_equals_walk(campaign, robot, gait):
     """A campaign's run is `walk --seed S` with the same options."""
     (record, _), _, _ = campaign
     for run in record["runs"]:
-        _, summary = run_walk(TerrainSpec("footholds", seed=run["seed"]),
-                              ControllerSpec("clf-cbf-qp", "nominal"), 3, robot=robot,
-                              gait=gait)
+        summary = Walk(WalkSpec(TerrainSpec("footholds", seed=run["seed"]),
+                                ControllerSpec("clf-cbf-qp", "nominal"), steps=3), robot,
+                       gait).run().summary
         lengths = [s["step_length"] for s in summary["steps"]]
         assert np.abs(np.array(lengths) - run["step_lengths"]).max() < 1e-12
         assert run["steps_landed"] == sum(s["in_range"] and s["valid"] for s in
@@ -363,7 +354,8 @@ def test_campaign_in_one_process_gives_the_same_runs(campaign, tmp_path):
 
 
 def test_interrupted_campaign_keeps_its_finished_runs(tmp_path):
-    spec = CampaignSpec((0, 1, 2), steps=1, controller=ControllerSpec("clf-cbf-qp", "nominal"))
+    spec = CampaignSpec(WalkSpec(TerrainSpec("footholds"), ControllerSpec("clf-cbf-qp", "nominal"),
+                                 steps=1), (0, 1, 2))
 
     def interrupt(line):
         raise KeyboardInterrupt
@@ -450,16 +442,18 @@ def test_a_campaign_under_a_random_ceiling_records_each_seeds_ceiling(tmp_path):
     """Footholds with a ceiling over 3 random steps: each seed draws its own ceiling steps
     (recorded per run, the same as `walk --seed S` with the options), and the totals carry
     the smallest head clearance."""
-    spec = CampaignSpec((0, 3), steps=9, controller=ControllerSpec("clf-cbf-qp"),
-                        ceiling_height=1.39, ceiling_steps="random:3")
+    spec = CampaignSpec(WalkSpec(TerrainSpec("footholds", ceiling_height=1.39,
+                                             ceiling_steps="random:3"),
+                                 ControllerSpec("clf-cbf-qp"), steps=9), (0, 3))
     assert spec.record()["ceiling_steps"] == "random:3"
     record = run_campaign(spec, tmp_path, jobs=1)
     for run in record["runs"]:
-        expected = spec.terrain(run["seed"]).build(9).ceiling.steps
+        expected = spec.walk_of(run["seed"]).terrain.build(9).ceiling.steps
         assert run["ceiling_steps"] == list(expected)
         assert run["ceiling_min_m"] is not None
     assert record["totals"]["ceiling_min_m"] == min(r["ceiling_min_m"] for r in record["runs"])
     assert record["totals"]["runs_violating_a_constraint"] == sum(
         1 for r in record["runs"] if r["constraint_violated"])
     with pytest.raises(ValueError, match="lowest passable"):
-        CampaignSpec((0,), steps=9, ceiling_height=1.2, ceiling_steps=(3, 4))
+        CampaignSpec(WalkSpec(TerrainSpec("footholds", ceiling_height=1.2, ceiling_steps=(3, 4)),
+                              steps=9), (0,))

@@ -24,13 +24,19 @@ from rabbit_cbf.campaign import CampaignSpec, parse_seeds, run_campaign, table_r
 from rabbit_cbf.cli import main
 from rabbit_cbf.gait import GAITS_DIR
 from rabbit_cbf.outputs import LOCK_NAME
-from rabbit_cbf.walk import MAX_STEPS, ControllerSpec
+from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec
+from rabbit_cbf.runs.spec import MAX_STEPS
 
 REPO = Path(__file__).resolve().parents[1]
 BASE = ["campaign", "--seeds", "0-1", "--steps", "2", "--gaits", "nominal", "--controller",
         "clf-cbf-qp", "--jobs", "1"]
 """2 seeds x 2 steps in this process (a few seconds)."""
 NOMINAL = ControllerSpec("clf-cbf-qp", "nominal")
+
+
+def nominal_walk(steps: int) -> WalkSpec:
+    """The walk of `BASE`'s campaign (footholds, clf-cbf-qp with the nominal gait)."""
+    return WalkSpec(TerrainSpec("footholds"), NOMINAL, steps=steps)
 
 
 def _code(argv) -> int:
@@ -153,12 +159,13 @@ def test_a_foreign_campaign_json_is_refused_and_kept(finished, tmp_path, capsys)
 # --- provenance and timing -----------------------------------------------------------------
 def test_the_spec_records_the_gait_files_it_reads():
     sha = campaign.file_sha256(GAITS_DIR / "nominal.json")
-    nominal = CampaignSpec((0,), steps=2, controller=NOMINAL).record()
+    nominal = CampaignSpec(nominal_walk(2), (0,)).record()
     assert nominal["inputs"] == {"nominal_gait": sha, "library": None, "crouch_library": None}
-    library = CampaignSpec((0,), steps=2).record()
+    library = CampaignSpec(WalkSpec(TerrainSpec("footholds"), steps=2), (0,)).record()
     assert library["inputs"]["library"] == library["library"]["sha256"] is not None
     assert library["inputs"]["crouch_library"] is None
-    ceiling = CampaignSpec((0,), steps=9, ceiling_height=1.39, ceiling_steps="random:3")
+    ceiling = CampaignSpec(WalkSpec(TerrainSpec("footholds", ceiling_height=1.39,
+                                                ceiling_steps="random:3"), steps=9), (0,))
     assert ceiling.record()["inputs"]["crouch_library"] == campaign.file_sha256(
         campaign.CROUCH_LIBRARY_FILE)
 
@@ -193,7 +200,8 @@ def test_a_gait_file_changed_mid_campaign_stops_it(tmp_path, monkeypatch):
     gait = tmp_path / "nominal.json"
     gait.write_bytes((GAITS_DIR / "nominal.json").read_bytes())
     monkeypatch.setattr(campaign, "NOMINAL_GAIT_FILE", gait)
-    spec = CampaignSpec(seeds=(0,), steps=1, controller=ControllerSpec(gaits="nominal"))
+    spec = CampaignSpec(WalkSpec(TerrainSpec("footholds"), ControllerSpec(gaits="nominal"),
+                                 steps=1), seeds=(0,))
     inputs = spec.record()["inputs"]
     gait.write_bytes(gait.read_bytes() + b"\n")
     with pytest.raises(campaign.InputChanged, match=f"{gait}: sha256 .* recorded"):
@@ -220,7 +228,7 @@ def test_a_no_op_resume_keeps_the_wall_time(finished, tmp_path):
 
 
 def test_an_interrupted_and_resumed_campaign_sums_its_sessions(tmp_path):
-    spec = CampaignSpec((0, 1), steps=1, controller=NOMINAL)
+    spec = CampaignSpec(nominal_walk(1), (0, 1))
 
     def interrupt(line):
         raise KeyboardInterrupt
@@ -252,7 +260,7 @@ def test_a_new_campaign_clears_the_old_campaigns_outputs(tmp_path, capsys):
     shutil.copytree(runs / "seed_0", users)  # a marked walk, but not the campaign's
     (runs / "README").write_text("mine too")
     capsys.readouterr()
-    record = run_campaign(CampaignSpec((3,), steps=1, controller=NOMINAL), out, jobs=1,
+    record = run_campaign(CampaignSpec(nominal_walk(1), (3,)), out, jobs=1,
                           figure=False, progress=None)
     assert not (out / "campaign.png").exists() and not (runs / "seed_0").exists()
     assert sorted(p.name for p in (runs / "seed_1").iterdir()) == [LOCK_NAME, "notes.txt"]
@@ -271,7 +279,7 @@ def test_a_foreign_walk_in_a_previous_seeds_directory_is_kept(tmp_path, capsys):
     foreign = out / "runs" / "seed_0" / "summary.json"
     foreign.write_text('{"not": "rabbit-cbf"}')
     capsys.readouterr()
-    run_campaign(CampaignSpec((3,), steps=1, controller=NOMINAL), out, jobs=1, figure=False,
+    run_campaign(CampaignSpec(nominal_walk(1), (3,)), out, jobs=1, figure=False,
                  progress=None)
     assert foreign.read_text() == '{"not": "rabbit-cbf"}'
     assert "seed_0" in capsys.readouterr().err
@@ -283,7 +291,7 @@ def test_a_dead_campaigns_temporary_files_are_reclaimed(tmp_path):
     for name in (".campaign.json.4242.tmp", ".campaign.4242.tmp.json", ".campaign.4242.tmp.png"):
         (out / name).write_text("half written")
     (out / ".notes.4242.tmp").write_text("not the campaign's")
-    run_campaign(CampaignSpec((0,), steps=1, controller=NOMINAL), out, jobs=1, figure=False,
+    run_campaign(CampaignSpec(nominal_walk(1), (0,)), out, jobs=1, figure=False,
                  progress=None)
     assert sorted(p.name for p in out.iterdir()) == [".notes.4242.tmp", LOCK_NAME,
                                                     "campaign.json"]
@@ -303,7 +311,7 @@ def test_a_campaign_that_could_not_write_is_not_reported_running(tmp_path, monke
         real(path, record)
 
     monkeypatch.setattr(campaign, "write_json_atomically", disk_full_after_the_first)
-    spec = CampaignSpec((0, 1), steps=2, controller=NOMINAL)
+    spec = CampaignSpec(nominal_walk(2), (0, 1))
     out = tmp_path / "c"
     with pytest.raises(OSError, match="No space left"):
         run_campaign(spec, out, jobs=1, figure=False, progress=None)
@@ -425,7 +433,7 @@ def test_the_seed_count_is_capped(capsys):
         with pytest.raises(ValueError, match=f"{cap + 1} seeds; a campaign runs at most {cap}"):
             parse_seeds(text)
     with pytest.raises(ValueError, match=f"at most {cap}"):
-        CampaignSpec(range(10**12))
+        CampaignSpec(WalkSpec(TerrainSpec("footholds"), steps=30), range(10**12))
     # Joined --seeds tokens, each within the cap, together over it.
     assert _code(["campaign", "--seeds", f"0-{cap - 1}", f"{cap}", "--out",
                   "/tmp/never-written"]) == 2
@@ -444,19 +452,22 @@ def test_ten_thousand_seeds_are_checked_in_seconds():
     signal.alarm(30)
     try:
         start = time.perf_counter()
-        spec = CampaignSpec(tuple(range(10_000)), steps=30, ceiling_height=1.39,
-                            ceiling_steps="random:3")
+        spec = CampaignSpec(WalkSpec(TerrainSpec("footholds", ceiling_height=1.39,
+                                                 ceiling_steps="random:3"), steps=30),
+                            tuple(range(10_000)))
         elapsed = time.perf_counter() - start
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
     assert len(spec.seeds) == 10_000 and elapsed < 15.0  # measured 3.5 s on 2 busy cores
     with pytest.raises(ValueError, match="lowest passable"):
-        CampaignSpec(tuple(range(50)), steps=9, ceiling_height=1.2, ceiling_steps="random:3")
+        CampaignSpec(WalkSpec(TerrainSpec("footholds", ceiling_height=1.2,
+                                          ceiling_steps="random:3"), steps=9),
+                     tuple(range(50)))
 
 
 def test_campaign_steps_limit_is_the_campaigns(tmp_path, capsys):
-    """A campaign's walks are held in memory: --steps above walk.MAX_STEPS is refused with a
+    """A campaign's walks are held in memory: --steps above runs.spec.MAX_STEPS is refused with a
     campaign's reason, not the API's "give out=" advice."""
     assert main(["campaign", "--seeds", "0", "--steps", "5000", "--out",
                  str(tmp_path / "c")]) == 2

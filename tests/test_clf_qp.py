@@ -15,8 +15,9 @@ from rabbit_cbf import state as st
 from rabbit_cbf.clf import ResClf, transverse_dynamics
 from rabbit_cbf.controllers import ClfQp, VirtualConstraints
 from rabbit_cbf.gait import Gait
+from rabbit_cbf.runs import ControllerSpec, StartState, Walk, WalkSpec
+from rabbit_cbf.runs.summary import summarize
 from rabbit_cbf.simulator import HybridSimulator
-from rabbit_cbf.walk import run_walk, summarize
 
 U_MAX = par.TORQUE_LIMIT
 
@@ -37,9 +38,9 @@ def clf_walk50(robot, gait, tmp_path_factory):
     """50 clf-qp steps from the perturbed start of the io-pd test (torso +0.05, dq +10%)."""
     out = tmp_path_factory.mktemp("clf50")
     q0, dq0 = perturbed_start(gait, 0.05, 1.1)
-    result, summary = run_walk(controller="clf-qp", steps=50, robot=robot, gait=gait, q0=q0,
-                               dq0=dq0, out=out, figures=False)
-    return result, summary, out
+    spec = WalkSpec(controller=ControllerSpec("clf-qp"), steps=50, start=StartState(q0, dq0))
+    record = Walk(spec, robot, gait).run(out, figures=False)
+    return record.result, record.summary, out
 
 
 @pytest.fixture(scope="module")

@@ -22,8 +22,9 @@ import pytest
 from rabbit_cbf.cli import main
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.outputs import LOCK_NAME, OutputError, RunDirectory
+from rabbit_cbf.runs import ControllerSpec, StartState, TerrainSpec, Walk, WalkSpec
+from rabbit_cbf.runs.spec import MAX_STEPS
 from rabbit_cbf.simulator import SimConfig
-from rabbit_cbf.walk import MAX_STEPS, run_walk
 
 
 def complete_run(out) -> dict:
@@ -49,7 +50,7 @@ def test_two_writers_to_one_directory_never_corrupt_it(robot, tmp_path):
 
         def walk(summaries=summaries, errors=errors):
             try:
-                summaries.append(run_walk(steps=1, out=out, robot=robot, figures=False)[1])
+                summaries.append(Walk(WalkSpec(steps=1), robot).run(out, figures=False).summary)
             except OutputError as exc:
                 errors.append(str(exc))
 
@@ -66,9 +67,9 @@ def test_two_writers_to_one_directory_never_corrupt_it(robot, tmp_path):
 def test_a_reused_directory_holds_only_the_new_run(robot, tmp_path):
     """A footholds walk with figures, then a nominal walk without: the old figures go."""
     out = tmp_path / "reused"
-    _, first = run_walk("footholds", steps=2, out=out, robot=robot)
+    first = Walk(WalkSpec(TerrainSpec("footholds"), steps=2), robot).run(out).summary
     assert "step_lengths.png" in first["files"] and (out / "step_lengths.png").is_file()
-    _, second = run_walk(steps=1, out=out, robot=robot, figures=False)
+    second = Walk(WalkSpec(steps=1), robot).run(out, figures=False).summary
     assert second["files"] == ["summary.json", "trajectory.npz"]
     assert complete_run(out)["files"] == second["files"]
     assert not (out / "step_lengths.png").exists()
@@ -92,7 +93,7 @@ def test_an_unwritable_out_is_refused_before_the_walk(tmp_path, capsys, where):
 def test_steps_and_sim_settings_are_validated(robot):
     for steps in (2.5, 0, -1, MAX_STEPS + 1, 10**30, True, "3"):
         with pytest.raises(ValueError, match="steps must be"):
-            run_walk(steps=steps, robot=robot)
+            Walk(WalkSpec(steps=steps), robot).run()  # a walk held in memory
     for field in ("max_step_duration", "control_dt"):
         for value in (float("nan"), float("inf"), 0.0, -1.0):
             with pytest.raises(ValueError, match=f"{field} must be a finite number > 0"):
@@ -106,7 +107,9 @@ def test_steps_and_sim_settings_are_validated(robot):
 
 
 def test_failures_name_their_step_and_time(robot):
-    _, summary = run_walk(steps=3, robot=robot, dq0=0.6 * Gait.load().dq_plus)
+    gait = Gait.load()  # q0: the nominal planner's start state, the gait's q_plus
+    summary = Walk(WalkSpec(steps=3, start=StartState(gait.q_plus, 0.6 * gait.dq_plus)),
+                   robot).run().summary
     assert not summary["completed"]
     assert summary["failure"].endswith(" s)") and " (step 0, t = " in summary["failure"]
 
@@ -120,7 +123,7 @@ def test_an_interrupt_during_the_walk_writes_the_partial_run(robot, tmp_path):
         if step.index == 0:
             os.kill(os.getpid(), signal.SIGINT)
 
-    result, summary = run_walk(steps=5, out=out, robot=robot, figures=False, progress=progress)
+    summary = Walk(WalkSpec(steps=5), robot).run(out, progress, figures=False).summary
     assert summary["interrupted"] and not summary["completed"]
     assert summary["failure"].startswith("interrupted at step 1, t = ")
     assert summary["failure"].endswith("(SIGINT)")
@@ -176,10 +179,8 @@ def test_run_directory_refuses_a_second_holder(tmp_path):
 @pytest.mark.parametrize("name", ["io-pd", "clf-qp", "clf-cbf-qp"])
 def test_controllers_refuse_a_state_of_the_wrong_shape(robot, name):
     """A (1,) or scalar state was broadcast to all five joints; now it is refused."""
-    from rabbit_cbf.walk import make_controller
-
     gait = Gait.load()
-    ctrl = make_controller(name, robot, gait)
+    ctrl = ControllerSpec(name).build(robot, gait)
     assert ctrl(gait.q_plus, gait.dq_plus).shape == (4,)
     assert ctrl(list(gait.q_plus), tuple(gait.dq_plus)).shape == (4,)  # sequences are fine
     for q in (np.array([0.1]), 0.1, np.zeros(6), np.zeros((5, 1))):
@@ -295,14 +296,14 @@ def test_a_streamed_walk_is_the_same_walk(robot, tmp_path, monkeypatch):
     trajectory.npz bit for bit and the same summary.json (timing and the streaming record
     aside) as one part, the files whole. An interrupt in the second part writes the partial
     walk whole too."""
-    import rabbit_cbf.walk as walk_module
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec
+    import rabbit_cbf.runs.walk as walk_module
 
-    terrain, spec = TerrainSpec("footholds", seed=1), ControllerSpec(qp_backend="daqp")
-    _, plain = run_walk(terrain, spec, 7, out=tmp_path / "plain", robot=robot, figures=False)
+    spec = WalkSpec(TerrainSpec("footholds", seed=1), ControllerSpec(qp_backend="daqp"),
+                    steps=7)
+    Walk(spec, robot).run(tmp_path / "plain", figures=False)
     monkeypatch.setattr(walk_module, "STREAM_STEPS", 3)
-    result, streamed = run_walk(terrain, spec, 7, out=tmp_path / "streamed", robot=robot,
-                                figures=False)
+    record = Walk(spec, robot).run(tmp_path / "streamed", figures=False)
+    result, streamed = record.result, record.summary
     assert result is None and streamed["streamed"]["steps_recorded"] == 7
     with np.load(tmp_path / "plain" / "trajectory.npz") as a, \
             np.load(tmp_path / "streamed" / "trajectory.npz") as b:
@@ -331,8 +332,7 @@ def test_a_streamed_walk_is_the_same_walk(robot, tmp_path, monkeypatch):
         if step.index == 4:
             os.kill(os.getpid(), signal.SIGINT)
 
-    _, stopped = run_walk(terrain, spec, 7, out=tmp_path / "stopped", robot=robot,
-                          figures=False, progress=progress)
+    stopped = Walk(spec, robot).run(tmp_path / "stopped", progress, figures=False).summary
     on_disk = complete_run(tmp_path / "stopped")
     assert stopped["interrupted"] and on_disk["failure"].startswith("interrupted at step 5")
     assert len(on_disk["steps"]) == 5
@@ -341,12 +341,12 @@ def test_a_streamed_walk_is_the_same_walk(robot, tmp_path, monkeypatch):
 def test_a_campaign_keeping_long_runs_streams_them(tmp_path, monkeypatch):
     """--keep-runs with walks longer than a streaming part: each kept walk streams, and the
     campaign still gets every step's record."""
-    import rabbit_cbf.walk as walk_module
+    import rabbit_cbf.runs.walk as walk_module
     from rabbit_cbf.campaign import CampaignSpec, run_campaign
-    from rabbit_cbf.walk import ControllerSpec
 
     monkeypatch.setattr(walk_module, "STREAM_STEPS", 2)
-    spec = CampaignSpec((0,), steps=5, controller=ControllerSpec(qp_backend="daqp"))
+    spec = CampaignSpec(WalkSpec(TerrainSpec("footholds"), ControllerSpec(qp_backend="daqp"),
+                                 steps=5), (0,))
     record = run_campaign(spec, tmp_path, jobs=1, keep_runs=True, progress=None,
                           figure=False)
     assert record["runs"][0]["steps_landed"] == 5

@@ -12,9 +12,9 @@ from rabbit_cbf import state as st
 from rabbit_cbf.barriers import BarrierGains, BarrierParams
 from rabbit_cbf.controllers import ClfCbfQp
 from rabbit_cbf.gait import Gait
+from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.simulator import HybridSimulator
 from rabbit_cbf.terrain import Footholds, check_foothold_parameters
-from rabbit_cbf.walk import run_walk
 
 U_MAX = par.TORQUE_LIMIT
 
@@ -53,11 +53,11 @@ class CheckedClfCbfQp(ClfCbfQp):
 @pytest.fixture(scope="module")
 def regular_walk(robot, gait):
     """30 steps over 4 cm footholds spaced exactly like the gait (0.45 m)."""
-    footholds = Footholds.from_centres(0.45 * np.arange(1, 31), 0.04)
-    ctrl = CheckedClfCbfQp(robot, gait, footholds=footholds)
-    result, summary = run_walk("footholds", steps=30, robot=robot, gait=gait, figures=False,
-                               ctrl=ctrl, footholds=footholds, gaits="nominal")
-    return result, summary, ctrl
+    walk = Walk(WalkSpec(TerrainSpec("footholds", spacings=(0.45,) * 30, width=0.04),
+                         ControllerSpec("clf-cbf-qp", "nominal"), steps=30), robot, gait)
+    ctrl = walk.controller = CheckedClfCbfQp(robot, gait, footholds=walk.scenario.footholds)
+    record = walk.run(figures=False)
+    return record.result, record.summary, ctrl
 
 
 # --- barriers -------------------------------------------------------------------------------
@@ -181,8 +181,8 @@ def test_cbf_condition_holds_for_the_applied_torque(regular_walk):
 
 
 def test_scenario_params_record_the_footholds(robot, gait, tmp_path):
-    result, summary = run_walk("footholds", "clf-cbf-qp", steps=3, seed=7, robot=robot,
-                               gait=gait, out=tmp_path, gaits="nominal")
+    Walk(WalkSpec(TerrainSpec("footholds", seed=7), ControllerSpec("clf-cbf-qp", "nominal"),
+                  steps=3), robot, gait).run(tmp_path)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     params = on_disk["scenario_params"]
     assert params["seed"] == 7 and on_disk["seed"] == 7 and params["width"] == 0.04
@@ -203,10 +203,12 @@ def test_scenario_params_record_the_footholds(robot, gait, tmp_path):
 def test_unreachable_foothold_ends_the_run_with_a_reason(robot, gait, tmp_path):
     """A foothold 0.95 m past the first: not an exception, a reason in summary.json. (Today
     the robot falls reaching for it, "stance foot slips"; a miss would be as good.)"""
-    footholds = Footholds.from_centres(np.array([0.45, 1.40, 1.85]), 0.04)
-    ctrl = ClfCbfQp(robot, gait, footholds=footholds)
-    run_walk("footholds", steps=3, robot=robot, gait=gait, ctrl=ctrl, footholds=footholds,
-             out=tmp_path, figures=False, gaits="nominal")
+    # Footholds centred at 0.45, 1.40 and 1.85 m; the spec's clf-cbf-qp (nominal gaits)
+    # gets them as its barriers.
+    walk = Walk(WalkSpec(TerrainSpec("footholds", spacings=(0.45, 0.95, 0.45), width=0.04),
+                         ControllerSpec("clf-cbf-qp", "nominal"), steps=3), robot, gait)
+    assert np.allclose(walk.scenario.footholds.intervals.mean(axis=1), [0.45, 1.40, 1.85])
+    walk.run(tmp_path, figures=False)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert not on_disk["completed"]
     reasons = ("missed foothold", "stance foot slips", "stance foot lifts off", "fall",
@@ -218,8 +220,8 @@ def test_unreachable_foothold_ends_the_run_with_a_reason(robot, gait, tmp_path):
 
 def test_without_barriers_the_footholds_are_missed(robot, gait):
     """clf-qp on seed 0's terrain: the gait's own 0.45 m steps miss a foothold early."""
-    _, summary = run_walk("footholds", "clf-qp", steps=30, seed=0, robot=robot, gait=gait,
-                          figures=False, gaits="nominal")
+    summary = Walk(WalkSpec(TerrainSpec("footholds", seed=0), ControllerSpec("clf-qp", "nominal"),
+                            steps=30), robot, gait).run(figures=False).summary
     assert not summary["completed"]
     assert summary["failure"].startswith("missed foothold")
     assert len(summary["steps"]) <= 5
@@ -317,13 +319,12 @@ def test_a_reused_controller_starts_every_run_afresh(robot, gait):
         assert ctrl.report()["ticks"] == len(result.t)
 
 
-def test_run_walk_refuses_inconsistent_terrain(robot, gait):
+def test_walks_refuse_inconsistent_terrain(robot, gait):
     footholds = Footholds.from_centres(np.array([0.45, 0.9]), 0.04)
     with pytest.raises(ValueError, match="3 steps need 3 footholds"):
-        run_walk("footholds", "clf-cbf-qp", steps=3, footholds=footholds, robot=robot,
-                 gait=gait)
-    with pytest.raises(ValueError, match="do not also pass seed"):
-        run_walk("footholds", "clf-cbf-qp", steps=2, footholds=footholds, seed=3, robot=robot,
-                 gait=gait)
+        Walk(WalkSpec(TerrainSpec("footholds", spacings=(0.45, 0.45), width=0.04),
+                      ControllerSpec("clf-cbf-qp"), steps=3), robot, gait)
+    with pytest.raises(ValueError, match="do not also give seed"):
+        TerrainSpec("footholds", spacings=(0.45, 0.45), width=0.04, seed=3)
     with pytest.raises(ValueError, match="has no foothold"):
         footholds.limits(2, 0.0)

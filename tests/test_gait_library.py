@@ -11,7 +11,7 @@ from rabbit_cbf.gait import Gait, reanchored
 from rabbit_cbf.gait_library import GaitLibrary, LibraryPlanner, _bracket
 from rabbit_cbf.planner import StepContext
 from rabbit_cbf.simulator import HybridSimulator
-from rabbit_cbf.walk import contact_summary
+from rabbit_cbf.runs.summary import contact_summary
 
 
 TERRAIN = {"standard": (0.25, 0.60), "wide": (0.15, 0.75)}
@@ -147,12 +147,12 @@ def test_a_start_too_slow_for_its_row_is_planned_at_its_own_speed(library):
 def test_the_wide_library_walks_the_long_and_short_ends(robot, terrain):
     """Two cases the barriers broke over [0.15, 0.75] m (`codegen/barriers.py`, far circle
     of `barriers.LIBRARY_GAINS`), now landing inside every foothold."""
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+    from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 
     steps = len(terrain.get("spacings", ())) or 4
-    _, summary = run_walk(TerrainSpec("footholds", **terrain),
-                          ControllerSpec("clf-cbf-qp", "library", library="wide"), steps,
-                          robot=robot, figures=False)
+    spec = WalkSpec(TerrainSpec("footholds", **terrain),
+                    ControllerSpec("clf-cbf-qp", "library", library="wide"), steps=steps)
+    summary = Walk(spec, robot).run(figures=False).summary
     assert summary["completed"], summary["failure"]
     assert all(s["in_range"] and s["valid"] for s in summary["steps"])
 
@@ -209,12 +209,12 @@ def test_worst_case_spacings_land_every_step(robot, name):
     """The library's hardest terrains (`walk --spacings ...`): 30 steps, every one inside
     its 4 cm foothold, every physical check on, |u| <= 150 N m. (A failed QP tick, answered
     by the soft-barrier fallback, is allowed here; "ten 0.60, ten 0.25, ten 0.45" has 2.)"""
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+    from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 
     spacings = tuple(float(x) for x in WORST_CASES[name])
-    _, summary = run_walk(TerrainSpec("footholds", spacings=spacings),
-                          ControllerSpec("clf-cbf-qp", "library"), len(spacings), robot=robot,
-                          figures=False)
+    spec = WalkSpec(TerrainSpec("footholds", spacings=spacings),
+                    ControllerSpec("clf-cbf-qp", "library"), steps=len(spacings))
+    summary = Walk(spec, robot).run(figures=False).summary
     assert summary["completed"], summary["failure"]
     assert all(s["in_range"] and s["valid"] for s in summary["steps"])
     assert summary["max_abs_torque"] <= par.TORQUE_LIMIT
@@ -224,10 +224,10 @@ def test_worst_case_spacings_land_every_step(robot, name):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_fig6_seeds_land_every_step_without_a_failed_tick(robot, seed):
     """Paper Fig. 6's terrains (seeds 0-2, [0.25, 0.60] m, 4 cm): 30/30, no failed QP tick."""
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+    from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 
-    _, summary = run_walk(TerrainSpec("footholds", seed=seed), ControllerSpec(), 30,
-                          robot=robot, figures=False)
+    spec = WalkSpec(TerrainSpec("footholds", seed=seed), ControllerSpec(), steps=30)
+    summary = Walk(spec, robot).run(figures=False).summary
     assert summary["gaits"] == "library" and summary["controller"] == "clf-cbf-qp"
     assert summary["library"]["file"] == "library.json"  # the standard library by default
     assert summary["completed"], summary["failure"]
@@ -276,7 +276,7 @@ def test_a_walk_chooses_its_gait_library_by_name_or_path(tmp_path, capsys):
     from rabbit_cbf.errors import GaitLibraryError
     from rabbit_cbf.gait import GAITS_DIR
     from rabbit_cbf.gait_library import LIBRARY_FILE, library_file
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+    from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec, run
 
     assert library_file(None) == library_file("standard") == (LIBRARY_FILE, "make gait-library")
     assert library_file("wide") == (GAITS_DIR / "library-wide.json", "make gait-library-wide")
@@ -305,8 +305,9 @@ def test_a_walk_chooses_its_gait_library_by_name_or_path(tmp_path, capsys):
     # Both outside the standard grid, inside the wide one. The CLF-QP (no barriers) shows
     # what the plan alone does: planned on the wide grid, each step lands on its centre.
     spacings = (0.72, 0.16)
-    _, summary = run_walk(TerrainSpec("footholds", spacings=spacings),
-                          ControllerSpec("clf-qp", "library", library="wide"), figures=False)
+    summary = run(WalkSpec(TerrainSpec("footholds", spacings=spacings),
+                           ControllerSpec("clf-qp", "library", library="wide")),
+                  figures=False).summary
     described = summary["library"]
     assert (described["file"], described["name"], described["step_grid_m"]) == (
         "library-wide.json", "library 0.15-0.75 m", [0.15, 0.75])

@@ -24,8 +24,8 @@ import pytest
 from rabbit_cbf.cli import main
 from rabbit_cbf.outputs import (LOCK_NAME, STAGING_PREFIX, SUMMARY_FORMAT, OutputError,
                                 publish_file, write_json_atomically)
+from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.simulator import HybridSimulator
-from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
 
 from test_faults import complete_run
 
@@ -76,7 +76,7 @@ def test_a_marked_summary_gets_only_walk_outputs_deleted(robot, tmp_path):
         "format": SUMMARY_FORMAT,
         "files": ["Makefile", "../outside.txt", str(tmp_path / "outside.txt"), "walk.gif",
                   "summary.json"]}))
-    _, summary = run_walk(steps=1, out=out, robot=robot, figures=False)
+    summary = Walk(WalkSpec(steps=1), robot).run(out, figures=False).summary
     assert (out / "Makefile").read_text() == "mine"
     assert (tmp_path / "outside.txt").read_text() == "mine"
     assert not (out / "walk.gif").exists()  # ours: listed by a marked record, a walk output
@@ -92,7 +92,7 @@ def test_an_empty_out_is_refused(command, capsys):
     assert exc.value.code == 2
     assert "--out: the output directory must be a non-empty path" in capsys.readouterr().err
     with pytest.raises(OutputError, match="non-empty path"):
-        run_walk(steps=1, out="")
+        Walk(WalkSpec(steps=1)).run(out="")
 
 
 @pytest.fixture
@@ -135,7 +135,7 @@ def test_a_killed_walks_staging_is_reclaimed_by_the_next_run(robot, tmp_path):
     (tmp_path / ".summary.json.4242.tmp").write_text("{\"half\": ")  # an older version's
     (tmp_path / ".trajectory.4242.tmp.npz").write_bytes(b"PK")
     (tmp_path / ".notes.4242.tmp").write_text("a user's")
-    run_walk(steps=1, out=tmp_path, robot=robot, figures=False)
+    Walk(WalkSpec(steps=1), robot).run(tmp_path, figures=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         [".notes.4242.tmp", LOCK_NAME, "summary.json", "trajectory.npz"])
     complete_run_files = json.loads((tmp_path / "summary.json").read_text())["files"]
@@ -278,7 +278,7 @@ def test_an_interrupt_during_a_streamed_walks_figures_is_recorded(robot, tmp_pat
     Ctrl-C while that part's figures are drawn: the figures stop and the summary says
     interrupted (it said only "ended early", exit 1, with figures silently missing)."""
     import rabbit_cbf.plotting as plotting
-    import rabbit_cbf.walk as walk_module
+    import rabbit_cbf.runs.walk as walk_module
 
     monkeypatch.setattr(walk_module, "STREAM_STEPS", 2)
     draw = plotting.walk_figures
@@ -288,8 +288,8 @@ def test_an_interrupt_during_a_streamed_walks_figures_is_recorded(robot, tmp_pat
         return draw(*args, **kwargs)
 
     monkeypatch.setattr(plotting, "walk_figures", interrupted_figures)
-    _, summary = run_walk(TerrainSpec("footholds", spacings=(0.45, 1.5, 0.45)), steps=3,
-                          out=tmp_path, robot=robot)
+    summary = Walk(WalkSpec(TerrainSpec("footholds", spacings=(0.45, 1.5, 0.45)), steps=3),
+                   robot).run(tmp_path).summary
     assert not summary["completed"] and "(step 1, " in summary["failure"]
     assert summary["interrupted"]
     assert json.loads((tmp_path / "summary.json").read_text())["interrupted"]

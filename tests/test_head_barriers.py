@@ -11,9 +11,9 @@ import pytest
 from rabbit_cbf import parameters as par
 from rabbit_cbf.barriers import BarrierParams
 from rabbit_cbf.gait_library import HEAD_MARGIN, CrouchLibrary, GaitLibrary, LibraryPlanner
-from rabbit_cbf.terrain import Ceiling, Obstacle
-from rabbit_cbf.walk import (DEFAULT_CEILING, DEFAULT_OBSTACLE, NOMINAL_HEAD_PEAK,
-                             ControllerSpec, TerrainSpec, run_walk)
+from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
+from rabbit_cbf.terrain import (DEFAULT_CEILING, DEFAULT_OBSTACLE, NOMINAL_HEAD_PEAK, Ceiling,
+                                Obstacle)
 
 
 @pytest.fixture(scope="module")
@@ -57,8 +57,8 @@ def test_clf_cbf_qp_keeps_the_head_clear_and_walks_on(robot, gait, name, tmp_pat
     """The clearance is recomputed here from trajectory.npz at every sample: below the
     ceiling in every sample of the ceiling steps, outside the obstacle's disc everywhere."""
     terrain = TerrainSpec(**SAFE_WALKS[name])
-    _, summary = run_walk(terrain, ControllerSpec("clf-cbf-qp"), 10, out=tmp_path,
-                          robot=robot, gait=gait, figures=False)
+    summary = Walk(WalkSpec(terrain, ControllerSpec("clf-cbf-qp"), steps=10), robot,
+                   gait).run(tmp_path, figures=False).summary
     _check_physics(summary)
     assert summary["gaits"] == "library"
     traj = np.load(tmp_path / "trajectory.npz")
@@ -84,8 +84,8 @@ def test_clf_cbf_qp_keeps_the_head_clear_and_walks_on(robot, gait, name, tmp_pat
 def test_without_barriers_or_crouching_the_head_hits_and_says_so(robot, gait, name):
     """clf-qp with the paper's nominal gait walks straight through: summary.json records the
     violation with its depth, step and time (and the CLI exits 1, below)."""
-    _, summary = run_walk(TerrainSpec(**SAFE_WALKS[name]), ControllerSpec("clf-qp", "nominal"),
-                          10, robot=robot, gait=gait, figures=False)
+    summary = Walk(WalkSpec(TerrainSpec(**SAFE_WALKS[name]), ControllerSpec("clf-qp", "nominal"),
+                            steps=10), robot, gait).run(figures=False).summary
     assert summary["completed"]
     (violation,) = summary["constraint_violated"]
     key = "ceiling" if "ceiling" in name else "obstacle"
@@ -137,7 +137,7 @@ def test_crouched_grid_gaits_walk_their_step_under_the_clf_qp(robot, crouch):
     from rabbit_cbf.controllers import ClfQp
     from rabbit_cbf.gait import Gait
     from rabbit_cbf.simulator import HybridSimulator
-    from rabbit_cbf.walk import contact_summary
+    from rabbit_cbf.runs.summary import contact_summary
 
     ctrl, sim = ClfQp(robot, Gait.load()), HybridSimulator(robot)
     bad, n = [], 0
@@ -264,23 +264,24 @@ def test_bad_head_options_are_refused_before_walking(tmp_path, capsys, args, mes
 
 def test_the_nominal_gait_is_not_refused_a_low_ceiling(robot, gait):
     """Without the library there is no crouch to plan: the walk goes ahead and reports."""
-    _, summary = run_walk(TerrainSpec("ceiling", ceiling_height=1.2), ControllerSpec(
-        "clf-qp", "nominal"), 4, robot=robot, gait=gait, figures=False)
+    summary = Walk(WalkSpec(TerrainSpec("ceiling", ceiling_height=1.2), ControllerSpec(
+        "clf-qp", "nominal"), steps=4), robot, gait).run(figures=False).summary
     assert summary["constraint_violated"][0]["depth_m"] > 0.15
 
 
 def test_footholds_with_a_ceiling(robot, gait):
-    _, summary = run_walk(TerrainSpec("footholds", seed=1, ceiling_steps=(3, 4, 5)),
-                          ControllerSpec("clf-cbf-qp"), 8, robot=robot, gait=gait,
-                          figures=False)
+    summary = Walk(WalkSpec(TerrainSpec("footholds", seed=1, ceiling_steps=(3, 4, 5)),
+                            ControllerSpec("clf-cbf-qp"), steps=8), robot,
+                   gait).run(figures=False).summary
     params = summary["scenario_params"]
     assert len(params["footholds"]) == 8 and params["ceiling_steps"] == [3, 4, 5]
     assert np.isfinite(summary["clearance"]["ceiling_min_m"])
 
 
 def test_footholds_with_an_obstacle(robot, gait):
-    _, summary = run_walk("footholds", "clf-cbf-qp", steps=4, seed=1, robot=robot, gait=gait,
-                          figures=False, with_obstacle=True)
+    summary = Walk(WalkSpec(TerrainSpec("footholds", seed=1, with_obstacle=True),
+                            ControllerSpec("clf-cbf-qp"), steps=4), robot,
+                   gait).run(figures=False).summary
     params = summary["scenario_params"]
     assert len(params["footholds"]) == 4
     foothold = np.mean(params["footholds"][2])
@@ -289,14 +290,15 @@ def test_footholds_with_an_obstacle(robot, gait):
 
 
 def test_scenario_params_and_figure(robot, gait, tmp_path):
-    _, summary = run_walk("obstacle", "clf-cbf-qp", steps=4, robot=robot, gait=gait,
-                          out=tmp_path)
+    Walk(WalkSpec(TerrainSpec("obstacle"), ControllerSpec("clf-cbf-qp"), steps=4), robot,
+         gait).run(tmp_path)
     params = json.loads((tmp_path / "summary.json").read_text())["scenario_params"]
     assert params["obstacle_center"] == [DEFAULT_OBSTACLE.x,
                                          DEFAULT_OBSTACLE.z + DEFAULT_OBSTACLE.radius]
     assert params["obstacle_radius"] == DEFAULT_OBSTACLE.radius
     assert (tmp_path / "head_constraint.png").stat().st_size > 10_000
-    _, summary = run_walk("ceiling", "clf-qp", steps=2, robot=robot, gait=gait, figures=False)
+    summary = Walk(WalkSpec(TerrainSpec("ceiling"), ControllerSpec("clf-qp"), steps=2), robot,
+                   gait).run(figures=False).summary
     assert summary["scenario_params"] == {"ceiling_height": 1.39, "ceiling_steps": [2, 3, 4]}
 
 

@@ -10,8 +10,8 @@ from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
 from rabbit_cbf.controllers import IoPd
 from rabbit_cbf.gait import Gait
+from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.simulator import HybridSimulator, ModelError
-from rabbit_cbf.walk import run_walk
 
 
 @pytest.mark.parametrize("mass, friction", [(1.1, 1.0), (0.9, 1.3), (1.25, 0.7)])
@@ -73,8 +73,9 @@ def test_model_error_options_are_validated(tmp_path):
                    {"delay_ticks": 2}):
         with pytest.raises(ValueError):
             ModelError(**kwargs)
-    with pytest.raises(ValueError, match="simulate it in MuJoCo"):
-        run_walk(steps=1, model_error=ModelError(torso_com_shift=0.02))
+    with pytest.raises(ValueError, match="use the mujoco simulator"):
+        WalkSpec(simulator=SimulatorSpec("hybrid", model_error=ModelError(torso_com_shift=0.02)),
+                 steps=1)
     assert main(["walk", "--steps", "1", "--mass-scale", "-1", "--out", str(tmp_path)]) == 2
     assert main(["walk", "--steps", "1", "--torso-com-shift", "0.02", "--out",
                  str(tmp_path)]) == 2
@@ -94,17 +95,17 @@ def test_mujoco_applies_the_model_error_to_its_model(robot):
     assert np.isclose(changed.model.body_mass[torso], 1.1 * nominal.model.body_mass[torso])
     assert np.isclose(changed.model.body_ipos[torso][2], par.TORSO.com_offset + 0.02)
     assert np.allclose(changed.model.dof_damping, 0.7 * nominal.model.dof_damping)
-    _, summary = run_walk(steps=5, controller="clf-qp", robot=robot, simulator="mujoco",
-                          model_error=ModelError(torso_com_shift=0.02), figures=False)
+    spec = WalkSpec(controller=ControllerSpec("clf-qp"),
+                    simulator=SimulatorSpec("mujoco", model_error=ModelError(torso_com_shift=0.02)),
+                    steps=5)
+    summary = Walk(spec, robot).run(figures=False).summary
     assert summary["completed"] and summary["model_error"]["torso_com_shift"] == 0.02
 
 
 def test_a_heavier_robot_walks_the_footholds(robot):
     """+10% on every link's mass and inertia: the library walk over seed 0's footholds still
     lands every step (the controller keeps the nominal model)."""
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec
-
-    _, summary = run_walk(TerrainSpec("footholds", seed=0), ControllerSpec(qp_backend="daqp"),
-                          10, robot=robot, model_error=ModelError(mass_scale=1.1),
-                          figures=False)
+    spec = WalkSpec(TerrainSpec("footholds", seed=0), ControllerSpec(qp_backend="daqp"),
+                    SimulatorSpec(model_error=ModelError(mass_scale=1.1)), 10)
+    summary = Walk(spec, robot).run(figures=False).summary
     assert summary["completed"] and summary["model_error"]["mass_scale"] == 1.1

@@ -72,10 +72,11 @@ def test_the_coordinate_map_round_trips_and_places_the_points(robot, mj):
 @pytest.fixture(scope="module")
 def nominal_walks(robot):
     """30 steps of the nominal gait under io-pd and clf-qp, in both simulators."""
-    from rabbit_cbf.walk import run_walk
+    from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, Walk, WalkSpec
 
-    return {(controller, simulator): run_walk(steps=30, controller=controller, robot=robot,
-                                              simulator=simulator)[1]
+    return {(controller, simulator): Walk(WalkSpec(controller=ControllerSpec(controller),
+                                                   simulator=SimulatorSpec(simulator),
+                                                   steps=30), robot).run().summary
             for controller in ("io-pd", "clf-qp") for simulator in ("hybrid", "mujoco")}
 
 
@@ -105,10 +106,12 @@ def test_library_walk_over_footholds_in_mujoco(robot, tmp_path):
     simulator ran."""
     import json
 
-    from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+    from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, Walk, WalkSpec
 
-    result, summary = run_walk(TerrainSpec("footholds", seed=2), ControllerSpec(
-        qp_backend="daqp"), 10, robot=robot, simulator="mujoco", out=tmp_path, figures=False)
+    spec = WalkSpec(TerrainSpec("footholds", seed=2), ControllerSpec(qp_backend="daqp"),
+                    SimulatorSpec("mujoco"), 10)
+    record = Walk(spec, robot).run(tmp_path, figures=False)
+    result, summary = record.result, record.summary
     assert summary["completed"], summary["failure"]
     assert all(s["in_range"] for s in summary["steps"])
     force = result.extra["per_tick"]["mujoco_contact_force"]
@@ -132,9 +135,9 @@ def test_mujoco_walk_stops_when_asked(robot):
 
 def test_mujoco_walks_do_not_stream(tmp_path, capsys):
     """A MuJoCo walk cannot be continued from a hybrid post-impact state, so it is held in
-    memory: more than `walk.MAX_STEPS` steps are refused with the reason."""
+    memory: more than `runs.spec.MAX_STEPS` steps are refused with the reason."""
     from rabbit_cbf.cli import main
-    from rabbit_cbf.walk import MAX_STEPS
+    from rabbit_cbf.runs.spec import MAX_STEPS
 
     assert main(["walk", "--simulator", "mujoco", "--steps", str(MAX_STEPS + 1), "--out",
                  str(tmp_path)]) == 2
@@ -144,9 +147,11 @@ def test_mujoco_walks_do_not_stream(tmp_path, capsys):
 def test_unknown_simulator_is_refused(tmp_path):
     from rabbit_cbf.campaign import CampaignSpec
     from rabbit_cbf.cli import main
+    from rabbit_cbf.runs import SimulatorSpec, TerrainSpec, WalkSpec
 
     with pytest.raises(ValueError, match="unknown simulator 'bullet'"):
-        CampaignSpec((0,), steps=1, simulator="bullet")
+        CampaignSpec(WalkSpec(TerrainSpec("footholds"), simulator=SimulatorSpec("bullet"),
+                              steps=1), (0,))
     with pytest.raises(SystemExit) as exc:
         main(["walk", "--simulator", "bullet", "--out", str(tmp_path)])
     assert exc.value.code == 2

@@ -9,7 +9,7 @@ import pytest
 from rabbit_cbf import qp as qpmod
 from rabbit_cbf import state as st
 from rabbit_cbf.qp import clarabel_backend, daqp_backend
-from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
+from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 
 
 
@@ -49,9 +49,9 @@ def compared(robot):
     from rabbit_cbf.gait import Gait
 
     gait = Gait.load()
-    terrain = TerrainSpec("footholds", seed=3)
-    spec = ControllerSpec("clf-cbf-qp", qp_backend="daqp").resolve("footholds")
-    ctrl = spec.build(robot, gait, terrain.build(30))
+    walk = Walk(WalkSpec(TerrainSpec("footholds", seed=3),
+                         ControllerSpec("clf-cbf-qp", qp_backend="daqp"), steps=30), robot, gait)
+    ctrl = walk.controller
     ref = clarabel_backend.ClarabelQp(ctrl.qp.H, ctrl.n_rows, ctrl._A.copy(), ctrl._b.copy())
     tight = clarabel_backend.ClarabelQp(ctrl.qp.H, ctrl.n_rows, ctrl._A.copy(), ctrl._b.copy())
     tight.fresh_settings = tight_settings()
@@ -81,8 +81,8 @@ def compared(robot):
         def __call__(self, q, dq):
             return tick(q, dq)
 
-    _, summary = run_walk(terrain, ControllerSpec(gaits="library"), 30, robot=robot,
-                          gait=gait, figures=False, ctrl=Calling())
+    walk.controller = Calling()
+    summary = walk.run(figures=False).summary
     return summary, rows
 
 
@@ -144,9 +144,9 @@ def test_clarabel_without_far_rows_equals_a_fresh_solve_of_the_true_qp(robot):
     from rabbit_cbf.gait import Gait
 
     gait = Gait.load()
-    terrain = TerrainSpec("footholds", seed=1)
-    spec = ControllerSpec("clf-cbf-qp").resolve("footholds")
-    ctrl = spec.build(robot, gait, terrain.build(10))
+    walk = Walk(WalkSpec(TerrainSpec("footholds", seed=1), ControllerSpec("clf-cbf-qp"),
+                         steps=10), robot, gait)
+    ctrl = walk.controller
     ref = clarabel_backend.ClarabelQp(ctrl.qp.H, ctrl.n_rows, ctrl._A.copy(), ctrl._b.copy())
     worst, far_ticks, n, unsolved = 0.0, 0, 0, []
     solve = ctrl.__class__.__call__
@@ -171,8 +171,8 @@ def test_clarabel_without_far_rows_equals_a_fresh_solve_of_the_true_qp(robot):
             worst = max(worst, float(np.abs(u - u_ref).max()))
             return u
 
-    _, summary = run_walk(terrain, ControllerSpec(gaits="library"), 10, robot=robot,
-                          gait=gait, figures=False, ctrl=Calling())
+    walk.controller = Calling()
+    summary = walk.run(figures=False).summary
     assert summary["completed"] and summary["qp"]["fresh_solves"] == 0
     assert far_ticks > n // 2
     assert len(unsolved) <= n // 10, set(unsolved)  # measured: see the assertion message

@@ -182,3 +182,43 @@ def test_every_summary_field_is_defined_once_with_its_fold(tmp_path):
                   for name in re.findall(r"`(\w+)`", row)}
     missing = [name for name in SUMMARY_FIELDS if name not in documented]
     assert not missing, f"docs/formats.md does not document {missing}"
+
+
+def test_a_replaced_controller_is_recorded_and_not_rerun(tmp_path):
+    """A walk whose controller was set in Python (`Walk.controller`) says so in its spec
+    record, and rerunning it is refused: its spec does not describe what ran."""
+    from rabbit_cbf.controllers import IoPd
+
+    walk = Walk(WalkSpec(steps=1))
+    walk.controller = IoPd(walk.robot, walk.gait, torque_limit=140.0)
+    walk.run(tmp_path / "a", figures=False)
+    with pytest.raises(ValueError, match="controller set in Python"):
+        WalkSpec.from_summary(tmp_path / "a" / "summary.json")
+    Walk(WalkSpec(steps=1)).run(tmp_path / "b", figures=False)
+    assert WalkSpec.from_summary(tmp_path / "b" / "summary.json") == WalkSpec(steps=1)
+
+
+def test_shared_models_are_reloaded_when_their_files_change(tmp_path, monkeypatch):
+    """Walks share one robot model and nominal gait per process, but a changed or missing
+    generated directory loads again with its checks (a fresh process would)."""
+    import shutil
+
+    from rabbit_cbf import generated
+    from rabbit_cbf.errors import MissingGeneratedCode
+    from rabbit_cbf.runs.walk import shared_models
+
+    assert shared_models() is shared_models()
+    monkeypatch.setenv(generated.GENERATED_DIR_ENV, str(tmp_path / "nowhere"))
+    with pytest.raises(MissingGeneratedCode):
+        shared_models()
+    copy = tmp_path / "generated"
+    shutil.copytree(generated.DEFAULT_GENERATED_DIR, copy)
+    monkeypatch.setenv(generated.GENERATED_DIR_ENV, str(copy))
+    first = shared_models()
+    assert shared_models() is first
+    import os
+
+    manifest = copy / generated.MANIFEST_NAME
+    manifest.write_text(manifest.read_text())  # rewritten (a later mtime, whatever the clock)
+    os.utime(manifest, ns=(manifest.stat().st_atime_ns, manifest.stat().st_mtime_ns + 10**9))
+    assert shared_models() is not first  # checked and loaded again

@@ -11,8 +11,8 @@ from rabbit_cbf import parameters as par
 from rabbit_cbf.analysis import fixed_point, return_map_jacobian
 from rabbit_cbf.controllers import IoPd
 from rabbit_cbf.gait import Gait
+from rabbit_cbf.runs import StartState, Walk, WalkSpec
 from rabbit_cbf.simulator import HybridSimulator, SimConfig
-from rabbit_cbf.walk import run_walk
 
 
 @pytest.fixture(scope="module")
@@ -23,8 +23,8 @@ def gait():
 @pytest.fixture(scope="module")
 def walk50(robot, gait, tmp_path_factory):
     out = tmp_path_factory.mktemp("walk50")
-    result, summary = run_walk(steps=50, out=out, robot=robot, gait=gait)
-    return result, summary, out
+    record = Walk(WalkSpec(steps=50), robot, gait).run(out)
+    return record.result, record.summary, out
 
 
 def test_fifty_steps_from_the_fixed_point(walk50, gait):
@@ -106,7 +106,9 @@ def test_perturbed_start_returns_to_the_orbit(robot, gait):
     """Torso +0.05 rad, velocities +10%: step lengths converge back to the gait's."""
     q0 = gait.q_plus.copy()
     q0[4] += 0.05
-    result, summary = run_walk(steps=15, robot=robot, gait=gait, q0=q0, dq0=1.1 * gait.dq_plus)
+    record = Walk(WalkSpec(steps=15, start=StartState(q0, 1.1 * gait.dq_plus)), robot,
+                  gait).run()
+    result, summary = record.result, record.summary
     assert summary["completed"], summary["failure"]
     lengths = [s["step_length"] for s in summary["steps"]]
     assert abs(lengths[0] - 0.45) > 1e-3, "the perturbation should be visible at first"
@@ -170,8 +172,8 @@ def test_negative_normal_impulse_ends_the_run(robot, gait, tmp_path):
     (the state was found by a seeded search over such velocities)."""
     q0 = _near_guard(robot, gait.q_minus, 1e-4)
     dq0 = np.array([-0.372, 1.445, 0.601, 0.892, -0.657])
-    _, summary = run_walk(steps=3, robot=robot, gait=gait, q0=q0, dq0=dq0, out=tmp_path,
-                          figures=False)
+    Walk(WalkSpec(steps=3, start=StartState(q0, dq0)), robot, gait).run(tmp_path,
+                                                                         figures=False)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert not on_disk["completed"]
     assert on_disk["failure"].startswith("invalid impact: normal impulse")
@@ -182,8 +184,8 @@ def test_negative_normal_impulse_ends_the_run(robot, gait, tmp_path):
 def test_scuff_ends_the_run(robot, gait, tmp_path):
     """The swing foot just behind the stance foot, moving down: a scuff, not a step."""
     q0 = _near_guard(robot, gait.q_plus, 1e-3)
-    _, summary = run_walk(steps=3, robot=robot, gait=gait, q0=q0, dq0=-gait.dq_plus,
-                          out=tmp_path, figures=False)
+    Walk(WalkSpec(steps=3, start=StartState(q0, -gait.dq_plus)), robot, gait).run(
+        tmp_path, figures=False)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert not on_disk["completed"]
     assert on_disk["failure"].startswith("scuff: swing foot touched the ground at x = -")
@@ -212,6 +214,7 @@ def test_cli_bench_model_times_every_function(tmp_path):
 def test_swing_foot_below_ground_without_touchdown_ends_the_run(robot, gait):
     """A foot that never crossed the guard moving down must not walk underground."""
     q0 = _near_guard(robot, gait.q_plus, -5e-3)
-    result, summary = run_walk(steps=2, robot=robot, gait=gait, q0=q0, dq0=gait.dq_plus)
+    summary = Walk(WalkSpec(steps=2, start=StartState(q0, gait.dq_plus)), robot,
+                   gait).run().summary
     assert not summary["completed"]
     assert summary["failure"].startswith("scuff: swing foot 5.0 mm below the ground")

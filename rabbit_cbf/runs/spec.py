@@ -363,6 +363,10 @@ class WalkSpec:
         one."""
         if not isinstance(record, dict) or record.get("format") != SPEC_FORMAT:
             raise ValueError(f"not a recorded walk spec (format {SPEC_FORMAT!r})")
+        if record.get("controller_replaced"):
+            raise ValueError("the walk ran a controller set in Python (Walk.controller), "
+                             "which its spec does not describe; it cannot be rerun from "
+                             "its record")
         try:
             terrain = TerrainSpec(**record["terrain"])
             controller = ControllerSpec(**record["controller"])

@@ -10,6 +10,7 @@ barriers), the planner (the head room per step) and the simulator's foothold jud
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
 import time
@@ -32,13 +33,36 @@ from rabbit_cbf.terrain import Scenario
 _SHARED_MODELS: dict = {}
 
 
+def _model_files_now() -> tuple | None:
+    """What the shared models were loaded from, as it is now: the generated directory and
+    the (inode, size, mtime) of its manifest and of the nominal gait file; None if one is
+    missing (loading then raises the error that says so)."""
+    from rabbit_cbf import generated
+    from rabbit_cbf.gait import GAITS_DIR, NOMINAL_FILE
+
+    directory = Path(os.environ.get(generated.GENERATED_DIR_ENV,
+                                    generated.DEFAULT_GENERATED_DIR)).resolve()
+    try:
+        stats = [os.stat(path) for path in (directory / generated.MANIFEST_NAME,
+                                            GAITS_DIR / NOMINAL_FILE)]
+    except OSError:
+        return None
+    return (str(directory), *((s.st_ino, s.st_size, s.st_mtime_ns) for s in stats))
+
+
 def shared_models() -> tuple[Rabbit, Gait]:
     """This process's robot model and nominal gait, loaded once and reused by every walk
     (loading the compiled model and the gait file each walk would cost more than a short
-    walk)."""
-    if not _SHARED_MODELS:
-        _SHARED_MODELS["models"] = (Rabbit(), Gait.load())
-    return _SHARED_MODELS["models"]
+    walk), and loaded again (with its checks) when the generated code or the gait file has
+    changed or gone since."""
+    key = _model_files_now()
+    if key is None or key not in _SHARED_MODELS:
+        _SHARED_MODELS.clear()
+        models = (Rabbit(), Gait.load())
+        if key is not None:
+            _SHARED_MODELS[key] = models
+        return models
+    return _SHARED_MODELS[key]
 
 
 @dataclass
@@ -87,6 +111,7 @@ class Walk:
         self.gait = gait or shared[1]
         self.scenario = spec.terrain.build(spec.steps)
         self.controller = spec.controller.build(self.robot, self.gait, self.scenario)
+        self._spec_controller = self.controller  # (a replaced one is not the spec's)
         self.planner = make_planner(spec.controller.gaits, self.gait, spec.controller.reanchor,
                                     head_room=self.scenario.head_room(spec.steps),
                                     library=spec.controller.library)
@@ -166,6 +191,9 @@ class Walk:
         summary["clearance"] = head_clearance(self.robot, result, self.scenario)
         summary["constraint_violated"] = constraint_violations(summary["clearance"])
         summary["spec"] = spec.record()
+        if self.controller is not self._spec_controller:
+            # Replaced in Python (`Walk.controller`): the spec does not describe it.
+            summary["spec"]["controller_replaced"] = True
         return summary
 
     def _run_streamed(self, run_dir: RunDirectory, q, dq, progress, figures, stopped) -> dict:
