@@ -25,29 +25,29 @@ $(STAMP): pyproject.toml
 codegen: $(STAMP)
 	$(PY) -m codegen --if-stale
 
-## gait: rerun the HZD gait optimisation (CasADi + IPOPT, about 30 s) and write the shipped
-##       gait file rabbit_cbf/gaits/nominal.json.
+## gait: rerun the HZD gait optimisation (gaitopt/design.py: CasADi + IPOPT, about 30 s) and
+##       write the shipped gait file rabbit_cbf/gaits/nominal.json.
 gait: codegen
-	$(PY) -m codegen.gait_design --quiet --out rabbit_cbf/gaits/nominal.json
+	$(PY) -m gaitopt.design --quiet --out rabbit_cbf/gaits/nominal.json
 
-## gait-library: rebuild the step-to-step gait library (IPOPT on 2 cores, about 40 min;
-##       resumable: every finished solve is cached in $(OUT)/gait-library-cache/ and never
-##       redone) and write the shipped rabbit_cbf/gaits/library.json.
+## gait-library: rebuild the step-to-step gait library (gaitopt/library.py: IPOPT on 2 cores,
+##       about 40 min; resumable: every finished solve is cached in $(OUT)/gait-library-cache/
+##       and never redone) and write the shipped rabbit_cbf/gaits/library.json.
 gait-library: codegen
-	$(PY) -m codegen.gait_library --jobs 2 --cache $(OUT)/gait-library-cache --out rabbit_cbf/gaits/library.json
+	$(PY) -m gaitopt.library --jobs 2 --cache $(OUT)/gait-library-cache --out rabbit_cbf/gaits/library.json
 
 ## gait-library-wide: the same library over 0.15-0.75 m (terrain beyond the paper's; walk and
 ##       campaign --library wide) and writes rabbit_cbf/gaits/library-wide.json; about 75 min
 ##       with JOBS=1 (leaves a core free), resumable in the same cache.
 JOBS ?= 2
 gait-library-wide: codegen
-	$(PY) -m codegen.gait_library --jobs $(JOBS) --grid 0.15:0.75 --cache $(OUT)/gait-library-cache --out rabbit_cbf/gaits/library-wide.json
+	$(PY) -m gaitopt.library --jobs $(JOBS) --grid 0.15:0.75 --cache $(OUT)/gait-library-cache --out rabbit_cbf/gaits/library-wide.json
 
-## crouch-library: rebuild the crouched gait families (walking under a ceiling or an
-##       obstacle; IPOPT on 2 cores, about 45 min; resumable, cached in
+## crouch-library: rebuild the crouched gait families (gaitopt/crouch.py; walking under a
+##       ceiling or an obstacle; IPOPT on 2 cores, about 45 min; resumable, cached in
 ##       $(OUT)/crouch-library-cache/); needs the gait library it enters from and leaves to.
 crouch-library: codegen
-	$(PY) -m codegen.crouch_library --jobs 2 --cache $(OUT)/crouch-library-cache --out rabbit_cbf/gaits/crouch.json
+	$(PY) -m gaitopt.crouch --jobs 2 --cache $(OUT)/crouch-library-cache --out rabbit_cbf/gaits/crouch.json
 
 ## library-check: the library's figure and 200 random off-grid step pairs, one step each,
 ##       with and without barriers (about 3 min); writes $(OUT)/library-check/.

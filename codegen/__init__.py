@@ -1,6 +1,8 @@
 """Build-time code generation for rabbit_cbf (imports casadi; never imported at run time).
 
-`modules()` lists every C module that `python -m codegen` (make codegen) emits.
+`modules()` lists every C module that `python -m codegen` (make codegen) emits. codegen/ writes
+C only: it reads RABBIT and the contract of the generated code from rabbit_model/ and imports
+nothing from the runtime (rabbit_cbf/) or the gait optimisers (gaitopt/; tests/test_layout.py).
 """
 
 from __future__ import annotations

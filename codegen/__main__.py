@@ -10,7 +10,7 @@ from pathlib import Path
 
 from codegen import emit, modules
 from codegen.mjcf import rabbit_mjcf
-from rabbit_cbf.generated import DEFAULT_GENERATED_DIR
+from rabbit_model.contract import DEFAULT_GENERATED_DIR
 
 LIBRARY_NAME = "librabbit_model.so"
 MJCF_NAME = "rabbit.xml"

@@ -52,7 +52,7 @@ from __future__ import annotations
 import casadi as ca
 
 from codegen.model import kinematics
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 
 HEAD, SWING_FOOT = st.POINT_NAMES.index("torso_top"), st.POINT_NAMES.index("swing_foot")
 

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf.generated import (
+from rabbit_model import parameters as par
+from rabbit_model.contract import (
     CASADI_VERSION,
     MANIFEST_NAME,
     REPO_ROOT,

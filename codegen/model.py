@@ -1,7 +1,7 @@
 """Symbolic RABBIT: kinematics, stance dynamics and the rigid impact map, in CasADi SX.
 
-Everything here is derived from the link geometry in `rabbit_cbf/parameters.py` and the angle
-convention of `rabbit_cbf/state.py` (forward pitch positive, all angles zero standing straight).
+Everything here is derived from the link geometry in `rabbit_model/parameters.py` and the angle
+convention of `rabbit_model/state.py` (forward pitch positive, all angles zero standing straight).
 The functions returned by `model_functions()` are what `codegen/emit.py` writes to C.
 
 Derivation
@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 
 
 def _down(angle: ca.SX) -> ca.SX:
@@ -67,7 +67,7 @@ class Kinematics:
 
 
 def kinematics(q: ca.SX) -> Kinematics:
-    """Forward kinematics of the stance-phase coordinates q (5,) (see `rabbit_cbf.state`)."""
+    """Forward kinematics of the stance-phase coordinates q (5,) (see `rabbit_model.state`)."""
     q1, q2, q3, q4, q5 = (q[i] for i in range(st.N_Q))
     torso, femur, tibia = par.TORSO, par.FEMUR, par.TIBIA
     a_torso = q5

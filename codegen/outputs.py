@@ -19,7 +19,7 @@ from math import comb
 
 import casadi as ca
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 
 
 def bezier(alpha, s):

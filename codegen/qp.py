@@ -29,7 +29,7 @@ import casadi as ca
 
 from codegen.barriers import barrier_rows, barrier_terms, contact_rows
 from codegen.outputs import virtual_constraint_symbols, virtual_constraint_terms
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 
 ROW_NORM_FLOOR = 1e-12
 """A row whose norm is below this is left unscaled: a switched-off row (0 <= 1), or the CLF row

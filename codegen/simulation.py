@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 
 TICK_SUBSTEPS = 4
 """RK4 substeps of one `sim_tick` call: `SimConfig`'s default. A simulator configured with

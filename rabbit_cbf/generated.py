@@ -6,13 +6,14 @@ function in the manifest once. A bound `CompiledFunction` owns preallocated inpu
 work buffers; calling it copies the inputs into its buffers, calls the C entry point and returns
 *views* of its output buffers (overwritten by the next call: copy what you keep).
 
-No casadi import here: this module is on the hot path.
+No casadi import here: this module is on the hot path. What codegen and this loader share (the
+CasADi pin, the codegen input files and their hashes, the model hash) is owned by
+`rabbit_model.contract` and re-exported here.
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import json
 import os
 import struct
@@ -22,65 +23,21 @@ import numpy as np
 
 from rabbit_cbf.errors import (GeneratedCallFailed, GeneratedCodeError, MissingGeneratedCode,
                                StaleGeneratedCode)
+from rabbit_model.contract import (  # noqa: F401 (the contract, re-exported)
+    CASADI_VERSION,
+    DEFAULT_GENERATED_DIR,
+    MANIFEST_NAME,
+    MODEL_INPUTS,
+    REPO_ROOT,
+    codegen_input_files,
+    file_sha256,
+    hash_codegen_inputs,
+    hash_model_inputs,
+)
 
-CASADI_VERSION = "3.7.2"
-"""The CasADi version codegen must use (also pinned in pyproject.toml; a test checks both)."""
-
-REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_GENERATED_DIR = REPO_ROOT / "generated"
 DEFAULT_CODEGEN_DIR = REPO_ROOT / "codegen"
-MANIFEST_NAME = "manifest.json"
 GENERATED_DIR_ENV = "RABBIT_CBF_GENERATED_DIR"
 FIX = "run: make codegen"
-NOT_CODEGEN_INPUTS = ("gait_design.py", "gait_library.py", "crouch_library.py")
-
-
-def codegen_input_files(repo_root: Path = REPO_ROOT) -> list[Path]:
-    """The files whose content determines the generated code, sorted.
-
-    Every Python file under codegen/ except the gait optimisers (they write gait files, not C),
-    plus the hand-written data codegen reads from the runtime package (the parameters and the
-    state layout). Shared by codegen (which records the hash) and the loader (which recomputes
-    it), so the two can never disagree about the list.
-    """
-    root = Path(repo_root)
-    files = sorted(p for p in (root / "codegen").rglob("*.py") if p.name not in NOT_CODEGEN_INPUTS)
-    files += [root / "rabbit_cbf" / "parameters.py", root / "rabbit_cbf" / "state.py"]
-    return files
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def hash_codegen_inputs(repo_root: Path = REPO_ROOT) -> tuple[str, dict[str, str]]:
-    """(combined sha256, {relative path: sha256}) of `codegen_input_files(repo_root)`."""
-    root = Path(repo_root)
-    per_file = {
-        p.relative_to(root).as_posix(): file_sha256(p)
-        for p in codegen_input_files(root)
-        if "__pycache__" not in p.parts
-    }
-    combined = hashlib.sha256(
-        "".join(f"{name}\0{digest}\n" for name, digest in sorted(per_file.items())).encode()
-    ).hexdigest()
-    return combined, per_file
-
-
-MODEL_INPUTS = ("codegen/model.py", "codegen/outputs.py", "rabbit_cbf/parameters.py",
-                "rabbit_cbf/state.py")
-"""The files that define the model a designed gait is valid for: the dynamics, the virtual
-constraints' Bezier outputs, RABBIT's numbers and the coordinates. The gait libraries record
-their hash (`hash_model_inputs`) and refuse to load under another: unlike
-`hash_codegen_inputs`, adding a generated function (a new codegen file or an emit change)
-does not invalidate them."""
-
-
-def hash_model_inputs(repo_root: Path = REPO_ROOT) -> str:
-    """sha256 over `MODEL_INPUTS` (names and contents)."""
-    root = Path(repo_root)
-    text = "".join(f"{name}\0{file_sha256(root / name)}\n" for name in MODEL_INPUTS)
-    return hashlib.sha256(text.encode()).hexdigest()
 
 
 class CompiledFunction:

@@ -53,9 +53,9 @@ def tree_copy(tmp_path):
     root = generated.REPO_ROOT
     shutil.copytree(root / "codegen", tmp_path / "codegen",
                     ignore=shutil.ignore_patterns("__pycache__"))
-    (tmp_path / "rabbit_cbf").mkdir()
+    (tmp_path / "rabbit_model").mkdir()
     for name in ("parameters.py", "state.py"):
-        shutil.copy(root / "rabbit_cbf" / name, tmp_path / "rabbit_cbf" / name)
+        shutil.copy(root / "rabbit_model" / name, tmp_path / "rabbit_model" / name)
     shutil.copytree(root / "generated", tmp_path / "generated")
     return tmp_path
 
@@ -75,9 +75,9 @@ def test_edited_codegen_input_makes_code_stale(tree_copy):
 
 
 def test_edited_parameter_makes_code_stale(tree_copy):
-    params = tree_copy / "rabbit_cbf" / "parameters.py"
+    params = tree_copy / "rabbit_model" / "parameters.py"
     params.write_text(params.read_text().replace("mass=12.0", "mass=12.5"))
-    with pytest.raises(rc.StaleGeneratedCode, match=r"changed: rabbit_cbf/parameters\.py"):
+    with pytest.raises(rc.StaleGeneratedCode, match=r"changed: rabbit_model/parameters\.py"):
         generated.load(tree_copy / "generated", codegen_root=tree_copy)
 
 

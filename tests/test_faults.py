@@ -221,7 +221,7 @@ def _repo_copy(tmp_path):
 
     root = generated.REPO_ROOT
     ignore = shutil.ignore_patterns("__pycache__")
-    for name in ("codegen", "rabbit_cbf", "generated"):
+    for name in ("codegen", "rabbit_model", "rabbit_cbf", "generated"):
         shutil.copytree(root / name, tmp_path / name, ignore=ignore)
     shutil.copy(root / "Makefile", tmp_path / "Makefile")
     env = dict(os.environ, PYTHONPATH=str(tmp_path))

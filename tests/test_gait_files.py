@@ -156,9 +156,9 @@ def test_the_cli_refuses_a_broken_nominal_gait_with_one_line(tmp_path, monkeypat
 
 
 def test_make_gait_writes_the_gait_file_whole_or_not_at_all(tmp_path, monkeypatch):
-    """codegen.gait_design writes through `outputs.write_json_atomically`: a write that fails
+    """gaitopt.design writes through `outputs.write_json_atomically`: a write that fails
     half-way leaves the previous gait file whole (today it is left truncated)."""
-    import codegen.gait_design as gait_design
+    import gaitopt.design as gait_design
 
     record = json.loads(NOMINAL_FILE.read_text())
     record["made_by"]["note"] = "rewritten by the test"

@@ -174,7 +174,7 @@ def test_make_gait_library_reproduces_a_shipped_gait(library):
     """Rebuild one transition as `make gait-library` does (its first warm start, the periodic
     gait of its row) and one periodic gait from its cold start; compare with the file."""
     from codegen import gait_library as gl
-    from codegen.gait_design import StepNlp
+    from gaitopt.design import StepNlp
 
     P = {p["step_length"]: p for p in library.record["periodic"]}
     start_L = 0.45  # the periodic chain starts cold here
@@ -271,7 +271,7 @@ def test_a_walk_chooses_its_gait_library_by_name_or_path(tmp_path, capsys):
     anything runs (exit 2); the choice is recorded and its grid is the one planned on."""
     import argparse
 
-    from codegen.gait_library import STEP_GRID, WIDE_GRID, step_grid_arg
+    from gaitopt.library import STEP_GRID, WIDE_GRID, step_grid_arg
     from rabbit_cbf.cli import EXIT_BAD_ARGS, main
     from rabbit_cbf.errors import GaitLibraryError
     from rabbit_cbf.gait import GAITS_DIR

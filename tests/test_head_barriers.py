@@ -167,7 +167,7 @@ def test_make_crouch_library_reproduces_a_shipped_gait(crouch):
     from dataclasses import replace
 
     from codegen import gait_library as gl
-    from codegen.gait_design import StepNlp
+    from gaitopt.design import StepNlp
 
     level = crouch.record["levels"][0]
     h = level["head_max"]

@@ -104,7 +104,7 @@ def test_shipped_gait_meets_its_specification(gait):
 def test_make_gait_reproduces_the_shipped_gait():
     """Rerunning the optimiser from scratch gives the shipped coefficients (tol. 1e-6 rad,
     IPOPT's tolerance is 1e-10 on the scaled KKT conditions)."""
-    from codegen.gait_design import design_gait
+    from gaitopt.design import design_gait
 
     fresh = design_gait(verbose=False)
     shipped = json.loads((GAITS_DIR / "nominal.json").read_text())

@@ -7,7 +7,7 @@ leg; the robot then falls (the same zero-dynamics limit as on the footholds). Pl
 steps leave the barrier a centimetre-scale correction instead.
 
 A crouch level is a head bound h (m above the stance foot, `LEVELS`). Each level is a family
-of gaits designed by `codegen.gait_design.StepNlp` with `codegen.gait_library`'s bounds plus
+of gaits designed by `gaitopt.design.StepNlp` with `gaitopt.sweep`'s bounds plus
 the head bound at every grid point:
 
 - P_h(L): periodic crouched gaits for L in the level's step grid (their touchdown poses and
@@ -24,7 +24,7 @@ the c_out range that `enter` produced into each L (padded by `SPEED_PAD`, `N_SPE
 Every finished solve is cached (`out/crouch-library-cache/`), so an interrupted build resumes;
 the levels are built one after the other and the file is rewritten after each.
 
-    python -m codegen.crouch_library --out rabbit_cbf/gaits/crouch.json --jobs 2
+    python -m gaitopt.crouch --out rabbit_cbf/gaits/crouch.json --jobs 2
 """
 
 from __future__ import annotations
@@ -40,10 +40,12 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen import gait_library as gl
+from gaitopt import library as gl
+from gaitopt import sweep as sw
+from rabbit_model.contract import REPO_ROOT, hash_model_inputs
 
-DEFAULT_OUT = gl.REPO / "rabbit_cbf" / "gaits" / "crouch.json"
-DEFAULT_CACHE = gl.REPO / "out" / "crouch-library-cache"
+DEFAULT_OUT = REPO_ROOT / "rabbit_cbf" / "gaits" / "crouch.json"
+DEFAULT_CACHE = REPO_ROOT / "out" / "crouch-library-cache"
 
 LEVELS = {
     1.35: (0.40, 0.45, 0.50),
@@ -54,17 +56,17 @@ LEVELS = {
 (1.4215 m) and serves ceilings down to 1.39 m (the default ceiling, `CEILING_MARGIN`
 above it) on random footholds, so its grid spans the terrain's 0.25-0.60 m; the deeper levels
 (7.2 and 10.2 cm below the peak) serve the 0.45 m steps of the ceiling and obstacle
-scenarios. Every grid length is one of the normal library's (`gait_library.STEP_GRID`)."""
+scenarios. Every grid length is one of the normal library's (`gaitopt.sweep.STEP_GRID`)."""
 TABLES = ("enter", "within", "leave")
-SPEED_PAD = gl.SPEED_PAD
-N_SPEEDS = gl.N_SPEEDS
+SPEED_PAD = sw.SPEED_PAD
+N_SPEEDS = sw.N_SPEEDS
 
 
 def level_key(h: float, kind: str) -> str:
     """Cache key of a level's solves of `kind` ("periodic", or a table name): the normal
     library's key of the same NLP kind, the head bound and the level's grid."""
     nlp_kind = "periodic" if kind == "periodic" else "transition"
-    text = json.dumps({"base": gl.cache_key(nlp_kind), "head_max": h, "grid": LEVELS[h],
+    text = json.dumps({"base": sw.cache_key(nlp_kind), "head_max": h, "grid": LEVELS[h],
                        "table": kind}, sort_keys=True)
     return f"{kind}-{h:.3f}-{hashlib.sha256(text.encode()).hexdigest()[:16]}"
 
@@ -78,7 +80,7 @@ def _speed_grid(entries: dict, grid) -> dict:
     speeds = {}
     for L in grid:
         c = [r["speed_factor"] for r in entries.values()
-             if r["index"]["L_next"] == L and gl.converged(r)]
+             if r["index"]["L_next"] == L and sw.converged(r)]
         lo, hi = (min(c) - SPEED_PAD, max(c) + SPEED_PAD) if c else (1 - SPEED_PAD,
                                                                      1 + SPEED_PAD)
         speeds[L] = [round(float(x), 4) for x in np.linspace(lo, hi, N_SPEEDS)]
@@ -112,35 +114,35 @@ def _build_level(pool, root: Path, h: float, grid: tuple, P_normal: dict,
     _log(f"level h = {h} m, step grid {list(grid)} m")
     down = tuple(L for L in grid if L <= 0.45)[::-1]  # from 0.45 m outwards
     up = tuple(L for L in grid if L > 0.45)
-    chains = [gl.ChainTask(part, root / level_key(h, "periodic"), h, P_normal[part[0]])
+    chains = [sw.ChainTask(part, root / level_key(h, "periodic"), h, P_normal[part[0]])
               for part in (down, up) if part]
-    gl._run(pool, gl._periodic_chain, chains, f"h {h}: periodic chain", started, _log)
-    cache = gl.Cache(root / level_key(h, "periodic"))
-    crouched = {L: cache.get(gl.periodic_name(L)) for L in grid}
-    failed = [L for L, rec in crouched.items() if not gl.converged(rec)]
+    sw.run_tasks(pool, sw.periodic_chain, chains, f"h {h}: periodic chain", started, _log)
+    cache = sw.Cache(root / level_key(h, "periodic"))
+    crouched = {L: cache.get(sw.periodic_name(L)) for L in grid}
+    failed = [L for L, rec in crouched.items() if not sw.converged(rec)]
     if failed:
         raise RuntimeError(f"crouched periodic gaits P_{h}(L) did not converge for L = {failed}")
     # Rows nearest 0.45 m first: the ceiling and obstacle scenarios walk 0.45 m steps.
     near = sorted(grid, key=lambda L: abs(L - 0.45))
-    tasks = [gl.RowTask(L, c, P_normal, crouched, root / level_key(h, "enter"), crouched,
+    tasks = [sw.RowTask(L, c, P_normal, crouched, root / level_key(h, "enter"), crouched,
                         grid, None, False) for L in near for c in normal_speeds[L]]
-    gl._run(pool, gl._transition_row, tasks, f"h {h}: enter row", started, _log)
-    cache = gl.Cache(root / level_key(h, "enter"))
-    enter = {n: cache.get(n) for n in (gl.transition_name(L, c, Ln) for L in grid
+    sw.run_tasks(pool, sw.transition_row, tasks, f"h {h}: enter row", started, _log)
+    cache = sw.Cache(root / level_key(h, "enter"))
+    enter = {n: cache.get(n) for n in (sw.transition_name(L, c, Ln) for L in grid
                                        for c in normal_speeds[L] for Ln in grid)}
     speeds = _speed_grid(enter, grid)
     _log(f"h {h}: c_in grid per L: {speeds}")
     # Grouped by NLP (head bound): a worker rebuilds its NLP (~30 s) only when it changes.
-    tasks = [gl.RowTask(L, c, crouched, crouched, root / level_key(h, "within"), {}, grid, h)
+    tasks = [sw.RowTask(L, c, crouched, crouched, root / level_key(h, "within"), {}, grid, h)
              for L in near for c in speeds[L]]
-    tasks += [gl.RowTask(L, c, crouched, P_normal, root / level_key(h, "leave"), P_normal,
+    tasks += [sw.RowTask(L, c, crouched, P_normal, root / level_key(h, "leave"), P_normal,
                          grid, None, False) for L in near for c in speeds[L]]
-    gl._run(pool, gl._transition_row, tasks, f"h {h}: within/leave row", started, _log)
+    sw.run_tasks(pool, sw.transition_row, tasks, f"h {h}: within/leave row", started, _log)
     tables = {}
     for table in TABLES:
-        cache = gl.Cache(root / level_key(h, table))
+        cache = sw.Cache(root / level_key(h, table))
         c_grid = normal_speeds if table == "enter" else speeds
-        tables[table] = [_entry(cache.get(gl.transition_name(L, c, Ln)), L, c, Ln)
+        tables[table] = [_entry(cache.get(sw.transition_name(L, c, Ln)), L, c, Ln)
                          for L in grid for c in c_grid[L] for Ln in grid]
     return {
         "head_max": h, "step_grid": list(grid),
@@ -156,7 +158,7 @@ def _build_level(pool, root: Path, h: float, grid: tuple, P_normal: dict,
 
 
 def _entry(rec: dict, L: float, c: float, Ln: float) -> dict:
-    return {"L_prev": L, "c_in": c, "L_next": Ln, "converged": gl.converged(rec),
+    return {"L_prev": L, "c_in": c, "L_next": Ln, "converged": sw.converged(rec),
             "alpha": rec["alpha"], "theta_bounds": rec["theta_bounds"],
             "c_out": rec["speed_factor"], "step_length": rec["step_length"],
             **gl._summary(rec)}
@@ -165,8 +167,6 @@ def _entry(rec: dict, L: float, c: float, Ln: float) -> dict:
 def _assemble(levels: list, normal: dict, wall: float, jobs: int) -> dict:
     import casadi as ca
 
-    from rabbit_cbf.generated import hash_model_inputs
-
     return {
         "name": "crouch",
         "description": "crouched gait families of RABBIT (head below a bound): periodic gaits "
@@ -174,19 +174,19 @@ def _assemble(levels: list, normal: dict, wall: float, jobs: int) -> dict:
         "bezier_degree": 5,
         "levels": levels,
         "made_by": {
-            "command": "make crouch-library (python -m codegen.crouch_library)",
-            "method": "codegen.gait_design.StepNlp with a head-height bound at every grid "
+            "command": "make crouch-library (python -m gaitopt.crouch)",
+            "method": "gaitopt.design.StepNlp with a head-height bound at every grid "
                       "point; the normal library's bounds, grid resolution and speed band",
             "model_hash": hash_model_inputs(),
             "normal_library_date": normal["made_by"]["date"],
             "normal_library_cache_keys": normal["made_by"]["cache_keys"],
             "casadi_version": ca.__version__,
-            "n_grid": gl.N_GRID,
-            "bounds": asdict(gl.LIBRARY_BOUNDS),
-            "periodic_bounds": asdict(gl.bounds_for("periodic")),
+            "n_grid": sw.N_GRID,
+            "bounds": asdict(sw.LIBRARY_BOUNDS),
+            "periodic_bounds": asdict(sw.bounds_for("periodic")),
             "levels": {f"{h:.3f}": list(grid) for h, grid in LEVELS.items()},
-            "max_iter": gl.MAX_ITER,
-            "speed_band": list(gl.SPEED_BAND),
+            "max_iter": sw.MAX_ITER,
+            "speed_band": list(sw.SPEED_BAND),
             "build_wall_time_s": round(wall, 1),
             "jobs": jobs,
             "date": _dt.date.today().isoformat(),
@@ -195,7 +195,7 @@ def _assemble(levels: list, normal: dict, wall: float, jobs: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = gl.library_parser("python -m codegen.crouch_library", __doc__, DEFAULT_OUT,
+    parser = gl.library_parser("python -m gaitopt.crouch", __doc__, DEFAULT_OUT,
                                DEFAULT_CACHE)
     parser.add_argument("--normal", type=Path, default=gl.DEFAULT_OUT,
                         help="the normal gait library the families enter from and leave to")

@@ -19,7 +19,7 @@ torques, the stance foot's normal force and friction ratio, a valid impact (norm
 > 0, |t/n| <= 0.6, the old stance foot lifting off), swing-foot clearance, theta progressing.
 Cost: integral of |u|^2 dt per metre.
 
-`python -m codegen.gait_design --out rabbit_cbf/gaits/nominal.json` writes the gait file.
+`python -m gaitopt.design --out rabbit_cbf/gaits/nominal.json` writes the gait file.
 """
 
 from __future__ import annotations
@@ -36,9 +36,9 @@ import numpy as np
 
 from codegen.model import model_functions
 from codegen.outputs import bezier, bezier_derivative_coeffs
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
 from rabbit_cbf.outputs import write_json_atomically
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 
 STEP_LENGTH = 0.45
 """m, the paper's nominal step."""
@@ -388,7 +388,7 @@ def design_gait(step_length: float = STEP_LENGTH, verbose: bool = True) -> dict:
         "peak_torque": step["peak_torque"],
         "impulse": step["impulse"],
         "made_by": {
-            "command": "make gait (python -m codegen.gait_design)",
+            "command": "make gait (python -m gaitopt.design)",
             "method": "zero-dynamics RK4 in theta, collocation constraints at grid points, "
                       "IPOPT (CasADi Opti), exact Hessian",
             "casadi_version": ca.__version__,
@@ -408,7 +408,7 @@ def design_gait(step_length: float = STEP_LENGTH, verbose: bool = True) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m codegen.gait_design", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m gaitopt.design", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument("--quiet", action="store_true")
