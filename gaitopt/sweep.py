@@ -138,7 +138,7 @@ def _nlp(kind: str, head_max: float | None = None):
     return _NLP[key]
 
 
-def _boundaries(P_prev: dict, c_in: float, P_next: dict):
+def boundaries(P_prev: dict, c_in: float, P_next: dict):
     start = Boundary(np.array(P_prev["q_plus"]), c_in * np.array(P_prev["dq_plus"]))
     end = Boundary(np.array(P_next["q_minus"]), np.array(P_next["dq_minus"]), SPEED_BAND)
     return start, end
@@ -203,7 +203,7 @@ def transition_row(task: RowTask) -> list[tuple[str, dict]]:
         side = 1.0 if L_next >= L_prev else -1.0
         rec = cache.get(name)
         if rec is None:
-            start, end = _boundaries(task.start[L_prev], c_in, task.end[L_next])
+            start, end = boundaries(task.start[L_prev], c_in, task.end[L_next])
             own = task.start[L_prev] if L_next == L_prev and task.same_family else None
             guesses = [g for g in (own, last.get(side), task.seeds.get(L_next))
                        if g is not None]
@@ -237,7 +237,7 @@ def repair(args) -> list[tuple[str, dict]]:
     if converged(rec) or not todo:
         return [(name, rec)]
     nlp = _nlp("transition")
-    start, end = _boundaries(periodic[L_prev], c_in, periodic[L_next])
+    start, end = boundaries(periodic[L_prev], c_in, periodic[L_next])
     for guess_name, guess in todo:
         tried.add(guess_name)
         fresh = nlp.solve(L_next, start=start, end=end, guess=guess)

@@ -73,7 +73,7 @@ over five campaigns (`rabbit-cbf campaign --scenario footholds --steps 30 --jobs
 --barrier-gain far_tilt=T`; wide: `--seeds 0-49 --gaits library --library wide --min-step
 0.15 --max-step 0.75`; mass: `--seeds 0-19 --mass-scale S`; delay: `--seeds 0-19
 --delay-ticks 1`; standard: `--seeds 0-49`; all with the near circle only short of l_min,
-codegen/barriers.py, and the slow-start substitution of `GaitLibrary._nearest_converged`):
+codegen/barriers.py, and the slow-start substitution of `GaitLibrary.nearest_converged`):
 
     tilt (rad)   wide [0.15, 0.75]   mass 0.9   mass 1.1   delay 1   standard
     0            1492/1500           83/600     556/600    441/600   1500/1500

@@ -1,6 +1,6 @@
 """A periodic HZD gait: virtual-constraint coefficients and the orbit's boundary states.
 
-Gait files are written by `make gait` (codegen/gait_design.py) into rabbit_cbf/gaits/.
+Gait files are written by `make gait` (gaitopt/design.py) into rabbit_cbf/gaits/.
 
 Every gait file is checked when it is read (`records.RecordCheck`, `gait_fields`): a missing or
 truncated file, a missing key, a value of the wrong type or shape, a NaN or a bound out of
@@ -72,7 +72,7 @@ def _gait_command(path: Path) -> str:
     if resolved == (GAITS_DIR / NOMINAL_FILE).resolve():
         return "make gait"
     target = "PATH" if resolved.parent == GAITS_DIR.resolve() else str(path)
-    return f"python -m codegen.gait_design --out {target}"
+    return f"python -m gaitopt.design --out {target}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,7 +106,7 @@ class Gait:
         path = Path(path) if path is not None else GAITS_DIR / NOMINAL_FILE
         check = RecordCheck(path, "gait file", _gait_command(path), GaitFileError,
                             missing=MissingGaitFile,
-                            advice="give a gait file written by python -m codegen.gait_design "
+                            advice="give a gait file written by python -m gaitopt.design "
                                    "--out PATH (the shipped one: make gait)")
         record, sha256 = check.read(kind_of=file_kind)
         return cls(**gait_fields(check, record), record=record, sha256=sha256)

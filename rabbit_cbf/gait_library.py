@@ -1,6 +1,6 @@
 """The step-to-step gait library at run time: loading, interpolation, the one-step planner.
 
-The library (`make gait-library`, `codegen/gait_library.py`, shipped as gaits/library.json)
+The library (`make gait-library`, `gaitopt/library.py`, shipped as gaits/library.json)
 holds transitions T(L_prev, c_in, L_next): a step that starts at the periodic gait P(L_prev)'s
 post-impact pose with c_in times its velocity and ends at P(L_next)'s touchdown pose with
 c_out times its velocity. The grid: L_prev, L_next in `step_grid` (m); c_in, per L_prev, in
@@ -37,7 +37,7 @@ LIBRARY_FILES = {"standard": (LIBRARY_FILE, "make gait-library"),
 lengths 0.20-0.65 m, for the paper's 0.25-0.60 m terrain; the default) and wide (0.15-0.75 m,
 for terrain beyond the paper's)."""
 DEFAULT_LIBRARY = "standard"
-NEW_LIBRARY_ADVICE = ("give a library file built by python -m codegen.gait_library --grid A:B "
+NEW_LIBRARY_ADVICE = ("give a library file built by python -m gaitopt.library --grid A:B "
                       "--out PATH, or standard / wide")
 """What to do when the file given as a gait library is not one (a gait file, the crouch
 library)."""
@@ -46,7 +46,7 @@ DEFAULT_START_STEP = 0.45
 """m: a walk starts as if it had just landed a step of this length (the paper's nominal)."""
 SUBSTITUTE_SCALE = (0.05, 0.05)
 """(m, dimensionless): the distance of (L_prev, c_in, L_next) corners for substituting a
-transition that did not converge (`GaitLibrary._nearest_converged`): one grid spacing of
+transition that did not converge (`GaitLibrary.nearest_converged`): one grid spacing of
 step length weighs as much as 0.05 of speed factor."""
 GRID_DECIMALS = 4
 """A transition's L_prev / L_next is on the step grid if it rounds to a grid value here."""
@@ -86,7 +86,7 @@ def _read_library(path: Path, what: str, command: str, check_model: bool,
 
 def library_file(library: Path | str | None) -> tuple[Path, str]:
     """(path, the command that rebuilds it) of `library`: a name of `LIBRARY_FILES`, a path to
-    a library file (built by `python -m codegen.gait_library --grid A:B --out PATH`), or None
+    a library file (built by `python -m gaitopt.library --grid A:B --out PATH`), or None
     (`DEFAULT_LIBRARY`). Anything else that is not a .json path (a misspelled name) is
     refused (GaitLibraryError). The path of a shipped library takes its make target; the
     path of another shipped file (the nominal gait, the crouch library) is never offered as
@@ -102,7 +102,7 @@ def library_file(library: Path | str | None) -> tuple[Path, str]:
         if resolved == shipped.resolve():
             return path, command
     target = "PATH" if resolved.parent == GAITS_DIR.resolve() else str(library)
-    return path, f"python -m codegen.gait_library --grid A:B --out {target}"
+    return path, f"python -m gaitopt.library --grid A:B --out {target}"
 
 
 def _bracket(grid: np.ndarray, x: float) -> tuple[int, int, float, bool]:
@@ -338,7 +338,7 @@ class GaitLibrary:
             self._head_peak = peak
         return self._head_peak
 
-    def _nearest_converged(self, i: int, j: int, m: int) -> tuple[int, int, int]:
+    def nearest_converged(self, i: int, j: int, m: int) -> tuple[int, int, int]:
         """The converged transition nearest the corner (i, j, m) that did not converge, by
         SUBSTITUTE_SCALE: |dL_prev| / 0.05 m + |dc_in| / 0.05 + |dL_next| / 0.05 m. The speed
         counts as much as the step lengths: a start too slow for any step from L_prev (the
@@ -361,7 +361,7 @@ class GaitLibrary:
         Returns (alpha (4, 6), theta_bounds (2,), plan) where plan records the indices: the
         corners used with their weights, the interpolated c_out, and which index was clamped.
         A corner whose solve did not converge is replaced by the nearest converged one
-        (`_nearest_converged`; counted in `substituted`). Units: L in m, c dimensionless.
+        (`nearest_converged`; counted in `substituted`). Units: L in m, c dimensionless.
         """
         i0, i1, wi, clamp_prev = _bracket(self.step_grid, L_prev)
         m0, m1, wm, clamp_next = _bracket(self.step_grid, L_next)
@@ -376,7 +376,7 @@ class GaitLibrary:
                 for m, w_m in _weighted(m0, m1, wm):
                     w = w_i * w_j * w_m
                     ii, jj, mm = ((i, j, m) if self.converged[i, j, m]
-                                  else self._nearest_converged(i, j, m))
+                                  else self.nearest_converged(i, j, m))
                     substituted += (ii, jj, mm) != (i, j, m)
                     alpha += w * self.alpha[ii, jj, mm]
                     tb += w * self.theta_bounds[ii, jj, mm]

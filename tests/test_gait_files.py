@@ -233,7 +233,7 @@ def test_a_broken_gait_library_is_refused_naming_the_file_and_field(tmp_path, fa
         GaitLibrary.load(path)
     message = str(caught.value)
     assert str(path) in message and expected in message, message
-    assert "python -m codegen.gait_library --grid" in message and f"--out {path}" in message
+    assert "python -m gaitopt.library --grid" in message and f"--out {path}" in message
 
 
 @pytest.mark.parametrize("fault", ["truncated", "not JSON"])
@@ -248,7 +248,7 @@ def test_a_truncated_gait_library_names_the_file_and_its_command(tmp_path, fault
 
 def test_the_nominal_gait_given_as_a_library_is_not_offered_for_overwriting(tmp_path, capsys):
     """--library rabbit_cbf/gaits/nominal.json: said to be a gait file, not a library; no
-    advice to write a library over it (today: "run: python -m codegen.gait_library --grid
+    advice to write a library over it (today: "run: python -m gaitopt.library --grid
     A:B --out rabbit_cbf/gaits/nominal.json")."""
     from rabbit_cbf.cli import EXIT_BAD_ARGS, main
     from rabbit_cbf.gait_library import library_file
@@ -259,7 +259,7 @@ def test_the_nominal_gait_given_as_a_library_is_not_offered_for_overwriting(tmp_
             GaitLibrary.load(given)
         message = str(caught.value)
         assert "is a gait file, not a gait library" in message, message
-        assert "python -m codegen.gait_library" in message and "standard / wide" in message
+        assert "python -m gaitopt.library" in message and "standard / wide" in message
         assert f"--out {given}" not in message and "--out rabbit_cbf/gaits/nominal.json" \
             not in message, message
     # No shipped file but a library is ever the --out of a rebuild command.

@@ -130,7 +130,7 @@ def test_a_start_too_slow_for_its_row_is_planned_at_its_own_speed(library):
     step length: a neighbouring L_prev at its slowest speed, not 0.25 m's own at 0.905."""
     i = int(np.argmin(np.abs(library.step_grid - 0.25)))
     assert not library.converged[i, 0].any()
-    ii, jj, mm = library._nearest_converged(i, 0, i + 1)
+    ii, jj, mm = library.nearest_converged(i, 0, i + 1)
     assert (ii, mm) != (i, i + 1) and abs(ii - i) == 1 and mm == i + 1
     assert abs(library.speed_grid[ii, jj] - library.speed_grid[i, 0]) <= 0.05
     _, _, plan = library.interpolate(0.256, 0.787, 0.291)  # seed 43's step 26
@@ -173,7 +173,7 @@ def test_off_grid_pairs_land(robot):
 def test_make_gait_library_reproduces_a_shipped_gait(library):
     """Rebuild one transition as `make gait-library` does (its first warm start, the periodic
     gait of its row) and one periodic gait from its cold start; compare with the file."""
-    from codegen import gait_library as gl
+    from gaitopt import sweep as gl
     from gaitopt.design import StepNlp
 
     P = {p["step_length"]: p for p in library.record["periodic"]}
@@ -185,7 +185,7 @@ def test_make_gait_library_reproduces_a_shipped_gait(library):
     i = int(np.argmin(np.abs(library.step_grid - start_L)))
     c_in = float(library.speed_grid[i, 0])
     P_full = P[start_L]
-    start, end = gl._boundaries(P_full, c_in, P_full)
+    start, end = gl.boundaries(P_full, c_in, P_full)
     nlp = StepNlp(gl.bounds_for("transition"), "transition", n_grid=gl.N_GRID, expand=True)
     rebuilt = nlp.solve(start_L, start=start, end=end, guess=P_full)
     assert gl.converged(rebuilt)
@@ -254,7 +254,7 @@ def test_libraries_are_tied_to_the_model_not_to_every_codegen_file(tmp_path):
     (tmp_path / "codegen" / "model.py").write_text("# another model\n")
     assert hash_model_inputs(tmp_path) != hash_model_inputs()
     for source, load, command in ((LIBRARY_FILE, GaitLibrary.load,
-                                   "codegen.gait_library --grid 0.20:0.65 --out"),
+                                   "gaitopt.library --grid 0.20:0.65 --out"),
                                   (CROUCH_FILE, lambda p: CrouchLibrary.load(
                                       GaitLibrary.load(), p), "make crouch-library")):
         record = json.loads(source.read_text())

@@ -166,7 +166,7 @@ def test_make_crouch_library_reproduces_a_shipped_gait(crouch):
     the normal library's P(0.45)) and compare with the file."""
     from dataclasses import replace
 
-    from codegen import gait_library as gl
+    from gaitopt import sweep as gl
     from gaitopt.design import StepNlp
 
     level = crouch.record["levels"][0]
