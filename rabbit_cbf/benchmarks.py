@@ -15,8 +15,8 @@ import time
 import numpy as np
 
 from rabbit_cbf import parameters as par
-from rabbit_cbf.barriers import BarrierParams
-from rabbit_cbf.clf import ResClf
+from rabbit_cbf.control.barriers import BarrierParams
+from rabbit_cbf.control.clf import ResClf
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.timing import percentiles_us
 

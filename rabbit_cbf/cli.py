@@ -522,8 +522,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rabbit-cbf", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
+    from rabbit_cbf.control.qp import BACKENDS as QP_BACKENDS
     from rabbit_cbf.planner import GAIT_CHOICES
-    from rabbit_cbf.qp import BACKENDS as QP_BACKENDS
     from rabbit_cbf.terrain import DEFAULT_TERRAIN
     from rabbit_cbf.walk import CONTROLLERS, DEFAULT_STEPS, SCENARIOS
 

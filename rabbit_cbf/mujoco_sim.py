@@ -236,8 +236,7 @@ class MujocoSimulator:
                     lifted = True
                 if touchdown is None and lifted and self._foot_contact(swing) is not None:
                     touchdown = (t, float(foot[0]))  # the impact begins
-                    if hasattr(controller, "touchdown"):
-                        controller.touchdown()  # its swing-foot barriers are done
+                    controller.touchdown()  # e.g. its swing-foot barriers are done
                     rec.impact_t.append(t)
                     rec.impact_q.append(q_before)
                     rec.impact_dq.append(dq_before)

@@ -109,7 +109,7 @@ def plot_angle_convention(robot, path: Path | str, q=SAMPLE_Q) -> Path:
 def nominal_orbit(robot, gait, n: int = 200):
     """(q5, dq5) along the gait's periodic orbit, by simulating one io-pd step from its
     fixed point (so the cycle is the one the closed loop actually follows)."""
-    from rabbit_cbf.controllers import IoPd
+    from rabbit_cbf.control import IoPd
     from rabbit_cbf.simulator import HybridSimulator
 
     res = HybridSimulator(robot).run(IoPd(robot, gait), gait.q_plus, gait.dq_plus, 1)

@@ -28,10 +28,10 @@ import time
 import numpy as np
 
 from rabbit_cbf import state as st
-from rabbit_cbf.clf import transverse_dynamics
-from rabbit_cbf.controllers import ClfQp
+from rabbit_cbf.control import ClfQp
+from rabbit_cbf.control.clf import transverse_dynamics
+from rabbit_cbf.control.qp import clarabel_backend
 from rabbit_cbf.gait import Gait
-from rabbit_cbf.qp import clarabel_backend
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.simulator import HybridSimulator
 from rabbit_cbf.timing import percentiles_us
@@ -125,7 +125,7 @@ def bench_barrier_tick(n_ticks: int, robot: Rabbit, gait: Gait, progress=print) 
     """The clf-cbf-qp tick (17 rows: CLF, 5 barriers, 3 contact, 8 torque) on a real walk over
     regularly spaced 4 cm footholds (0.45 m, the gait's own step), timed in the walk and
     replayed on its recorded states like the fast path above (no naive baseline)."""
-    from rabbit_cbf.controllers import ClfCbfQp
+    from rabbit_cbf.control import ClfCbfQp
     from rabbit_cbf.terrain import Footholds
 
     n_steps = _steps_for(n_ticks, gait, HybridSimulator(robot).config.control_dt)
@@ -164,7 +164,7 @@ def bench_backends(n_ticks: int, robot: Rabbit, gait: Gait, baseline_median_us: 
     `BACKEND_TERRAIN_SEED`), each timed by the controller inside a real walk of at least
     `n_ticks` ticks: tick_us (median, p99, max), n_ticks, the solver's iterations per tick,
     the walk's real-time factor, and the naive baseline's median over the tick median."""
-    from rabbit_cbf.qp import BACKENDS
+    from rabbit_cbf.control.qp import BACKENDS
     from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
 
     out = {}

@@ -26,7 +26,7 @@ import numpy as np
 
 from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
-from rabbit_cbf.controllers import ClfCbfQp, ClfQp, IoPd
+from rabbit_cbf.control import ClfCbfQp, ClfQp, IoPd
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.outputs import SUMMARY_NAME, RunDirectory
 from rabbit_cbf.streaming import STREAM_STEPS, SummaryMerger, TrajectoryStream
@@ -414,7 +414,7 @@ class ControllerSpec:
                              f"given, a scenario's default: io-pd for nominal); choose "
                              f"clf-cbf-qp or drop them")
         if self.qp_backend is not None:
-            from rabbit_cbf.qp import BACKENDS
+            from rabbit_cbf.control.qp import BACKENDS
 
             if self.qp_backend not in BACKENDS:
                 raise ValueError(f"unknown QP backend {self.qp_backend!r}; choose from "
@@ -434,7 +434,7 @@ class ControllerSpec:
 
     def gains(self):
         """The clf-cbf-qp's `BarrierGains`: the gaits' defaults with `barrier_gains` on top."""
-        from rabbit_cbf.barriers import BarrierGains, default_gains
+        from rabbit_cbf.control.barriers import BarrierGains, default_gains
 
         base = dataclasses.asdict(default_gains(self.gaits))
         unknown = [k for k, _ in self.barrier_gains if k not in base]

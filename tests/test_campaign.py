@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from rabbit_cbf import parameters as par
-from rabbit_cbf.barriers import NOMINAL_GAINS
+from rabbit_cbf.control.barriers import NOMINAL_GAINS
 from rabbit_cbf.campaign import CampaignSpec, parse_seeds, run_campaign
 from rabbit_cbf.cli import main
-from rabbit_cbf.controllers import ClfQp
+from rabbit_cbf.control import ClfQp
 from rabbit_cbf.gait import GAITS_DIR, Gait
 from rabbit_cbf.outputs import CAMPAIGN_FORMAT
 from rabbit_cbf.terrain import Footholds
@@ -412,7 +412,7 @@ def test_cli_campaign_refuses_bad_numbers(tmp_path):
 
 
 def test_controller_spec_barrier_options_are_checked():
-    from rabbit_cbf.barriers import LIBRARY_GAINS, NOMINAL_GAINS
+    from rabbit_cbf.control.barriers import LIBRARY_GAINS, NOMINAL_GAINS
 
     spec = ControllerSpec("clf-cbf-qp", "library", barrier_gains={"far_gamma_b": 100})
     assert spec.gains().far_gamma_b == 100.0

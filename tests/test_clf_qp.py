@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from rabbit_cbf import parameters as par
-from rabbit_cbf import qp as qpmod
-from rabbit_cbf.qp import clarabel_backend
+from rabbit_cbf.control import qp as qpmod
+from rabbit_cbf.control.qp import clarabel_backend
 from rabbit_cbf import state as st
-from rabbit_cbf.clf import ResClf, transverse_dynamics
-from rabbit_cbf.controllers import ClfQp, VirtualConstraints
+from rabbit_cbf.control.clf import ResClf, transverse_dynamics
+from rabbit_cbf.control import ClfQp, QpProblem, VirtualConstraints
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.simulator import HybridSimulator
 from rabbit_cbf.walk import run_walk, summarize
@@ -100,13 +100,14 @@ def test_generated_qp_data_equals_the_formulas(robot, gait, hard_walk, relaxed):
     ctrl = ClfQp(robot, gait, relaxed=relaxed)
     vc = VirtualConstraints(robot, gait)
     for q, dq in zip(hard_walk.q[::150], hard_walk.dq[::150]):
-        ctrl._evaluate(q, dq)
+        problem = ctrl.evaluate(q, dq)
         A_hand, b_hand = _rows_by_hand(vc.evaluate(q, dq), ctrl.clf,
                                        -1.0 if relaxed else 0.0, U_MAX)
-        A = ctrl.qp.A_matrix(ctrl._A).toarray()
+        A = ctrl.qp.A_matrix(problem.A_data).toarray()
         assert np.allclose(A, A_hand, rtol=1e-9, atol=1e-12)
-        assert np.allclose(ctrl._b, b_hand, rtol=1e-9, atol=1e-9)
-        assert ctrl._data_sum[0] == pytest.approx(ctrl._A.sum() + ctrl._b.sum(), rel=1e-12)
+        assert np.allclose(problem.b, b_hand, rtol=1e-9, atol=1e-9)
+        assert problem.data_sum[0] == pytest.approx(problem.A_data.sum() + problem.b.sum(),
+                                                    rel=1e-12)
 
 
 def test_qp_sparsity_layout():
@@ -130,15 +131,15 @@ def test_every_clarabel_status_is_mapped():
 
 def test_reused_qp_refuses_what_clarabel_would_mishandle(robot, gait):
     ctrl = ClfQp(robot, gait)
-    A, b = ctrl._A.copy(), ctrl._b.copy()
+    A, b = ctrl.problem.A_data.copy(), ctrl.problem.b.copy()
     bad = A.copy()
     bad[3] = np.nan
     with pytest.raises(ValueError, match="finite data"):
-        clarabel_backend.ClarabelQp(ctrl.qp.H, 9, bad, b)
+        clarabel_backend.ClarabelQp(QpProblem.from_data(ctrl.problem.H, bad, b))
     settings = clarabel_backend.solver_settings()
     settings.presolve_enable = True
     with pytest.raises(ValueError, match="presolve_enable"):
-        clarabel_backend.ClarabelQp(ctrl.qp.H, 9, A, b, settings)
+        clarabel_backend.ClarabelQp(QpProblem.from_data(ctrl.problem.H, A, b), settings)
     assert ctrl.qp.update(bad, b) is False  # non-finite data never reaches the solver
     with pytest.raises(ValueError, match="slack_penalty"):
         qpmod.cost_matrix(0.0)
@@ -187,7 +188,7 @@ def test_clf_qp_walk_files(clf_walk50):
 
 def _fresh_torque(ctrl):
     assert ctrl.qp.solve_fresh() == qpmod.SOLVED
-    u = ctrl._u_star + ctrl._LgLf_inv @ ctrl.qp.x[:4]
+    u = ctrl.problem.u_star + ctrl.problem.LgLf_inv @ ctrl.qp.x[:4]
     return np.clip(u, -U_MAX, U_MAX)
 
 
@@ -217,9 +218,9 @@ def test_kkt_conditions_on_every_tick(robot, gait, hard_walk):
     for q, dq in zip(hard_walk.q, hard_walk.dq):
         ctrl(q, dq)
         qp = ctrl.qp
-        A = qp.A_matrix(ctrl._A).toarray()
+        A = qp.A_matrix(ctrl.problem.A_data).toarray()
         x, z = qp.x, qp.z
-        slack = ctrl._b - A @ x
+        slack = ctrl.problem.b - A @ x
         objective = 0.5 * x @ (qp.H @ x)
         assert slack.min() >= -1e-9
         assert z.min() >= -1e-9
@@ -318,9 +319,10 @@ def test_answer_function_reads_the_qp_data_in_place(robot, gait, lib):
     """The answer function shares the QP data buffers (no copies); a wrong buffer is refused."""
     ctrl = ClfQp(robot, gait)
     ctrl(gait.q_plus, gait.dq_plus)
-    names = ctrl._answer.input_names
-    assert np.shares_memory(ctrl._answer.inputs[names.index("A_data")], ctrl._A)
-    assert np.shares_memory(ctrl._answer.inputs[names.index("LgLf_inv")], ctrl._LgLf_inv)
+    problem = ctrl.problem
+    names = problem.answer.input_names
+    assert np.shares_memory(problem.answer.inputs[names.index("A_data")], problem.A_data)
+    assert np.shares_memory(problem.answer.inputs[names.index("LgLf_inv")], problem.LgLf_inv)
     answer = lib.bind("clf_qp_answer")
     with pytest.raises(ValueError, match="column-major"):
         answer.share_input(names.index("b"), np.zeros(5))

@@ -190,7 +190,7 @@ def test_controllers_refuse_a_state_of_the_wrong_shape(robot, name):
 
 
 def test_torque_limits_must_be_positive(robot):
-    from rabbit_cbf.controllers import ClfQp, IoPd
+    from rabbit_cbf.control import ClfQp, IoPd
 
     gait = Gait.load()
     for limit in (-5, 0, float("nan"), float("inf"), True):

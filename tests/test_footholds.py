@@ -9,8 +9,8 @@ import pytest
 
 from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
-from rabbit_cbf.barriers import BarrierGains, BarrierParams
-from rabbit_cbf.controllers import ClfCbfQp
+from rabbit_cbf.control import ClfCbfQp
+from rabbit_cbf.control.barriers import BarrierGains, BarrierParams
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.simulator import HybridSimulator
 from rabbit_cbf.terrain import Footholds, check_foothold_parameters
@@ -31,19 +31,20 @@ class CheckedClfCbfQp(ClfCbfQp):
 
     def __init__(self, robot, gait, **kwargs):
         super().__init__(robot, gait, **kwargs)
-        self._barriers = robot.lib.bind("barriers")
-        self._model_params = robot.model_params
+        self.check_barriers = robot.lib.bind("barriers")
+        self.model_params = robot.model_params
         self.worst = np.inf
         self.checked = 0
 
     def __call__(self, q, dq):
         u = super().__call__(q, dq)
         if self.outcome[-1] == 0:
-            g, dg, h, dh = self._barriers(q, dq, u, self.barriers.vector, self._model_params)
+            g, dg, h, dh = self.check_barriers(q, dq, u, self.barriers.vector,
+                                               self.model_params)
             gamma = np.array([self.barriers[n] for n in ("far_gamma", "near_gamma",
                               "ceiling_gamma", "obstacle_gamma", "clearance_gamma")])
             margin = (dh + gamma * h**3) / np.maximum(1.0, np.abs(gamma * h**3) + np.abs(dh))
-            active = np.isfinite(self._h)  # the QP data's h is +inf for a barrier that is off
+            active = np.isfinite(self.problem.h)  # the QP data's h: +inf for a barrier off
             if active.any():
                 self.worst = min(self.worst, float(margin[active].min()))
                 self.checked += 1
@@ -95,9 +96,9 @@ def test_near_circle_keeps_the_foot_out_only_short_of_l_min(robot, gait):
     far, near = st.BARRIERS.index("foothold_far"), st.BARRIERS.index("foothold_near")
     for l_min, near_on in ((foot_x - 0.01, False), (foot_x + 0.01, True)):
         ctrl.barriers.set_foothold(l_min, l_min + 0.04)
-        ctrl._evaluate(gait.q_minus, gait.dq_minus)
-        assert np.isfinite(ctrl._h[far])
-        assert np.isfinite(ctrl._h[near]) == near_on, (l_min, foot_x)
+        h = ctrl.evaluate(gait.q_minus, gait.dq_minus).h
+        assert np.isfinite(h[far])
+        assert np.isfinite(h[near]) == near_on, (l_min, foot_x)
 
 
 def test_library_far_circle_is_no_steeper_than_the_steepest_short_step(robot):
@@ -105,7 +106,7 @@ def test_library_far_circle_is_no_steeper_than_the_steepest_short_step(robot):
     campaigns in its docstring): about the touchdown direction of the wide library's
     steepest short gait, P(0.15) at 0.99 rad, below the nominal 1.14 that cut across the
     short steps' descent, and far from the paper's vertical wall (0)."""
-    from rabbit_cbf.barriers import LIBRARY_GAINS, NOMINAL_GAINS, default_gains
+    from rabbit_cbf.control.barriers import LIBRARY_GAINS, NOMINAL_GAINS, default_gains
     from rabbit_cbf.gait_library import GaitLibrary
 
     assert default_gains("library") is LIBRARY_GAINS and LIBRARY_GAINS.far_tilt == 1.0
@@ -133,8 +134,8 @@ def test_barrier_parameters_are_checked():
 def test_reanchoring_changes_nothing_on_the_orbit(robot, gait):
     ctrl = ClfCbfQp(robot, gait)
     assert ctrl.reanchor_outputs(gait.q_plus, gait.dq_plus)
-    assert np.abs(ctrl._alpha - gait.alpha.ravel(order="F")).max() < 1e-9
-    assert np.abs(ctrl._theta_bounds - gait.theta_bounds).max() < 1e-12
+    assert np.abs(ctrl.vc.alpha - gait.alpha.ravel(order="F")).max() < 1e-9
+    assert np.abs(ctrl.vc.theta_bounds - gait.theta_bounds).max() < 1e-12
 
 
 # --- terrain --------------------------------------------------------------------------------
@@ -278,9 +279,9 @@ def test_generated_cbf_qp_rows_equal_the_formulas(robot, gait):
         base_q, base_dq = (gait.q_minus, gait.dq_minus) if trial % 2 else (gait.q_plus,
                                                                            gait.dq_plus)
         q, dq = base_q + rng.uniform(-0.03, 0.03, 5), base_dq + rng.uniform(-0.3, 0.3, 5)
-        ctrl._evaluate(q, dq)
-        A, b = ctrl.qp.A_matrix(ctrl._A).toarray(), ctrl._b.copy()
-        u_star, L_inv = ctrl._u_star.copy(), ctrl._LgLf_inv.copy()
+        problem = ctrl.evaluate(q, dq)
+        A, b = ctrl.qp.A_matrix(problem.A_data).toarray(), problem.b.copy()
+        u_star, L_inv = problem.u_star.copy(), problem.LgLf_inv.copy()
 
         def dh(u):
             return barriers(q, dq, u, params, mp)[3].copy()
@@ -298,7 +299,7 @@ def test_generated_cbf_qp_rows_equal_the_formulas(robot, gait):
         rows += [(L_inv[k], 150 - u_star[k]) for k in range(4)]
         rows += [(-L_inv[k], 150 + u_star[k]) for k in range(4)]
         for i, (a, rhs) in enumerate(rows, start=1):
-            if i <= 5 and not np.isfinite(ctrl._h[i - 1]):  # barrier off (clearance: l_f >= 0)
+            if i <= 5 and not np.isfinite(problem.h[i - 1]):  # off (clearance: l_f >= 0)
                 assert np.all(A[i] == 0) and b[i] == 1
                 switched_off += 1
                 continue

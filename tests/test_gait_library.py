@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rabbit_cbf import parameters as par
-from rabbit_cbf.controllers import ClfQp
+from rabbit_cbf.control import ClfQp
 from rabbit_cbf.gait import Gait, reanchored
 from rabbit_cbf.gait_library import GaitLibrary, LibraryPlanner, _bracket
 from rabbit_cbf.planner import StepContext

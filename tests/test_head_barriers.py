@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rabbit_cbf import parameters as par
-from rabbit_cbf.barriers import BarrierParams
+from rabbit_cbf.control.barriers import BarrierParams
 from rabbit_cbf.gait_library import HEAD_MARGIN, CrouchLibrary, GaitLibrary, LibraryPlanner
 from rabbit_cbf.terrain import Ceiling, Obstacle
 from rabbit_cbf.walk import (DEFAULT_CEILING, DEFAULT_OBSTACLE, NOMINAL_HEAD_PEAK,
@@ -134,7 +134,7 @@ def test_crouched_grid_gaits_walk_their_step_under_the_clf_qp(robot, crouch):
     """Each crouched grid gait that the 0.45 m scenarios use (L_prev or L_next = 0.45 m, every
     level and table) from its exact start, one step under the CLF-QP on the full model: lands
     within 5 mm of its step length, |u| <= 150 N m, stance foot pressed, |t/n| <= 0.6."""
-    from rabbit_cbf.controllers import ClfQp
+    from rabbit_cbf.control import ClfQp
     from rabbit_cbf.gait import Gait
     from rabbit_cbf.simulator import HybridSimulator
     from rabbit_cbf.walk import contact_summary

@@ -8,7 +8,7 @@ from conftest import random_states
 
 from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
-from rabbit_cbf.controllers import IoPd
+from rabbit_cbf.control import IoPd
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.simulator import HybridSimulator, ModelError
 from rabbit_cbf.walk import run_walk

@@ -119,7 +119,7 @@ def test_library_walk_over_footholds_in_mujoco(robot, tmp_path):
 
 
 def test_mujoco_walk_stops_when_asked(robot):
-    from rabbit_cbf.controllers import IoPd
+    from rabbit_cbf.control import IoPd
     from rabbit_cbf.gait import Gait
     from rabbit_cbf.mujoco_sim import MujocoSimulator
 

@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rabbit_cbf import qp as qpmod
+from rabbit_cbf.control import qp as qpmod
 from rabbit_cbf import state as st
-from rabbit_cbf.qp import clarabel_backend, daqp_backend
+from rabbit_cbf.control import QpProblem
+from rabbit_cbf.control.qp import clarabel_backend, daqp_backend
 from rabbit_cbf.walk import ControllerSpec, TerrainSpec, run_walk
 
 
@@ -29,9 +30,12 @@ def test_every_daqp_exit_flag_is_mapped():
     assert daqp_backend.STATUS_MAP["optimal"] == qpmod.SOLVED
     assert [k for k, v in daqp_backend.STATUS_MAP.items() if v == qpmod.SOLVED] == ["optimal"]
     assert daqp_backend.status_name(-99) == "unknown_-99"
-    backend = object.__new__(daqp_backend.DaqpQp)  # the mapping step only, no solver
-    backend.checker = None
-    assert qpmod.QpBackend._accept(backend, "unknown_-99", None, None, 0) == qpmod.OTHER
+    # A backend on a small feasible QP (x = 0 is its answer); an unknown status is OTHER.
+    A_data = np.random.default_rng(0).normal(size=st.N_U * 9 + 1)
+    backend = daqp_backend.DaqpQp(QpProblem.from_data(qpmod.cost_matrix(1e6), A_data,
+                                                      np.ones(9)))
+    assert backend.accept("unknown_-99", None, None, 0) == qpmod.OTHER
+    assert backend.raw_status == "unknown_-99"
 
 
 def test_unknown_backend_is_refused():
@@ -52,24 +56,26 @@ def compared(robot):
     terrain = TerrainSpec("footholds", seed=3)
     spec = ControllerSpec("clf-cbf-qp", qp_backend="daqp").resolve("footholds")
     ctrl = spec.build(robot, gait, terrain.build(30))
-    ref = clarabel_backend.ClarabelQp(ctrl.qp.H, ctrl.n_rows, ctrl._A.copy(), ctrl._b.copy())
-    tight = clarabel_backend.ClarabelQp(ctrl.qp.H, ctrl.n_rows, ctrl._A.copy(), ctrl._b.copy())
-    tight.fresh_settings = tight_settings()
+    problem = ctrl.problem
+    ref = clarabel_backend.ClarabelQp(QpProblem.from_data(problem.H, problem.A_data, problem.b))
+    tight = clarabel_backend.ClarabelQp(QpProblem.from_data(problem.H, problem.A_data,
+                                                            problem.b),
+                                        fresh_settings=tight_settings())
     rows = []
     solve = ctrl.__class__.__call__
 
     def tick(q, dq):
         u = solve(ctrl, q, dq)
-        code = ctrl.outcome[-1]
+        code = ctrl.log.outcome[-1]
         x = ctrl.qp.x if code == qpmod.SOLVED else None
         lam = ctrl.qp.z if code == qpmod.SOLVED else None
-        A, b = ctrl.qp.A_dense(ctrl._A), ctrl._b.copy()
+        A, b = problem.A_dense(), problem.b.copy()
         answers = []
         for reference in (ref, tight):
-            reference.update(ctrl._A.copy(), ctrl._b.copy())
+            reference.update(problem.A_data.copy(), problem.b.copy())
             ref_code = reference.solve_fresh()
             answers += [ref_code, None if ref_code != qpmod.SOLVED else np.clip(
-                ctrl._u_star + ctrl._LgLf_inv @ reference.x[: st.N_U], -ctrl.torque_limit,
+                problem.u_star + problem.LgLf_inv @ reference.x[: st.N_U], -ctrl.torque_limit,
                 ctrl.torque_limit)]
         rows.append((code, u.copy(), x, lam, A, b, *answers))
         return u
@@ -147,7 +153,8 @@ def test_clarabel_without_far_rows_equals_a_fresh_solve_of_the_true_qp(robot):
     terrain = TerrainSpec("footholds", seed=1)
     spec = ControllerSpec("clf-cbf-qp").resolve("footholds")
     ctrl = spec.build(robot, gait, terrain.build(10))
-    ref = clarabel_backend.ClarabelQp(ctrl.qp.H, ctrl.n_rows, ctrl._A.copy(), ctrl._b.copy())
+    problem = ctrl.problem
+    ref = clarabel_backend.ClarabelQp(QpProblem.from_data(problem.H, problem.A_data, problem.b))
     worst, far_ticks, n, unsolved = 0.0, 0, 0, []
     solve = ctrl.__class__.__call__
 
@@ -159,14 +166,14 @@ def test_clarabel_without_far_rows_equals_a_fresh_solve_of_the_true_qp(robot):
             nonlocal worst, far_ticks, n
             bound = ctrl.qp.far_bound()  # from the last tick's answer
             u = solve(ctrl, q, dq)
-            far_ticks += bool((ctrl._b > bound).any())
-            ref.update(ctrl._A.copy(), ctrl._b.copy())
-            assert ctrl.outcome[-1] == qpmod.SOLVED
+            far_ticks += bool((problem.b > bound).any())
+            ref.update(problem.A_data.copy(), problem.b.copy())
+            assert ctrl.log.outcome[-1] == qpmod.SOLVED
             n += 1
             if ref.solve_fresh() != qpmod.SOLVED:  # the true rows' bad scaling, see above
                 unsolved.append(ref.raw_status)
                 return u
-            u_ref = np.clip(ctrl._u_star + ctrl._LgLf_inv @ ref.x[: st.N_U],
+            u_ref = np.clip(problem.u_star + problem.LgLf_inv @ ref.x[: st.N_U],
                             -ctrl.torque_limit, ctrl.torque_limit)
             worst = max(worst, float(np.abs(u - u_ref).max()))
             return u
@@ -194,11 +201,11 @@ def test_generated_far_row_filter_equals_the_numpy_rule(lib, qp_function):
         b = 10.0 ** rng.uniform(-2, 3, n_rows) * rng.choice([-1, 1], n_rows)
         x_prev = rng.normal(scale=rng.choice([0.01, 1.0, 30.0]), size=st.N_QP_VARIABLES)
         A_kept, b_kept = far_fn(A_data, b, x_prev, clarabel_backend.ClarabelQp.far_params)
-        qp = clarabel_backend.ClarabelQp(H, n_rows, A_data, np.abs(b))
+        qp = clarabel_backend.ClarabelQp(QpProblem.from_data(H, A_data, np.abs(b)))
         qp.x_list = list(x_prev)
         sent = {}
         qp.solver = type("Spy", (), {"update": lambda self, A, b: sent.update(A=A, b=b)})()
-        qp._load(A_data, b)
+        assert qp.update(A_data, b)  # (finite) data goes to the solver, rows filtered
         far = b > qp.far_bound()
         n_far, n_kept = n_far + far.sum(), n_kept + (~far).sum()
         assert np.array_equal(A_kept, sent["A"]) and np.array_equal(b_kept, sent["b"])

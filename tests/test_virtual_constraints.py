@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import random_states
-from rabbit_cbf.controllers import VirtualConstraints
+from rabbit_cbf.control import VirtualConstraints
 from rabbit_cbf.gait import GAITS_DIR, Gait
 from tolerances import assert_close
 

@@ -9,7 +9,7 @@ import pytest
 
 from rabbit_cbf import parameters as par
 from rabbit_cbf.analysis import fixed_point, return_map_jacobian
-from rabbit_cbf.controllers import IoPd
+from rabbit_cbf.control import IoPd
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.simulator import HybridSimulator, SimConfig
 from rabbit_cbf.walk import run_walk

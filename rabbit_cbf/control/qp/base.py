@@ -1,11 +1,14 @@
 """The solver seam of the CLF(-CBF)-QP: one interface, solver-independent outcomes.
 
 A QP here is  min 1/2 x^T H x  s.t.  A x <= b, x = (mu (4,), d1), with H constant and A's
-sparsity fixed (`state.qp_sparsity`: the mu columns dense, d1 only in the CLF row). A backend
-is built once on a first problem and then, every tick, gets the new nonzeros of A and b
+sparsity fixed (`state.qp_sparsity`: the mu columns dense, d1 only in the CLF row): a
+`rabbit_cbf.control.problem.QpProblem`. A backend is built once on the problem (its current
+data is the first problem solved) and then, every tick, gets the new nonzeros of A and b
 (`update`) and solves (`solve`); a tick it cannot answer is solved once more from scratch
-(`solve_fresh`). Every accepted answer passes the same independent check, whatever the
-solver: finite, and max(A x - b) <= `FEASIBILITY_TOL` on the unit-normalised rows.
+(`solve_fresh`). Everything a backend uses besides the data (the answer check, the row
+filter, the zero-copy buffers) it takes from the problem at construction. Every accepted
+answer passes the same independent check, whatever the solver: finite, and max(A x - b) <=
+`FEASIBILITY_TOL` on the unit-normalised rows.
 
 Outcome codes (`OUTCOMES`, recorded per tick in trajectory.npz as `qp_outcome`) mean the same
 thing with every backend; each backend also keeps its solver's own status name of the last
@@ -16,10 +19,14 @@ test checks it is complete).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rabbit_cbf import state as st
+
+if TYPE_CHECKING:
+    from rabbit_cbf.control.problem import QpProblem
 
 OUTCOMES = (
     "solved",             # an optimum, and the answer passed the independent check
@@ -84,11 +91,12 @@ class QpBackend:
     """What every backend does. Subclasses set `name`, `STATUS_MAP` (solver status -> an
     `OUTCOMES` code) and implement `_load(A_data, b)` (give the solver this data),
     `_solve()` and `_solve_fresh()` (each returning (status, x list or None, z or None,
-    iterations)).
+    iterations), which `solve` and `solve_fresh` hand to `accept`).
 
-    H: (5, 5) positive definite cost (dense or sparse); n_rows: constraint rows; A_data
-    (nnz,) and b (n_rows,) of a first problem (finite; any walking state will do).
-    After a solve, `x` (5,) / `x_list` hold the last accepted answer, `z` (n_rows,) its
+    problem: the `QpProblem`: H (5, 5) positive definite (dense or sparse), n_rows, and its
+    current A_data (nnz,) and b (n_rows,) as the first problem (finite; any walking state
+    will do). Its answer check (`problem.check`, None: numpy's `violation`) checks every
+    answer. After a solve, `x` (5,) / `x_list` hold the last accepted answer, `z` (n_rows,) its
     multipliers (>= 0 at an optimum), `iterations` the solver's count, `raw_status` its status.
     """
 
@@ -99,34 +107,35 @@ class QpBackend:
     max(floor, factor * max|x_prev|) on unit rows): an interior-point solver pays for them
     in iterations, an active-set solver does not."""
 
-    def __init__(self, H, n_rows: int, A_data: np.ndarray, b: np.ndarray):
-        self.H = H
-        self.n_rows = n_rows
-        self.A_data = np.array(A_data, dtype=float)
-        self.b = np.array(b, dtype=float)
+    def __init__(self, problem: QpProblem):
+        self.problem = problem
+        self.H = problem.H
+        self.n_rows = n_rows = problem.n_rows
+        self.A_data = np.array(problem.A_data, dtype=float)
+        self.b = np.array(problem.b, dtype=float)
         self._A_mu = self.A_data[: st.N_U * n_rows].reshape(st.N_U, n_rows)
         if not data_finite(self.A_data, self.b):
             raise ValueError(f"the first QP of a {self.name} backend must have finite data "
                              f"(build it at a regular walking state)")
         self.x_list = [0.0] * st.N_QP_VARIABLES
         self.z_values = np.zeros(n_rows)
-        self.checker = None
-        """Optional callable(x as a list) -> max(A x - b) for the current data, replacing the
-        numpy `violation` (the controllers pass a generated C function)."""
+        self.checker = problem.check
+        """callable(x as a list) -> max(A x - b) for the current data (the problem's
+        generated check), or None: the numpy `violation`."""
         self.row_filter = None
-        """Optional callable() -> (A_data, b) as lists: the current data with the rows that
-        cannot bind at `far_params` written as 0 x <= 1 (a generated C function the
-        controllers pass to a backend with `far_params`)."""
+        """callable() -> (A_data, b) as lists: the current data with the rows that cannot
+        bind at `far_params` written as 0 x <= 1 (`problem.row_filter(far_params)`, taken by
+        a backend with `far_params`), or None."""
         self.iterations = 0
         self.raw_status = None
 
     data_finite = staticmethod(data_finite)
 
     def bind_data(self, A_rows: np.ndarray, b: np.ndarray) -> None:
-        """Optional zero-copy binding: from now on, whenever `update` is called, the caller's
-        buffers already hold that tick's data: A_rows as A (n_rows, 5) row-major (flat) and
-        b (n_rows,). A backend that can read them in place (DAQP) does; this default ignores
-        them (the data still arrives through `update`)."""
+        """Zero-copy binding: from now on, whenever `update` is called, these buffers already
+        hold that tick's data: A_rows as A (n_rows, 5) row-major (flat) and b (n_rows,). A
+        backend that can read them in place (DAQP, from its problem's `A_rows` and `b` at
+        construction) does; this default ignores them (the data arrives through `update`)."""
 
     def update(self, A_data: np.ndarray, b: np.ndarray, data_sum: float | None = None) -> bool:
         """Give the solver this tick's data. False (solver untouched) if non-finite.
@@ -144,15 +153,19 @@ class QpBackend:
 
     def solve(self) -> int:
         """Solve the updated problem with the reused solver; returns an `OUTCOMES` code."""
-        return self._accept(*self._solve())
+        return self.accept(*self._solve())
 
     def solve_fresh(self) -> int:
         """Solve the current data with a newly built solver (the slow, reference path)."""
         if not data_finite(self.A_data, self.b):
             return NON_FINITE_DATA
-        return self._accept(*self._solve_fresh())
+        return self.accept(*self._solve_fresh())
 
-    def _accept(self, status, x, z, iterations) -> int:
+    def accept(self, status, x, z, iterations) -> int:
+        """A solve's result: the solver's status (kept as `raw_status`), x (list), z,
+        iterations. Maps the status (`STATUS_MAP`, unknown ones to OTHER); a SOLVED answer
+        must also pass the answer check, and is then kept (`x_list`, `z_values`). Returns
+        the `OUTCOMES` code."""
         self.raw_status = status
         self.iterations = iterations
         code = self.STATUS_MAP.get(status, OTHER)

@@ -1,8 +1,8 @@
 """The Clarabel backend (the default): built once and updated every tick.
 
-The QP of `rabbit_cbf.qp.base` with all rows in one nonnegative cone. `ClarabelQp` builds one
-Clarabel solver at construction and, each tick, overwrites A's nonzeros and b (`update`) and
-solves (`solve`). This is the only module that imports clarabel.
+The QP of `rabbit_cbf.control.qp.base` with all rows in one nonnegative cone. `ClarabelQp`
+builds one Clarabel solver at construction and, each tick, overwrites A's nonzeros and b
+(`update`) and solves (`solve`). This is the only module that imports clarabel.
 
 Clarabel pitfalls this module is designed around (Clarabel 0.11):
 
@@ -36,7 +36,7 @@ import numpy as np
 from scipy import sparse
 
 from rabbit_cbf import state as st
-from rabbit_cbf.qp import base
+from rabbit_cbf.control.qp import base
 
 TOLERANCE = 1e-9
 """Clarabel's gap and feasibility tolerances (`robust_settings` says why not the default)."""
@@ -132,18 +132,23 @@ def robust_settings(max_iter: int = MAX_ITER) -> clarabel.DefaultSettings:
 class ClarabelQp(base.QpBackend):
     """One Clarabel solver for a QP of fixed structure, updated and solved every tick.
 
-    H: (5, 5) CSC cost (`cost_matrix`); the other arguments as `base.QpBackend`; settings:
-    the reused solver's (default `solver_settings`); drop_far_rows: hand the rows that cannot
-    bind (`FAR_ROW_FACTOR`) to the reused solver as 0 x <= 1. `solution` is Clarabel's raw
+    problem: as `base.QpBackend` (H is converted to CSC once); settings: the reused solver's
+    (default `solver_settings`); fresh_settings: the retry's (default `robust_settings` with
+    the same max_iter); drop_far_rows: hand the rows that cannot bind (`FAR_ROW_FACTOR`) to
+    the reused solver as 0 x <= 1, through the problem's generated row filter
+    (`problem.row_filter`) if it has one, else in numpy. `solution` is Clarabel's raw
     result of the last solve.
     """
 
     name = "clarabel"
     STATUS_MAP = STATUS_MAP
 
-    def __init__(self, H: sparse.csc_matrix, n_rows: int, A_data: np.ndarray, b: np.ndarray,
-                 settings: clarabel.DefaultSettings | None = None, drop_far_rows: bool = True):
-        super().__init__(sparse.csc_matrix(H), n_rows, A_data, b)
+    def __init__(self, problem, settings: clarabel.DefaultSettings | None = None,
+                 drop_far_rows: bool = True,
+                 fresh_settings: clarabel.DefaultSettings | None = None):
+        super().__init__(problem)
+        self.H = sparse.csc_matrix(problem.H)
+        n_rows = self.n_rows
         self.drop_far_rows = bool(drop_far_rows)
         self.indptr, self.indices = (np.array(a, dtype=np.int64) for a in st.qp_sparsity(n_rows))
         self.settings = settings or solver_settings()
@@ -151,8 +156,9 @@ class ClarabelQp(base.QpBackend):
             # Clarabel only refuses updates once presolve has actually removed a row, i.e. on
             # the first tick with an infinite b; refuse the settings up front instead.
             raise ValueError("a reused QP needs presolve_enable = False and "
-                             "input_sparse_dropzeros = False (see rabbit_cbf.qp.clarabel_backend)")
-        self.fresh_settings = robust_settings(self.settings.max_iter)
+                             "input_sparse_dropzeros = False (see "
+                             "rabbit_cbf.control.qp.clarabel_backend)")
+        self.fresh_settings = fresh_settings or robust_settings(self.settings.max_iter)
         self._q = np.zeros(st.N_QP_VARIABLES)
         self._cones = [clarabel.NonnegativeConeT(n_rows)]
         self.solver = self._build(self.A_data, self.b)
@@ -160,6 +166,7 @@ class ClarabelQp(base.QpBackend):
             raise RuntimeError("Clarabel refuses data updates with these settings; keep "
                                "presolve_enable and input_sparse_dropzeros False")
         self.solution = None
+        self.row_filter = problem.row_filter(self.far_params)
 
     def A_matrix(self, A_data: np.ndarray) -> sparse.csc_matrix:
         """A (n_rows, 5) in CSC from its nonzeros in `state.qp_sparsity` order."""

@@ -18,7 +18,7 @@ answer; if any of that fails the backend refuses to start, naming the fix.
 
 Every exit flag DAQP documents is mapped in `STATUS_MAP` (a test checks it); an unknown flag
 maps to "other". Only OPTIMAL (1) is accepted, and only after the independent answer check of
-`rabbit_cbf.qp.base`. The retry (`solve_fresh`) solves the same data through the Python
+`rabbit_cbf.control.qp.base`. The retry (`solve_fresh`) solves the same data through the Python
 `daqp.solve`, an independent path into the same solver.
 """
 
@@ -32,7 +32,7 @@ import daqp
 import numpy as np
 
 from rabbit_cbf import state as st
-from rabbit_cbf.qp import base
+from rabbit_cbf.control.qp import base
 
 LOWER_BOUND = 1e30
 """bl = -LOWER_BOUND: DAQP's "no lower bound" (its fval_bound and infinity are 1e30)."""
@@ -147,15 +147,19 @@ def status_name(flag: int) -> str:
 
 class DaqpQp(base.QpBackend):
     """A QP of fixed size solved every tick by DAQP's C API on buffers set up once: dense A
-    (n_rows, 5) row-major, rewritten in place from `A_data` each tick, bu = b, bl = -1e30.
-    Arguments as `base.QpBackend` (H dense or sparse)."""
+    (n_rows, 5) row-major, rewritten in place from `A_data` each tick, bu = b, bl = -1e30;
+    or, if the problem has them (`problem.A_rows`, a generated QP), A and b read in place
+    from the problem's buffers (`bind_data`). Arguments as `base.QpBackend` (H dense or
+    sparse)."""
 
     name = "daqp"
     STATUS_MAP = STATUS_MAP
 
-    def __init__(self, H, n_rows: int, A_data: np.ndarray, b: np.ndarray):
-        super().__init__(np.asarray(H.toarray() if hasattr(H, "toarray") else H, dtype=float),
-                         n_rows, A_data, b)
+    def __init__(self, problem):
+        super().__init__(problem)
+        H = problem.H
+        self.H = np.asarray(H.toarray() if hasattr(H, "toarray") else H, dtype=float)
+        n_rows = self.n_rows
         quadprog, defaults = c_api()
         n = st.N_QP_VARIABLES
         self._H = np.ascontiguousarray(self.H)
@@ -186,10 +190,12 @@ class DaqpQp(base.QpBackend):
             raise DaqpApiMismatch(f"DAQP's C API and daqp.solve disagree on the first problem "
                                   f"({status}: {x} against {x_ref}); install the pinned "
                                   f"daqp=={PINNED_VERSION}, or use --qp-backend clarabel")
+        if problem.A_rows is not None:
+            self.bind_data(problem.A_rows, problem.b)
 
     def bind_data(self, A_rows: np.ndarray, b: np.ndarray) -> None:
-        """DAQP reads A and b straight from the caller's buffers (the generated QP data's
-        `A_rows` and `b`): `update` then copies nothing."""
+        """DAQP reads A and b straight from these buffers (the generated QP data's `A_rows`
+        and `b`, bound at construction): `update` then copies nothing."""
         n = self.n_rows
         if (A_rows.dtype != np.float64 or A_rows.size != n * st.N_QP_VARIABLES
                 or not A_rows.flags.f_contiguous or b.dtype != np.float64 or b.shape != (n,)

@@ -2,7 +2,8 @@
 
 The generated functions take one vector `barrier_params` (`state.BARRIER_PARAM_NAMES`); this
 module is its only writer. Geometry is relative to the current stance foot (m); a controller
-updates it at the start of every step. See `codegen/barriers.py` for the barriers themselves.
+updates it at the start of every step (`BarrierSchedule`). See `codegen/barriers.py` for the
+barriers themselves.
 """
 
 from __future__ import annotations
@@ -174,3 +175,47 @@ class BarrierParams:
 
     def clear_contact(self) -> None:
         self._set(contact_on=0.0)
+
+
+class BarrierSchedule:
+    """Which barriers are on in each step, and where: the terrain relative to each step's
+    stance foot, written into `params` (a `BarrierParams`) at the start of every step.
+
+    footholds: a `rabbit_cbf.terrain.Footholds` (or None): at the start of step k the two
+        foothold barriers get [l_min, l_max] of foothold k relative to the stance foot (off
+        past the last foothold). ceiling: a `rabbit_cbf.terrain.Ceiling` (or None), on during
+        its steps. obstacle: a `rabbit_cbf.terrain.Obstacle` (or None), on in every step,
+        placed relative to each step's stance foot. swing_clearance: the swing-foot clearance
+        barrier on at the start of every step.
+    """
+
+    def __init__(self, params: BarrierParams, footholds=None, ceiling=None, obstacle=None,
+                 swing_clearance: bool = True):
+        self.params = params
+        self.footholds = footholds
+        self.ceiling = ceiling
+        self.obstacle = obstacle
+        self.swing_clearance = bool(swing_clearance)
+        params.set_clearance(self.swing_clearance)
+
+    def begin_step(self, index: int, stance_x: float) -> None:
+        """Step `index` starts with the stance foot at `stance_x` m."""
+        params = self.params
+        params.set_clearance(self.swing_clearance)
+        if self.footholds is not None and index < len(self.footholds):
+            params.set_foothold(*self.footholds.limits(index, stance_x))
+        else:
+            params.clear_foothold()
+        if self.ceiling is not None and index in self.ceiling.steps:
+            params.set_ceiling(self.ceiling.height)
+        else:
+            params.clear_ceiling()
+        if self.obstacle is not None:
+            params.set_obstacle(self.obstacle.x - stance_x, self.obstacle.z,
+                                self.obstacle.radius)
+
+    def touchdown(self) -> None:
+        """The swing foot is on the ground: its barriers (the foothold circles and the
+        clearance) are off until the next step begins."""
+        self.params.clear_foothold()
+        self.params.set_clearance(False)

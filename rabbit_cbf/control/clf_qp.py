@@ -1,0 +1,254 @@
+"""ClfQp (paper eq. 13-20): mu from the CLF-QP with torque saturation, solved every tick by a
+QP backend (`rabbit_cbf.control.qp`: Clarabel by default, or DAQP), u = u* + LgLf_y^-1 mu.
+
+A tick is one generated C call (all QP data, into the buffers of the controller's
+`QpProblem`), one solver data update, one solve (with the answer check), and one row of the
+controller's `TickLog`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from rabbit_cbf import parameters as par
+from rabbit_cbf import state as st
+from rabbit_cbf.control import qp as qpmod
+from rabbit_cbf.control.clf import ResClf
+from rabbit_cbf.control.problem import QpProblem, RowLayout
+from rabbit_cbf.control.tick_log import TickLog
+from rabbit_cbf.control.virtual_constraints import (
+    VirtualConstraints,
+    check_torque_limit,
+    tick_state,
+)
+from rabbit_cbf.gait import Gait, reanchored
+from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.timing import percentiles_us
+
+
+class ClfQp:
+    """CLF-QP with torque saturation (paper eq. 17-20) on a reused QP solver.
+
+    clf: the RES-CLF (epsilon, Q, lambda; `rabbit_cbf.control.clf.ResClf`).
+    slack_penalty: p1 of eq. 17, the weight of d1^2 against mu^T mu. Large, so the CLF
+        condition is only relaxed where the torque limits leave no other choice (d1 has the
+        units of dV/dt; normalising the row does not rescale the variable).
+    relaxed: True (default) relaxes the CLF row by d1 (eq. 17); False enforces the hard CLF
+        condition (eq. 16), which torque limits can make infeasible.
+    output_weights: W (4,) of the cost mu^T W mu (default I, the paper's); a small weight
+        makes that output the one the QP prefers to move.
+    reanchor: at the start of every step, re-anchor the outputs on the actual initial state
+        (`reanchor_outputs`), so an off-orbit impact leaves no output error to correct.
+    torque_limit: u_max = -u_min, N m.
+    qp_backend: the QP solver, one of `rabbit_cbf.control.qp.BACKENDS` ("clarabel", the
+        default, or "daqp"). settings: Clarabel's settings for the reused solver (Clarabel
+        only).
+
+    Built once: `vc` (the generated `<qp>_data` function bound with the gait, the CLF and
+    the QP parameters), `problem` (the `QpProblem` on its output buffers: H, the row layout,
+    the answer check, the row filter) and `qp` (the backend built on it). `evaluate(q, dq)`
+    fills the problem's data for a state without solving.
+
+    Failure rule, per tick: if the reused solver's answer is not `Solved` (or fails the
+    independent feasibility check of `rabbit_cbf.control.qp`), a freshly built solver solves
+    the same data once more; if that fails too the tick is recorded as failed and the
+    controller applies the documented fallback (`fallback_torque`): the eps-scaled Riccati
+    feedback mu = -K_eps eta (`ResClf.feedback_gain`) through the same pre-control, clipped
+    to +-torque_limit, or zero torque if even that is not finite (a singular decoupling
+    matrix).
+
+    Per tick `log` (`TickLog`) records the outcome code (`qp.OUTCOMES`), the iterations, the
+    slack d1, V, and the times of the C call, the data update, the solve and the whole tick
+    (`report()` sums them up).
+    """
+
+    name = "clf-qp"
+    qp_function = "clf_qp_data"
+    row_names = st.CLF_QP_ROWS
+
+    def __init__(self, robot: Rabbit, gait: Gait, clf: ResClf | None = None,
+                 slack_penalty: float = 1e6, relaxed: bool = True,
+                 torque_limit: float = par.TORQUE_LIMIT, settings=None,
+                 reanchor: bool = False, output_weights=None,
+                 qp_backend: str = qpmod.DEFAULT_BACKEND):
+        torque_limit = check_torque_limit(torque_limit)
+        self.clf = clf or ResClf()
+        self.gait = gait
+        self.reanchor = bool(reanchor)
+        self.torque_limit = float(torque_limit)
+        self.relaxed = bool(relaxed)
+        self.vc = VirtualConstraints(robot, gait, self.qp_function)
+        inputs = self.vc.inputs
+        inputs["P_eps"][:] = self.clf.P_eps.ravel(order="F")
+        inputs["qp_params"][:] = self.qp_params()
+        self._preload(inputs)
+        # The solver is built on a first problem with finite data: the gait's own start state.
+        data = self.vc.evaluate(gait.q_plus, gait.dq_plus)
+        options = {} if settings is None else {"settings": settings}
+        if options and qp_backend != "clarabel":
+            raise ValueError(f"settings are Clarabel's; the {qp_backend} backend takes none")
+        self.problem = QpProblem.generated(
+            robot.lib, self.qp_function, data, qpmod.cost_matrix(slack_penalty, output_weights),
+            RowLayout(self.row_names), self.torque_limit)
+        self.n_rows = self.problem.n_rows
+        self.qp = qpmod.make_backend(qp_backend, self.problem, **options)
+        self.fallback_gain = self.clf.feedback_gain
+        """K_eps (4, 8) of the fallback law (`fallback_torque`)."""
+        # The problem's buffers, held for the tick's hot path (all read-only views).
+        p = self.problem
+        self._A, self._b, self._data_sum, self._V = p.A_data, p.b, p.data_sum, p.V
+        self._u_star, self._LgLf_inv, self._eta = p.u_star, p.LgLf_inv, p.eta
+        self._u_out = p.u_answer
+        self.log = TickLog(h_source=p.h)
+
+    def _preload(self, inputs: dict) -> None:
+        """Hook for subclasses with more runtime inputs (before the first evaluation)."""
+
+    def qp_params(self) -> np.ndarray:
+        """The generated function's `qp_params` vector (`state.CLF_QP_PARAM_NAMES`)."""
+        return np.array([self.clf.rate, -1.0 if self.relaxed else 0.0, self.torque_limit])
+
+    def reset_records(self) -> None:
+        """Clear the tick log (a run starts)."""
+        self.log.reset()
+
+    def set_gait(self, gait: Gait) -> None:
+        """Track `gait` from now on: its Bezier coefficients and theta bounds go into the QP
+        data function's input buffers (a step planner calls this before `begin_step`, whose
+        re-anchoring then starts from this gait)."""
+        self.gait = gait
+        self.vc.set_gait(gait)
+
+    def begin_step(self, index: int, stance_x: float, q=None, dq=None) -> None:
+        """Called with each step's initial state; re-anchors the outputs if asked. Step 0
+        starts a new run: the tick log restarts, so it lines up with its trajectory."""
+        if index == 0:
+            self.reset_records()
+        if self.reanchor and q is not None:
+            self.reanchor_outputs(q, dq)
+
+    def touchdown(self) -> None:
+        """Nothing to do when the swing foot touches down (see `Controller.touchdown`)."""
+
+    def reanchor_outputs(self, q: np.ndarray, dq: np.ndarray) -> bool:
+        """Make y = dy = 0 at the step's initial state (q, dq) (`gait.reanchored`): the
+        first two Bezier columns and theta_start come from the state. Skipped (returns False,
+        the gait's own coefficients are used) if theta is not increasing."""
+        anchored = reanchored(self.gait.alpha, self.gait.theta_bounds, q, dq)
+        self.vc.write(*(anchored or (self.gait.alpha, self.gait.theta_bounds)))
+        return anchored is not None
+
+    def evaluate(self, q, dq) -> QpProblem:
+        """Fill `problem`'s data (A, b, u*, LgLf_y^-1, eta, V, h) for the state (q, dq), as a
+        tick does, without solving or logging; returns the problem."""
+        self.vc.evaluate(*tick_state(q, dq))
+        return self.problem
+
+    def __call__(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        clock = time.perf_counter
+        t0 = clock()
+        self.vc.evaluate(*tick_state(q, dq))
+        t1 = clock()
+        qp = self.qp
+        if qp.update(self._A, self._b, self._data_sum[0]):
+            t2 = clock()
+            outcome = qp.solve()
+        else:
+            t2 = clock()
+            outcome = qpmod.NON_FINITE_DATA
+        t3 = clock()
+        if outcome != qpmod.SOLVED and outcome != qpmod.NON_FINITE_DATA:
+            self.log.fresh_solves += 1
+            outcome = qp.solve_fresh()
+        if outcome == qpmod.SOLVED:
+            # u = clip(u* + LgLf_y^-1 mu), computed by the answer check's C call (which has
+            # just run on this x): the QP's torque rows hold to the solver's tolerance (an
+            # active row can land 1e-7 N m past the limit); the clip removes only that.
+            u = self._u_out.copy()
+            slack = qp.x_list[st.SLACK]
+        else:
+            u = self.fallback_torque()
+            slack = float("nan")
+        t4 = clock()
+        self.log.append(outcome, qp.iterations, slack, self._V[0], t1 - t0, t2 - t1, t3 - t2,
+                        t4 - t0)
+        return u
+
+    def fallback_torque(self) -> np.ndarray:
+        """The documented safe torque for the state last evaluated (see the class docstring)."""
+        mu = -self.fallback_gain @ self._eta
+        u = self._u_star + self._LgLf_inv @ mu
+        if not np.all(np.isfinite(u)):
+            return np.zeros(st.N_U)
+        return np.clip(u, -self.torque_limit, self.torque_limit)
+
+    def report(self) -> dict:
+        """Totals for summary.json plus per-tick arrays (`per_tick`) for trajectory.npz."""
+        log = self.log
+        outcome = log.outcome.copy()
+        counts = np.bincount(outcome, minlength=len(qpmod.OUTCOMES)) if outcome.size else \
+            np.zeros(len(qpmod.OUTCOMES), dtype=np.int64)
+        slack = log.slack.copy()
+        iterations = log.iterations.copy()
+        return {
+            "backend": self.qp.name,
+            "ticks": int(outcome.size),
+            "failures": int((outcome != qpmod.SOLVED).sum()),
+            "fresh_solves": log.fresh_solves,
+            "outcomes": {name: int(n) for name, n in zip(qpmod.OUTCOMES, counts) if n},
+            "iterations": ({"mean": float(iterations.mean()), "max": int(iterations.max())}
+                           if iterations.size else None),
+            "solve_us": percentiles_us(log.solve_s),
+            "tick_us": percentiles_us(log.tick_s),
+            "max_slack": float(np.nanmax(slack)) if np.isfinite(slack).any() else None,
+            "per_tick": {"qp_outcome": outcome, "qp_iterations": iterations, "qp_slack": slack,
+                         "clf_V": log.V.copy()},
+        }
+
+    # --- read-only views of the tick log, for callers written against the old lists -------
+    @property
+    def outcome(self) -> np.ndarray:
+        """`log.outcome`."""
+        return self.log.outcome
+
+    @property
+    def iterations(self) -> np.ndarray:
+        """`log.iterations`."""
+        return self.log.iterations
+
+    @property
+    def slack(self) -> np.ndarray:
+        """`log.slack`."""
+        return self.log.slack
+
+    @property
+    def V(self) -> np.ndarray:
+        """`log.V`."""
+        return self.log.V
+
+    @property
+    def eval_s(self) -> np.ndarray:
+        """`log.eval_s`."""
+        return self.log.eval_s
+
+    @property
+    def update_s(self) -> np.ndarray:
+        """`log.update_s`."""
+        return self.log.update_s
+
+    @property
+    def solve_s(self) -> np.ndarray:
+        """`log.solve_s`."""
+        return self.log.solve_s
+
+    @property
+    def tick_s(self) -> np.ndarray:
+        """`log.tick_s`."""
+        return self.log.tick_s
+
+    @property
+    def fresh_solves(self) -> int:
+        """`log.fresh_solves`."""
+        return self.log.fresh_solves
