@@ -3,7 +3,7 @@
 With the pre-control u = u* + LgLf_y^-1 mu (eq. 5) the outputs obey ddy = mu, so the
 transverse state eta = (y, dy) (8,) follows eta' = F eta + G mu (eq. 8-10). The CLF is the
 rapidly exponentially stabilising V = eta^T P_eps eta (Ames et al. 2014), P_eps a runtime input
-(see `rabbit_cbf.clf.ResClf`), and
+(see `rabbit_cbf.control.clf.ResClf`), and
 
     LfV = eta^T (F^T P_eps + P_eps F) eta,   LgV = 2 eta^T P_eps G          (eq. 15)
 
@@ -18,7 +18,7 @@ c_d = -1 relaxes the CLF condition by d1 (eq. 17); c_d = 0 gives the hard condit
 Each row of (A, b) is divided by the Euclidean norm of its row of A: the feasible set is
 unchanged and every row has unit size whatever the state. That is the row scaling the solver
 needs, done fresh every tick (the runtime's reused solver does no equilibration of its own,
-see `rabbit_cbf.qp`).
+see `rabbit_cbf.control.qp`).
 A is returned as its nonzeros in the fixed CSC order of `state.qp_sparsity`; `data_sum` is
 the sum of all entries of A and b, finite exactly when all of them are.
 """
@@ -126,7 +126,7 @@ def answer_function(name: str, n_rows: int) -> ca.Function:
 def far_rows_function(name: str, n_rows: int) -> ca.Function:
     """`<name>`: the QP data with the rows that cannot bind written as 0 x <= 1, for an
     interior-point solver that pays for such rows in iterations (the Clarabel backend, which
-    owns the rule and its constants: `rabbit_cbf.qp.clarabel_backend.FAR_ROW_FACTOR`).
+    owns the rule and its constants: `rabbit_cbf.control.qp.clarabel_backend.FAR_ROW_FACTOR`).
 
     Rows have unit norm, so a row with b > |x| cannot bind at an answer of size |x|; the bound
     is max(floor, factor * max|x_prev|) for the previous answer x_prev (5,), far_params =

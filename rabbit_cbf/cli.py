@@ -504,8 +504,8 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     from rabbit_cbf.campaign import CAMPAIGN_SCENARIOS
+    from rabbit_cbf.control.qp import BACKENDS as QP_BACKENDS
     from rabbit_cbf.options import add_options
-    from rabbit_cbf.qp import BACKENDS as QP_BACKENDS
     from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec
     from rabbit_cbf.runs.terrain_spec import DEFAULT_STEPS
     from rabbit_cbf.simulator import ModelError

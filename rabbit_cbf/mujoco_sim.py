@@ -245,8 +245,7 @@ class MujocoSimulator:
                     lifted = True
                 if touchdown is None and lifted and self._foot_contact(swing) is not None:
                     touchdown = (t, float(foot[0]))  # the impact begins
-                    if hasattr(controller, "touchdown"):
-                        controller.touchdown()  # its swing-foot barriers are done
+                    controller.touchdown()  # e.g. its swing-foot barriers are done
                     rec.impact_t.append(t)
                     rec.impact_q.append(q_before)
                     rec.impact_dq.append(dq_before)
@@ -285,7 +284,7 @@ class MujocoSimulator:
                                             limits)
         if failure is not None and failure.kind != "interrupted":
             failure = failure.at(k, t)
-        extra = controller.report() if hasattr(controller, "report") else {}
+        extra = controller.report()  # (`control.Controller`)
         extra.setdefault("per_tick", {})["mujoco_contact_force"] = np.array(
             contact_force, dtype=float).reshape(-1, 2)
         return rec.result(steps, failure is None and k == n_steps, failure, extra)

@@ -544,7 +544,7 @@ class HybridSimulator:
                 start_step(controller, planner, k, stance_x, q, dq, x_sw, limits)
         if failure is not None and failure.kind != "interrupted":
             failure = failure.at(k if failed_step is None else failed_step, t)
-        extra = controller.report() if hasattr(controller, "report") else {}
+        extra = controller.report()  # (`control.Controller`)
         if not self.model_error.is_nominal:
             extra["plant"] = {"model_params": self._plant_params,
                               "mass_scale": self.model_error.mass_scale}

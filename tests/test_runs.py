@@ -187,7 +187,7 @@ def test_every_summary_field_is_defined_once_with_its_fold(tmp_path):
 def test_a_replaced_controller_is_recorded_and_not_rerun(tmp_path):
     """A walk whose controller was set in Python (`Walk.controller`) says so in its spec
     record, and rerunning it is refused: its spec does not describe what ran."""
-    from rabbit_cbf.controllers import IoPd
+    from rabbit_cbf.control import IoPd
 
     walk = Walk(WalkSpec(steps=1))
     walk.controller = IoPd(walk.robot, walk.gait, torque_limit=140.0)

@@ -20,18 +20,17 @@ import numpy as np
 
 from rabbit_cbf import parameters as par
 from rabbit_cbf import state as st
-from rabbit_cbf.controllers import ClfCbfQp, ClfQp, IoPd
+from rabbit_cbf.control import CONTROLLERS
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.planner import GAIT_CHOICES, LIBRARY_GAITS
-from rabbit_cbf.qp import BACKENDS as QP_BACKENDS
-from rabbit_cbf.qp import DEFAULT_BACKEND as QP_DEFAULT_BACKEND
+from rabbit_cbf.control.qp import BACKENDS as QP_BACKENDS
+from rabbit_cbf.control.qp import DEFAULT_BACKEND as QP_DEFAULT_BACKEND
 from rabbit_cbf.robot import Rabbit
 from rabbit_cbf.options import FIELD_DEFAULT, gain, option
 from rabbit_cbf.runs.terrain_spec import SCENARIOS, TerrainSpec
 from rabbit_cbf.simulator import HybridSimulator, ModelError, SimConfig
 from rabbit_cbf.terrain import Scenario
 
-CONTROLLERS = {"io-pd": IoPd, "clf-qp": ClfQp, "clf-cbf-qp": ClfCbfQp}
 DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": "clf-cbf-qp",
                       "obstacle": "clf-cbf-qp"}
 """The controller of each scenario when none is given: the nominal gait needs no barriers."""
@@ -94,7 +93,7 @@ class ControllerSpec:
     barrier_gains: tuple = field(default=(), metadata=option(
         "--barrier-gain", "clf-cbf-qp: override one BarrierGains field (repeatable), e.g. "
         "far_gamma_b=100", type=gain, action="append", metavar="NAME=VALUE"))
-    """clf-cbf-qp: ((name, value), ...) overriding `rabbit_cbf.barriers.BarrierGains` fields
+    """clf-cbf-qp: ((name, value), ...) overriding `rabbit_cbf.control.barriers.BarrierGains` fields
     (and the gaits' defaults, `barriers.LIBRARY_GAINS` for library gaits)."""
     foothold_barriers: bool = field(default=True, metadata=option(
         "--no-foothold-barriers", "clf-cbf-qp: leave the foothold barrier rows out (an "
@@ -104,7 +103,7 @@ class ControllerSpec:
     qp_backend: str | None = field(default=None, metadata=option(
         "--qp-backend", "clf-qp, clf-cbf-qp: the QP solver (daqp: the dual active-set "
         "solver)", shown=QP_DEFAULT_BACKEND, choices=QP_BACKENDS))
-    """clf-qp, clf-cbf-qp: the QP solver, one of `rabbit_cbf.qp.BACKENDS` (None: the default,
+    """clf-qp, clf-cbf-qp: the QP solver, one of `rabbit_cbf.control.qp.BACKENDS` (None: the default,
     Clarabel)."""
     library: str | None = field(default=None, metadata=option(
         "--library", "library gaits: the gait library, 'standard' (step lengths 0.20-0.65 m) "
@@ -144,7 +143,7 @@ class ControllerSpec:
                              f"given, a scenario's default: io-pd for nominal); choose "
                              f"clf-cbf-qp or drop them")
         if self.qp_backend is not None:
-            from rabbit_cbf.qp import BACKENDS
+            from rabbit_cbf.control.qp import BACKENDS
 
             if self.qp_backend not in BACKENDS:
                 raise ValueError(f"unknown QP backend {self.qp_backend!r}; choose from "
@@ -164,7 +163,7 @@ class ControllerSpec:
 
     def gains(self):
         """The clf-cbf-qp's `BarrierGains`: the gaits' defaults with `barrier_gains` on top."""
-        from rabbit_cbf.barriers import BarrierGains, default_gains
+        from rabbit_cbf.control.barriers import BarrierGains, default_gains
 
         base = dataclasses.asdict(default_gains(self.gaits))
         unknown = [k for k, _ in self.barrier_gains if k not in base]

@@ -82,7 +82,7 @@ def qp_summary(report: dict, u: np.ndarray, u_max: float | None) -> dict:
     """summary.json's `qp` record from a controller's report (io-pd has no QP: zero failures,
     null timings). failures: ticks that used the fallback torque; fresh_solves: ticks the
     reused solver could not answer and a freshly built one was asked; outcomes: ticks per
-    outcome (`rabbit_cbf.qp.OUTCOMES`); saturated_ticks: ticks with some |u_i| at the
+    outcome (`rabbit_cbf.control.qp.OUTCOMES`); saturated_ticks: ticks with some |u_i| at the
     controller's limit u_max N m (within `AT_LIMIT_TOL`), whether the QP put it there or io-pd
     clipped it (null if u_max is not known)."""
     return {"ticks": int(report.get("ticks", 0)), "failures": int(report.get("failures", 0)),

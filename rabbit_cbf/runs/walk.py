@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rabbit_cbf.control.tick_log import NO_QP
 from rabbit_cbf.gait import Gait
 from rabbit_cbf.outputs import SUMMARY_NAME, RunDirectory
 from rabbit_cbf.planner import LIBRARY_GAITS, make_planner
@@ -222,7 +223,8 @@ class Walk:
                            "impact_dq": part.impact_dq})
             if k == 0 and figures and part.t.size:
                 figure_files = self.draw_figures(part, scratch, stopped)
-            merger.add(summary, getattr(ctrl, "tick_s", ()), getattr(ctrl, "solve_s", ()),
+            qp_ticks = ctrl.log.outcome != NO_QP  # (io-pd's ticks solve no QP: no QP timing)
+            merger.add(summary, ctrl.log.tick_s[qp_ticks], ctrl.log.solve_s[qp_ticks],
                        t_first=float(part.t[0]) if part.t.size else None,
                        t_last=float(part.t[-1]) if part.t.size else None)
             if not part.completed or k + n >= steps:
