@@ -47,9 +47,9 @@ def test_delay_applies_the_last_ticks_torque_and_noise_reaches_only_the_controll
     seen, computed = [], []
     inner = IoPd(robot, gait)
 
-    class Recording:
-        def begin_step(self, *args):
-            inner.begin_step(*args)
+    class Recording:  # the inner controller, its ticks recorded (`control.Controller`)
+        def __getattr__(self, name):
+            return getattr(inner, name)
 
         def __call__(self, q, dq):
             seen.append(np.concatenate([q, dq]))
