@@ -21,7 +21,7 @@ def stale_reason(generated_dir: Path) -> str | None:
     """Why the runtime would refuse `generated_dir` (its loader's own message), or None. Runs
     in a child process: a library that loads but is broken must not take this one down, and a
     process can load a given library path only once."""
-    check = ("import sys; from rabbit_cbf import generated\n"
+    check = ("import sys; from rabbit_cbf.model import generated\n"
              "try:\n    generated.load(sys.argv[1])\n"
              "except generated.GeneratedCodeError as exc:\n    print(exc); sys.exit(1)\n")
     result = subprocess.run([sys.executable, "-c", check, str(generated_dir)],

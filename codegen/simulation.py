@@ -1,13 +1,13 @@
 """The simulator's hot path in one generated call per control tick (`sim_tick`).
 
-A 1 ms tick of the hybrid simulator (`rabbit_cbf.simulator`) checks the tick's start state
+A 1 ms tick of the hybrid simulator (`rabbit_cbf.sim.hybrid`) checks the tick's start state
 and integrates the stance dynamics over `TICK_SUBSTEPS` RK4 substeps with the torque held.
 Done from Python that is about 16 calls into the generated library per tick (0.7 us of ctypes
 each, more than the C they run); `sim_tick` does the same work in one call:
 
     inputs:  q (5,), dq (5,), u (4,), h (substep length, s), model_params, limits (3,) =
              (lowest hip height m, deepest swing-foot penetration m, ground friction
-             coefficient), the simulator's own thresholds (`rabbit_cbf.simulator` owns them)
+             coefficient), the simulator's own thresholds (`rabbit_cbf.sim.hybrid` owns them)
     check    (7,): `stance_check` of the start state with u
     status   (3,): (1 if `check` passes every test of `simulator.stance_failure` else 0,
              the substep 1..N whose end first finds the swing foot at or below the ground

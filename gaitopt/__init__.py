@@ -8,6 +8,6 @@ the gaits shipped in rabbit_cbf/gaits/. Never imported at run time, and not a co
     crouch.py   the crouched gait families (ceiling, obstacle)   python -m gaitopt.crouch
 
 It imports codegen (the model), rabbit_model (RABBIT, the model hash) and, from the runtime,
-only `rabbit_cbf.outputs` (the files are written whole or not at all, through its
+only `rabbit_cbf.files.outputs` (the files are written whole or not at all, through its
 `publish_file`).
 """

@@ -36,7 +36,7 @@ import numpy as np
 
 from codegen.model import model_functions
 from codegen.outputs import bezier, bezier_derivative_coeffs
-from rabbit_cbf.outputs import write_json_atomically
+from rabbit_cbf.files.outputs import write_json_atomically
 from rabbit_model import parameters as par
 from rabbit_model import state as st
 

@@ -45,7 +45,7 @@ from gaitopt.sweep import (CHAIN_SPLIT, LIBRARY_BOUNDS, MAX_ITER, N_GRID, N_SPEE
                            SPEED_PAD, STEP_GRID, WIDE_GRID, ChainTask, RowTask, bounds_for,
                            cache_key, converged, periodic_chain, periodic_name, repair,
                            run_tasks, transition_name, transition_row)
-from rabbit_cbf.outputs import publish_file
+from rabbit_cbf.files.outputs import publish_file
 from rabbit_model.contract import REPO_ROOT, hash_model_inputs
 
 DEFAULT_OUT = REPO_ROOT / "rabbit_cbf" / "gaits" / "library.json"

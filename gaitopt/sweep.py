@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from gaitopt.design import Boundary, StepBounds
-from rabbit_cbf.outputs import publish_file
+from rabbit_cbf.files.outputs import publish_file
 from rabbit_model.contract import hash_model_inputs
 
 DESIGN_FILE = Path(__file__).resolve().parent / "design.py"

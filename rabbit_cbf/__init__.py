@@ -10,7 +10,7 @@ from rabbit_cbf.errors import (
     MissingGeneratedCode,
     StaleGeneratedCode,
 )
-from rabbit_cbf.robot import ImpactResult, Rabbit
+from rabbit_cbf.model.robot import ImpactResult, Rabbit
 
 __all__ = [
     "GeneratedCallFailed",

@@ -35,7 +35,7 @@ import numpy as np
 
 from rabbit_cbf.console import say
 from rabbit_cbf.options import non_negative_int
-from rabbit_cbf.outputs import RunDirectory, write_json_atomically
+from rabbit_cbf.files.outputs import RunDirectory, write_json_atomically
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_ARGS, EXIT_GENERATED_CODE = 0, 1, 2, 3
 EXIT_INTERRUPTED = 130
@@ -44,7 +44,7 @@ EXIT_INTERRUPTED = 130
 
 def _out_path(text: str) -> Path:
     """--out: a non-empty path (an empty one would silently mean the working directory)."""
-    from rabbit_cbf.outputs import check_out_path
+    from rabbit_cbf.files.outputs import check_out_path
 
     try:
         return check_out_path(text)
@@ -67,7 +67,7 @@ class _JoinSeeds(argparse.Action):
     once, at most `campaign.MAX_SEEDS`, counted before any range is expanded)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
-        from rabbit_cbf.campaign import parse_seeds
+        from rabbit_cbf.runs.campaign import parse_seeds
 
         try:
             seeds = parse_seeds(" ".join(values))
@@ -88,7 +88,7 @@ def _model_error(args):
     """The `simulator.ModelError` of walk's and campaign's model-error options (its noise
     drawn from the walk's seed)."""
     from rabbit_cbf.options import from_args
-    from rabbit_cbf.simulator import ModelError
+    from rabbit_cbf.sim.hybrid import ModelError
 
     return ModelError(**from_args(args, ModelError), noise_seed=getattr(args, "seed", 0) or 0)
 
@@ -188,7 +188,7 @@ def _cmd_rerun(args) -> int:
 
 
 def _cmd_campaign_table(args) -> int:
-    from rabbit_cbf.campaign import TABLE_HEADER, read_campaign, table_row
+    from rabbit_cbf.runs.campaign import TABLE_HEADER, read_campaign, table_row
 
     rows = []
     for item in args.campaigns:
@@ -203,7 +203,7 @@ def _cmd_campaign_table(args) -> int:
 
 
 def _cmd_campaign(args) -> int:
-    from rabbit_cbf.campaign import CampaignSpec, InputChanged, resumed_runs, run_campaign
+    from rabbit_cbf.runs.campaign import CampaignSpec, InputChanged, resumed_runs, run_campaign
     from rabbit_cbf.errors import GaitLibraryError
     from rabbit_cbf.runs import WalkSpec
 
@@ -250,7 +250,7 @@ def _cmd_campaign(args) -> int:
 
 
 def _cmd_fig5(args) -> int:
-    from rabbit_cbf.paper_runs import fig5_runs
+    from rabbit_cbf.runs.paper import fig5_runs
     from rabbit_cbf.runs.summary import describe_violations
 
     def progress(scenario, controller, summary):
@@ -269,7 +269,7 @@ def _cmd_fig5(args) -> int:
 
 def _cmd_step_lengths(args) -> int:
     from rabbit_cbf.errors import GaitLibraryError
-    from rabbit_cbf.paper_runs import foothold_runs
+    from rabbit_cbf.runs.paper import foothold_runs
     from rabbit_cbf.runs import TerrainSpec, WalkSpec
     from rabbit_cbf.runs.spec import check_steps
     from rabbit_cbf.runs.walk import check_walk
@@ -296,7 +296,7 @@ def _cmd_step_lengths(args) -> int:
 
 
 def _cmd_library_check(args) -> int:
-    from rabbit_cbf.gait_library import GaitLibrary
+    from rabbit_cbf.gaits.library import GaitLibrary
 
     if not (np.isfinite(args.width) and 0 < args.width < 0.25):
         say(f"rabbit-cbf library-check: error: --width must be in (0, 0.25) m, got "
@@ -328,9 +328,9 @@ def _cmd_library_check(args) -> int:
 def _library_check(args, library, out: Path, low: float, high: float) -> int:
     import time
 
-    from rabbit_cbf.library_check import check_pair, random_pairs, summarize_pairs
-    from rabbit_cbf.plotting import plot_library
-    from rabbit_cbf.robot import Rabbit
+    from rabbit_cbf.bench.library_check import check_pair, random_pairs, summarize_pairs
+    from rabbit_cbf.figures.plotting import plot_library
+    from rabbit_cbf.model.robot import Rabbit
 
     made = library.record["made_by"]
     say(f"library-check: {library.describe()['file']}, {made['converged']} (built in "
@@ -363,7 +363,7 @@ def _library_check(args, library, out: Path, low: float, high: float) -> int:
 
 
 def _cmd_compare_simulators(args) -> int:
-    from rabbit_cbf import plotting
+    from rabbit_cbf.figures import plotting
     from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, WalkSpec
     from rabbit_cbf.runs.walk import Walk, shared_models
 
@@ -400,8 +400,8 @@ def _cmd_compare_simulators(args) -> int:
 
 
 def _cmd_convention(args) -> int:
-    from rabbit_cbf.plotting import plot_angle_convention
-    from rabbit_cbf.robot import Rabbit
+    from rabbit_cbf.figures.plotting import plot_angle_convention
+    from rabbit_cbf.model.robot import Rabbit
 
     path = plot_angle_convention(Rabbit(), args.out)
     say(f"wrote {path}")
@@ -409,9 +409,9 @@ def _cmd_convention(args) -> int:
 
 
 def _cmd_model(args) -> int:
-    from rabbit_cbf import state as st
-    from rabbit_cbf.plotting import SAMPLE_Q, plot_angle_convention
-    from rabbit_cbf.robot import Rabbit
+    from rabbit_model import state as st
+    from rabbit_cbf.figures.plotting import SAMPLE_Q, plot_angle_convention
+    from rabbit_cbf.model.robot import Rabbit
 
     robot = Rabbit()
     out = Path(args.out)
@@ -442,7 +442,7 @@ def _cmd_model(args) -> int:
 
 
 def _cmd_bench_model(args) -> int:
-    from rabbit_cbf.benchmarks import time_model_functions
+    from rabbit_cbf.bench.functions import time_model_functions
 
     out = Path(args.out)
     with RunDirectory(out, outputs=("model_calls.json",)):
@@ -459,7 +459,7 @@ def _cmd_bench_model(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from rabbit_cbf.tick_bench import MIN_TICKS, bench_control_tick
+    from rabbit_cbf.bench.tick import MIN_TICKS, bench_control_tick
 
     if args.ticks < MIN_TICKS:
         say(f"bench: note: {args.ticks} ticks is a quick check; the README's figures use "
@@ -503,12 +503,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rabbit-cbf", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    from rabbit_cbf.campaign import CAMPAIGN_SCENARIOS
+    from rabbit_cbf.runs.campaign import CAMPAIGN_SCENARIOS
     from rabbit_cbf.control.qp import BACKENDS as QP_BACKENDS
     from rabbit_cbf.options import add_options
     from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec
     from rabbit_cbf.runs.terrain_spec import DEFAULT_STEPS
-    from rabbit_cbf.simulator import ModelError
+    from rabbit_cbf.sim.hybrid import ModelError
     from rabbit_cbf.terrain import DEFAULT_TERRAIN
 
     def terrain_options(p, skip=(), **changes):

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rabbit_cbf import parameters as par
+from rabbit_model import parameters as par
 
 
 DEFAULT_TERRAIN = {"min_step": 0.25, "max_step": 0.60, "width": 0.04}

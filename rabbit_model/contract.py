@@ -1,6 +1,6 @@
 """The contract of the generated code: what codegen records in generated/manifest.json and the
-runtime loader (`rabbit_cbf.generated`) checks, and the model hash the gait files record
-(written by gaitopt/, checked by `rabbit_cbf.gait_library`). One owner for each, imported by
+runtime loader (`rabbit_cbf.model.generated`) checks, and the model hash the gait files record
+(written by gaitopt/, checked by `rabbit_cbf.gaits.library`). One owner for each, imported by
 both sides; no casadi, rabbit_cbf, codegen or gaitopt import here.
 """
 

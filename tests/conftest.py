@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import rabbit_cbf as rc
-from rabbit_cbf import generated
+from rabbit_cbf.model import generated
 
 
 @pytest.fixture(scope="session")

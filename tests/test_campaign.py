@@ -10,13 +10,13 @@ import json
 import numpy as np
 import pytest
 
-from rabbit_cbf import parameters as par
+from rabbit_model import parameters as par
 from rabbit_cbf.control.barriers import NOMINAL_GAINS
-from rabbit_cbf.campaign import CampaignSpec, parse_seeds, run_campaign
+from rabbit_cbf.runs.campaign import CampaignSpec, parse_seeds, run_campaign
 from rabbit_cbf.cli import main
 from rabbit_cbf.control import ClfQp
-from rabbit_cbf.gait import GAITS_DIR, Gait
-from rabbit_cbf.outputs import CAMPAIGN_FORMAT
+from rabbit_cbf.gaits.gait import GAITS_DIR, Gait
+from rabbit_cbf.files.outputs import CAMPAIGN_FORMAT
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.runs.summary import contact_forces, ticks_at_limit
 from rabbit_cbf.terrain import Footholds
@@ -33,7 +33,7 @@ def gait():
 
 
 def _without_timing(record: dict) -> dict:
-    from rabbit_cbf.campaign import TIMING_FIELDS
+    from rabbit_cbf.runs.campaign import TIMING_FIELDS
 
     record = json.loads(json.dumps(record))
     for field in TIMING_FIELDS:
@@ -203,7 +203,7 @@ def test_u_max_is_the_controllers_torque_limit(robot, gait, tmp_path, monkeypatc
     walk.controller = ClfQp(robot, gait, torque_limit=120)
     summary = walk.run().summary
     assert summary["u_max"] == 120.0 and summary["controller"] == "clf-qp"
-    from rabbit_cbf import plotting
+    from rabbit_cbf.figures import plotting
 
     drawn = []
     original = plotting.plot_joints_and_torques

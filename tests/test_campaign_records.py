@@ -19,11 +19,12 @@ from pathlib import Path
 
 import pytest
 
-from rabbit_cbf import campaign, outputs
-from rabbit_cbf.campaign import CampaignSpec, parse_seeds, run_campaign, table_row
+from rabbit_cbf.runs import campaign
+from rabbit_cbf.files import outputs
+from rabbit_cbf.runs.campaign import CampaignSpec, parse_seeds, run_campaign, table_row
 from rabbit_cbf.cli import main
-from rabbit_cbf.gait import GAITS_DIR
-from rabbit_cbf.outputs import LOCK_NAME
+from rabbit_cbf.gaits.gait import GAITS_DIR
+from rabbit_cbf.files.outputs import LOCK_NAME
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec
 from rabbit_cbf.runs.spec import MAX_STEPS
 
@@ -394,7 +395,7 @@ def test_a_killed_campaign_takes_its_workers_with_it(tmp_path, capsys):
 # --- the limits ----------------------------------------------------------------------------
 HUGE_SEEDS = """
 import json, sys, time, tracemalloc
-import rabbit_cbf.campaign
+import rabbit_cbf.runs.campaign
 from rabbit_cbf.cli import main
 tracemalloc.start()
 start = time.perf_counter()

@@ -8,16 +8,16 @@ import clarabel
 import numpy as np
 import pytest
 
-from rabbit_cbf import parameters as par
+from rabbit_model import parameters as par
 from rabbit_cbf.control import qp as qpmod
 from rabbit_cbf.control.qp import clarabel_backend
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 from rabbit_cbf.control.clf import ResClf, transverse_dynamics
 from rabbit_cbf.control import ClfQp, QpProblem, VirtualConstraints
-from rabbit_cbf.gait import Gait
+from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import ControllerSpec, StartState, Walk, WalkSpec
 from rabbit_cbf.runs.summary import summarize
-from rabbit_cbf.simulator import HybridSimulator
+from rabbit_cbf.sim.hybrid import HybridSimulator
 
 U_MAX = par.TORQUE_LIMIT
 

@@ -8,8 +8,8 @@ import pytest
 
 from codegen import all_functions
 from conftest import random_states
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 from tolerances import max_rel_error
 
 RTOL = 1e-12

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import rabbit_cbf as rc
-from rabbit_cbf import generated
+from rabbit_cbf.model import generated
 
 
 def test_wrong_shape_is_refused(robot):

@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 
 from rabbit_cbf.cli import main
-from rabbit_cbf.gait import Gait
-from rabbit_cbf.outputs import LOCK_NAME, OutputError, RunDirectory
+from rabbit_cbf.gaits.gait import Gait
+from rabbit_cbf.files.outputs import LOCK_NAME, OutputError, RunDirectory
 from rabbit_cbf.runs import ControllerSpec, StartState, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.runs.spec import MAX_STEPS
-from rabbit_cbf.simulator import SimConfig
+from rabbit_cbf.sim.hybrid import SimConfig
 
 
 def complete_run(out) -> dict:
@@ -218,7 +218,7 @@ def test_impact_refuses_a_foot_off_the_ground_or_moving_up(robot):
 
 def _repo_copy(tmp_path):
     """The source tree and generated/ copied, importable from the copy (PYTHONPATH)."""
-    from rabbit_cbf import generated
+    from rabbit_cbf.model import generated
 
     root = generated.REPO_ROOT
     ignore = shutil.ignore_patterns("__pycache__")
@@ -233,7 +233,7 @@ def _repo_copy(tmp_path):
 def _loads(root, env) -> subprocess.CompletedProcess:
     """Load the copy's generated code in a child process (a crash there cannot take the test
     run down): returncode 0 if it loads, else the loader's message on stdout."""
-    check = ("from rabbit_cbf import generated\n"
+    check = ("from rabbit_cbf.model import generated\n"
              "try:\n    generated.load()\n"
              "except generated.GeneratedCodeError as exc:\n    print(exc); raise SystemExit(3)\n")
     return subprocess.run([sys.executable, "-c", check], cwd=root, env=env,
@@ -342,7 +342,7 @@ def test_a_campaign_keeping_long_runs_streams_them(tmp_path, monkeypatch):
     """--keep-runs with walks longer than a streaming part: each kept walk streams, and the
     campaign still gets every step's record."""
     import rabbit_cbf.runs.walk as walk_module
-    from rabbit_cbf.campaign import CampaignSpec, run_campaign
+    from rabbit_cbf.runs.campaign import CampaignSpec, run_campaign
 
     monkeypatch.setattr(walk_module, "STREAM_STEPS", 2)
     spec = CampaignSpec(WalkSpec(TerrainSpec("footholds"), ControllerSpec(qp_backend="daqp"),

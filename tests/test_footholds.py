@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 from rabbit_cbf.control import ClfCbfQp
 from rabbit_cbf.control.barriers import BarrierGains, BarrierParams
-from rabbit_cbf.gait import Gait
+from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
-from rabbit_cbf.simulator import HybridSimulator
+from rabbit_cbf.sim.hybrid import HybridSimulator
 from rabbit_cbf.terrain import Footholds, check_foothold_parameters
 
 U_MAX = par.TORQUE_LIMIT
@@ -107,7 +107,7 @@ def test_library_far_circle_is_no_steeper_than_the_steepest_short_step(robot):
     steepest short gait, P(0.15) at 0.99 rad, below the nominal 1.14 that cut across the
     short steps' descent, and far from the paper's vertical wall (0)."""
     from rabbit_cbf.control.barriers import LIBRARY_GAINS, NOMINAL_GAINS, default_gains
-    from rabbit_cbf.gait_library import GaitLibrary
+    from rabbit_cbf.gaits.library import GaitLibrary
 
     assert default_gains("library") is LIBRARY_GAINS and LIBRARY_GAINS.far_tilt == 1.0
     assert default_gains("nominal") is NOMINAL_GAINS and NOMINAL_GAINS.far_tilt == 1.14

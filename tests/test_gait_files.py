@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 from rabbit_cbf.errors import GaitFileError, GaitLibraryError
-from rabbit_cbf.gait import GAITS_DIR, Gait
-from rabbit_cbf.gait_library import CROUCH_FILE, LIBRARY_FILES, CrouchLibrary, GaitLibrary
+from rabbit_cbf.gaits.gait import GAITS_DIR, Gait
+from rabbit_cbf.gaits.library import CROUCH_FILE, LIBRARY_FILES, CrouchLibrary, GaitLibrary
 
 NOMINAL_FILE = GAITS_DIR / "nominal.json"
 LIBRARY_FILE = LIBRARY_FILES["standard"][0]
@@ -52,7 +52,7 @@ def test_the_shipped_gait_files_load_validated_with_their_sha256(tmp_path):
     """The nominal gait, both libraries and the crouch library pass every check; each loaded
     file records its sha256 (a campaign's provenance); a verbatim copy loads the same (so a
     corrupted copy below fails for its corruption, not for being a copy)."""
-    from rabbit_cbf.gait import file_sha256
+    from rabbit_cbf.gaits.gait import file_sha256
 
     def sha(path):
         return hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -118,7 +118,7 @@ def test_a_broken_nominal_gait_is_refused_naming_the_file_and_field(tmp_path, mo
         path = corrupted(tmp_path, NOMINAL_FILE, text=mutate)
     else:
         path = corrupted(tmp_path, NOMINAL_FILE, mutate)
-    monkeypatch.setattr("rabbit_cbf.gait.GAITS_DIR", tmp_path)  # the default path
+    monkeypatch.setattr("rabbit_cbf.gaits.gait.GAITS_DIR", tmp_path)  # the default path
     with pytest.raises(GaitFileError) as caught:
         Gait.load()
     message = str(caught.value)
@@ -127,7 +127,7 @@ def test_a_broken_nominal_gait_is_refused_naming_the_file_and_field(tmp_path, mo
 
 def test_a_missing_nominal_gait_names_make_gait(tmp_path, monkeypatch):
     """Still a FileNotFoundError (the CLI's OSError handler: exit 2), and a GaitFileError."""
-    monkeypatch.setattr("rabbit_cbf.gait.GAITS_DIR", tmp_path)
+    monkeypatch.setattr("rabbit_cbf.gaits.gait.GAITS_DIR", tmp_path)
     with pytest.raises(GaitFileError, match="nominal.json does not exist.*make gait") as caught:
         Gait.load()
     assert isinstance(caught.value, FileNotFoundError)
@@ -147,7 +147,7 @@ def test_the_cli_refuses_a_broken_nominal_gait_with_one_line(tmp_path, monkeypat
 
     text = NOMINAL_FILE.read_text()
     path = corrupted(tmp_path, NOMINAL_FILE, text=text[: len(text) // 2])
-    monkeypatch.setattr("rabbit_cbf.gait.GAITS_DIR", tmp_path)
+    monkeypatch.setattr("rabbit_cbf.gaits.gait.GAITS_DIR", tmp_path)
     out = tmp_path / "out"
     assert main(["walk", "--steps", "1", "--out", str(out)]) == EXIT_BAD_ARGS
     line = one_line(capsys)
@@ -251,7 +251,7 @@ def test_the_nominal_gait_given_as_a_library_is_not_offered_for_overwriting(tmp_
     advice to write a library over it (today: "run: python -m gaitopt.library --grid
     A:B --out rabbit_cbf/gaits/nominal.json")."""
     from rabbit_cbf.cli import EXIT_BAD_ARGS, main
-    from rabbit_cbf.gait_library import library_file
+    from rabbit_cbf.gaits.library import library_file
 
     relative = os.path.relpath(NOMINAL_FILE)
     for given in (relative, str(NOMINAL_FILE)):

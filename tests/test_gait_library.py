@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rabbit_cbf import parameters as par
+from rabbit_model import parameters as par
 from rabbit_cbf.control import ClfQp
-from rabbit_cbf.gait import Gait, reanchored
-from rabbit_cbf.gait_library import GaitLibrary, LibraryPlanner, _bracket
-from rabbit_cbf.planner import StepContext
-from rabbit_cbf.simulator import HybridSimulator
+from rabbit_cbf.gaits.gait import Gait, reanchored
+from rabbit_cbf.gaits.library import GaitLibrary, LibraryPlanner, _bracket
+from rabbit_cbf.gaits.planner import StepContext
+from rabbit_cbf.sim.hybrid import HybridSimulator
 from rabbit_cbf.runs.summary import contact_summary
 
 
@@ -43,7 +43,7 @@ def test_library_covers_the_terrain_and_records_its_provenance(each_library):
     made = rec["made_by"]
     for key in ("model_hash", "casadi_version", "n_grid", "bounds", "build_wall_time_s"):
         assert key in made
-    from rabbit_cbf.generated import hash_model_inputs
+    from rabbit_cbf.model.generated import hash_model_inputs
 
     assert made["model_hash"] == hash_model_inputs(), \
         "the library was built for another model: run make gait-library"
@@ -160,7 +160,7 @@ def test_the_wide_library_walks_the_long_and_short_ends(robot, terrain):
 @pytest.mark.slow
 def test_off_grid_pairs_land(robot):
     """A sample of the interpolation check (`rabbit-cbf library-check` runs 200 pairs)."""
-    from rabbit_cbf.library_check import check_pair, random_pairs, summarize_pairs
+    from rabbit_cbf.bench.library_check import check_pair, random_pairs, summarize_pairs
 
     results = [check_pair(a, b, robot=robot) for a, b in random_pairs(12, seed=1)]
     summary = summarize_pairs(results)
@@ -243,8 +243,8 @@ def test_libraries_are_tied_to_the_model_not_to_every_codegen_file(tmp_path):
     import shutil
 
     from rabbit_cbf.errors import GaitLibraryError
-    from rabbit_cbf.gait_library import CROUCH_FILE, LIBRARY_FILE, CrouchLibrary
-    from rabbit_cbf.generated import MODEL_INPUTS, REPO_ROOT, hash_model_inputs
+    from rabbit_cbf.gaits.library import CROUCH_FILE, LIBRARY_FILE, CrouchLibrary
+    from rabbit_cbf.model.generated import MODEL_INPUTS, REPO_ROOT, hash_model_inputs
 
     for name in MODEL_INPUTS:
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
@@ -274,8 +274,8 @@ def test_a_walk_chooses_its_gait_library_by_name_or_path(tmp_path, capsys):
     from gaitopt.library import STEP_GRID, WIDE_GRID, step_grid_arg
     from rabbit_cbf.cli import EXIT_BAD_ARGS, main
     from rabbit_cbf.errors import GaitLibraryError
-    from rabbit_cbf.gait import GAITS_DIR
-    from rabbit_cbf.gait_library import LIBRARY_FILE, library_file
+    from rabbit_cbf.gaits.gait import GAITS_DIR
+    from rabbit_cbf.gaits.library import LIBRARY_FILE, library_file
     from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec, run
 
     assert library_file(None) == library_file("standard") == (LIBRARY_FILE, "make gait-library")

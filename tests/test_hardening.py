@@ -22,10 +22,10 @@ from pathlib import Path
 import pytest
 
 from rabbit_cbf.cli import main
-from rabbit_cbf.outputs import (LOCK_NAME, STAGING_PREFIX, SUMMARY_FORMAT, OutputError,
+from rabbit_cbf.files.outputs import (LOCK_NAME, STAGING_PREFIX, SUMMARY_FORMAT, OutputError,
                                 publish_file, write_json_atomically)
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
-from rabbit_cbf.simulator import HybridSimulator
+from rabbit_cbf.sim.hybrid import HybridSimulator
 
 from test_faults import complete_run
 
@@ -150,7 +150,7 @@ def test_a_failed_write_leaves_no_temporary_file_and_the_old_file_whole(tmp_path
     script = (f"import resource, signal, json\n"
               f"signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
               f"resource.setrlimit(resource.RLIMIT_FSIZE, (4096, {resource.RLIM_INFINITY}))\n"
-              f"from rabbit_cbf.outputs import write_json_atomically\n"
+              f"from rabbit_cbf.files.outputs import write_json_atomically\n"
               f"try:\n"
               f"    write_json_atomically({str(path)!r}, {{'runs': list(range(100000))}})\n"
               f"except OSError as exc:\n"
@@ -277,7 +277,7 @@ def test_an_interrupt_during_a_streamed_walks_figures_is_recorded(robot, tmp_pat
     """A streamed walk whose first part ends early (a 1.5 m spacing: the step fails) and a
     Ctrl-C while that part's figures are drawn: the figures stop and the summary says
     interrupted (it said only "ended early", exit 1, with figures silently missing)."""
-    import rabbit_cbf.plotting as plotting
+    import rabbit_cbf.figures.plotting as plotting
     import rabbit_cbf.runs.walk as walk_module
 
     monkeypatch.setattr(walk_module, "STREAM_STEPS", 2)

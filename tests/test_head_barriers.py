@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from rabbit_cbf import parameters as par
+from rabbit_model import parameters as par
 from rabbit_cbf.control.barriers import BarrierParams
-from rabbit_cbf.gait_library import HEAD_MARGIN, CrouchLibrary, GaitLibrary, LibraryPlanner
+from rabbit_cbf.gaits.library import HEAD_MARGIN, CrouchLibrary, GaitLibrary, LibraryPlanner
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.terrain import (DEFAULT_CEILING, DEFAULT_OBSTACLE, NOMINAL_HEAD_PEAK, Ceiling,
                                 Obstacle)
@@ -18,7 +18,7 @@ from rabbit_cbf.terrain import (DEFAULT_CEILING, DEFAULT_OBSTACLE, NOMINAL_HEAD_
 
 @pytest.fixture(scope="module")
 def gait():
-    from rabbit_cbf.gait import Gait
+    from rabbit_cbf.gaits.gait import Gait
 
     return Gait.load()
 
@@ -110,8 +110,8 @@ def test_cli_reports_a_violation_and_exits_1(tmp_path, capsys, controller):
 def test_the_crouch_library_keeps_its_bounds(crouch):
     """Every crouched gait obeys the library's bounds; the periodic and `within` gaits keep
     the head below their level at every grid point (checked here on 31 samples per gait)."""
-    from rabbit_cbf.gait import poses_on_gait
-    from rabbit_cbf.robot import Rabbit
+    from rabbit_cbf.gaits.gait import poses_on_gait
+    from rabbit_cbf.model.robot import Rabbit
 
     robot = Rabbit()
     bounds = crouch.record["made_by"]["bounds"]
@@ -135,8 +135,8 @@ def test_crouched_grid_gaits_walk_their_step_under_the_clf_qp(robot, crouch):
     level and table) from its exact start, one step under the CLF-QP on the full model: lands
     within 5 mm of its step length, |u| <= 150 N m, stance foot pressed, |t/n| <= 0.6."""
     from rabbit_cbf.control import ClfQp
-    from rabbit_cbf.gait import Gait
-    from rabbit_cbf.simulator import HybridSimulator
+    from rabbit_cbf.gaits.gait import Gait
+    from rabbit_cbf.sim.hybrid import HybridSimulator
     from rabbit_cbf.runs.summary import contact_summary
 
     ctrl, sim = ClfQp(robot, Gait.load()), HybridSimulator(robot)
@@ -207,7 +207,7 @@ def test_families_enter_stay_and_leave(crouch):
 
 
 def robot_head(q) -> float:
-    from rabbit_cbf.robot import Rabbit
+    from rabbit_cbf.model.robot import Rabbit
 
     return float(Rabbit().points(q)["torso_top"][1])
 

@@ -24,7 +24,7 @@ def angular_momentum_about(robot, q, dq, point):
     rotation of the whole robot, so it does not enter.
     """
     p_com, v_com, omega = robot.lib.com_kinematics(q, dq)
-    from rabbit_cbf import parameters as par
+    from rabbit_model import parameters as par
     links = (par.TORSO, par.FEMUR, par.TIBIA, par.FEMUR, par.TIBIA)
     total = 0.0
     for i, link in enumerate(links):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import random_states
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 from tolerances import assert_close
 
 LINKS = [("stance_foot", "stance_knee", 0.4), ("stance_knee", "hip", 0.4),
@@ -30,7 +30,7 @@ def test_link_lengths_at_random_configurations(robot, a, b, length):
 
 
 def test_angle_convention(robot):
-    """Zero is standing straight; forward pitch is positive (see rabbit_cbf.state)."""
+    """Zero is standing straight; forward pitch is positive (see rabbit_model.state)."""
     straight = robot.points(np.zeros(5))
     assert_close(straight["torso_top"], [0.0, 1.425], rtol=0, atol=1e-15, what="head")
     assert_close(straight["swing_foot"], [0.0, 0.0], rtol=0, atol=1e-15, what="feet together")

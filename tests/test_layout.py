@@ -5,7 +5,7 @@
     codegen/       writes C from the symbolic model: imports nothing from the runtime
                    (rabbit_cbf/) or the gait optimisers (gaitopt/)
     gaitopt/       gait optimisation (IPOPT): may import codegen and rabbit_model, and from the
-                   runtime only what it writes its files through (rabbit_cbf.outputs)
+                   runtime only what it writes its files through (rabbit_cbf.files.outputs)
 
 Imports are read with `ast` from every .py of a zone, function bodies included; a module run
 in a child process (`python -c "..."`, a string) is not an import.
@@ -71,18 +71,18 @@ def test_zone_imports_none_of_what_it_must_not(zone):
 
 def test_the_rule_catches_deferred_and_relative_imports(tmp_path):
     """The check can fail: an import in a function body (as codegen/gait_library.py's of
-    rabbit_cbf.generated, before the split), a plain one, and a relative one resolved to its
+    rabbit_cbf.model.generated, before the split), a plain one, and a relative one resolved to its
     package are all found."""
     (tmp_path / "codegen").mkdir()
     (tmp_path / "codegen" / "x.py").write_text(
-        "import numpy\n\ndef f():\n    from rabbit_cbf.generated import REPO_ROOT\n")
+        "import numpy\n\ndef f():\n    from rabbit_cbf.model.generated import REPO_ROOT\n")
     (tmp_path / "codegen" / "sub").mkdir()
     (tmp_path / "codegen" / "sub" / "w.py").write_text("from ..gaitopt import design\n")
     (tmp_path / "rabbit_model").mkdir()
     (tmp_path / "rabbit_model" / "y.py").write_text(
         "from . import state\n\ndef g():\n    import casadi as ca\n")
     assert violations(tmp_path, "codegen", RULES["codegen"]) == [
-        "codegen/x.py imports rabbit_cbf.generated"]
+        "codegen/x.py imports rabbit_cbf.model.generated"]
     assert zone_imports(tmp_path, "codegen")["codegen/sub/w.py"] == {"codegen.gaitopt"}
     assert violations(tmp_path, "rabbit_model", RULES["rabbit_model"]) == [
         "rabbit_model/y.py imports casadi"]
@@ -92,7 +92,7 @@ def test_the_rule_catches_deferred_and_relative_imports(tmp_path):
 def test_gaitopt_imports_of_the_runtime_stay_minimal():
     runtime = {module for modules in zone_imports(ROOT, "gaitopt").values()
                for module in modules if module.split(".")[0] == "rabbit_cbf"}
-    assert runtime <= {"rabbit_cbf.outputs"}, runtime
+    assert runtime <= {"rabbit_cbf.files.outputs"}, runtime
 
 
 def test_codegen_inputs_are_what_produces_c():

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from conftest import random_states
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 from rabbit_cbf.control import IoPd
-from rabbit_cbf.gait import Gait
+from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, Walk, WalkSpec
-from rabbit_cbf.simulator import HybridSimulator, ModelError
+from rabbit_cbf.sim.hybrid import HybridSimulator, ModelError
 
 
 @pytest.mark.parametrize("mass, friction", [(1.1, 1.0), (0.9, 1.3), (1.25, 0.7)])
@@ -86,7 +86,7 @@ def test_model_error_options_are_validated(tmp_path):
 def test_mujoco_applies_the_model_error_to_its_model(robot):
     """MuJoCo scales the masses, inertias and damping and moves the torso COM of its own
     copy of the model; a 2 cm higher torso COM still walks the nominal gait."""
-    from rabbit_cbf.mujoco_sim import MujocoSimulator
+    from rabbit_cbf.sim.mujoco_plant import MujocoSimulator
 
     nominal = MujocoSimulator(robot)
     error = ModelError(mass_scale=1.1, friction_scale=0.7, torso_com_shift=0.02)

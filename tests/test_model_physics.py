@@ -7,8 +7,8 @@ import pytest
 
 import rabbit_cbf as rc
 from conftest import random_states
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 from tolerances import assert_close
 
 

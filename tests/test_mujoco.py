@@ -8,8 +8,8 @@ import pytest
 from conftest import random_states
 
 from codegen.mjcf import MJ_ACTUATORS, MJ_QPOS
-from rabbit_cbf import mujoco_model as mjm
-from rabbit_cbf import parameters as par
+from rabbit_cbf.sim import mujoco_model as mjm
+from rabbit_model import parameters as par
 
 
 @pytest.fixture(scope="module")
@@ -123,8 +123,8 @@ def test_library_walk_over_footholds_in_mujoco(robot, tmp_path):
 
 def test_mujoco_walk_stops_when_asked(robot):
     from rabbit_cbf.control import IoPd
-    from rabbit_cbf.gait import Gait
-    from rabbit_cbf.mujoco_sim import MujocoSimulator
+    from rabbit_cbf.gaits.gait import Gait
+    from rabbit_cbf.sim.mujoco_plant import MujocoSimulator
 
     gait = Gait.load()
     sim = MujocoSimulator(robot)
@@ -145,7 +145,7 @@ def test_mujoco_walks_do_not_stream(tmp_path, capsys):
 
 
 def test_unknown_simulator_is_refused(tmp_path):
-    from rabbit_cbf.campaign import CampaignSpec
+    from rabbit_cbf.runs.campaign import CampaignSpec
     from rabbit_cbf.cli import main
     from rabbit_cbf.runs import SimulatorSpec, TerrainSpec, WalkSpec
 
@@ -163,8 +163,8 @@ def test_mujoco_touchdown_against_our_impact_map(robot):
     impact map followed by the same zero-torque flow (measured 0.053 rad/s at 5 ms, against a
     post-impact |dq| up to 0.96 rad/s); joint angles within 1.5 mm-rad. Later the runs part:
     with zero torque MuJoCo's trailing foot stays on the ground, the hybrid model's leaves."""
-    from rabbit_cbf.gait import Gait
-    from rabbit_cbf.mujoco_sim import compare_impact
+    from rabbit_cbf.gaits.gait import Gait
+    from rabbit_cbf.sim.mujoco_plant import compare_impact
 
     gait = Gait.load()
     report = compare_impact(robot, gait.q_minus, gait.dq_minus, duration=0.01)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rabbit_cbf.control import qp as qpmod
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 from rabbit_cbf.control import QpProblem
 from rabbit_cbf.control.qp import clarabel_backend, daqp_backend
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
@@ -50,7 +50,7 @@ def compared(robot):
     """A 30-step clf-cbf-qp library walk over random footholds (seed 3) on DAQP; on every tick
     the same QP data is also solved by a freshly built Clarabel solver, and DAQP's answer and
     multipliers are kept for the KKT checks."""
-    from rabbit_cbf.gait import Gait
+    from rabbit_cbf.gaits.gait import Gait
 
     gait = Gait.load()
     walk = Walk(WalkSpec(TerrainSpec("footholds", seed=3),
@@ -147,7 +147,7 @@ def test_clarabel_without_far_rows_equals_a_fresh_solve_of_the_true_qp(robot):
     torque equals a freshly built solver's on the true rows (both at Clarabel's 1e-9), and
     such rows do occur. (The fresh solver, on the true rows, stops short of 1e-9 on some
     ticks: `almost_solved` or `numerical_error`; those ticks are not compared.)"""
-    from rabbit_cbf.gait import Gait
+    from rabbit_cbf.gaits.gait import Gait
 
     gait = Gait.load()
     walk = Walk(WalkSpec(TerrainSpec("footholds", seed=1), ControllerSpec("clf-cbf-qp"),

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from rabbit_cbf.gait import Gait
+from rabbit_cbf.gaits.gait import Gait
 from tests.reference import record as ref
 
 RECORDED = json.loads(ref.RECORD.read_text())

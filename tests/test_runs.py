@@ -11,7 +11,7 @@ import pytest
 from rabbit_cbf.cli import main
 from rabbit_cbf.runs import (ControllerSpec, SimulatorSpec, StartState, TerrainSpec, Walk,
                              WalkSpec)
-from rabbit_cbf.simulator import ModelError, SimConfig
+from rabbit_cbf.sim.hybrid import ModelError, SimConfig
 
 TRAJECTORY_ARRAYS = ("t", "q", "dq", "u", "stance_x", "impact_t", "impact_q", "impact_dq")
 
@@ -146,8 +146,8 @@ def test_a_missed_foothold_is_judged_alike_in_both_plants(simulator):
 
 
 def test_a_failure_is_fields_and_the_campaign_counts_its_kind(tmp_path):
-    from rabbit_cbf.campaign import failure_reason
-    from rabbit_cbf.monitors import Failure
+    from rabbit_cbf.runs.campaign import failure_reason
+    from rabbit_cbf.sim.monitors import Failure
 
     walk = Walk(WalkSpec(steps=3))
     q0, dq0 = walk.planner.start_state()
@@ -203,7 +203,7 @@ def test_shared_models_are_reloaded_when_their_files_change(tmp_path, monkeypatc
     generated directory loads again with its checks (a fresh process would)."""
     import shutil
 
-    from rabbit_cbf import generated
+    from rabbit_cbf.model import generated
     from rabbit_cbf.errors import MissingGeneratedCode
     from rabbit_cbf.runs.walk import shared_models
 

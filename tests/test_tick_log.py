@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 from rabbit_cbf.control import CONTROLLERS, Controller, QpProblem, RowLayout, TickLog
 from rabbit_cbf.control import qp as qpmod
 from rabbit_cbf.control.tick_log import NO_QP
-from rabbit_cbf.gait import Gait
+from rabbit_cbf.gaits.gait import Gait
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import random_states
 from rabbit_cbf.control import VirtualConstraints
-from rabbit_cbf.gait import GAITS_DIR, Gait
+from rabbit_cbf.gaits.gait import GAITS_DIR, Gait
 from tolerances import assert_close
 
 

@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf.analysis import fixed_point, return_map_jacobian
+from rabbit_model import parameters as par
+from rabbit_cbf.sim.analysis import fixed_point, return_map_jacobian
 from rabbit_cbf.control import IoPd
-from rabbit_cbf.gait import Gait
+from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import StartState, Walk, WalkSpec
-from rabbit_cbf.simulator import HybridSimulator, SimConfig
+from rabbit_cbf.sim.hybrid import HybridSimulator, SimConfig
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 
 _INDEX = {name: i for i, name in enumerate(st.BARRIER_PARAM_NAMES)}
 
@@ -104,8 +104,8 @@ plan (0.4505 m steps, |u| <= 72 N m, clearance 1.0 cm). Any gamma > 0 keeps h >=
 
 
 def default_gains(gaits: str | None) -> BarrierGains:
-    """The barrier gains for a step planner (`rabbit_cbf.planner.GAIT_CHOICES`)."""
-    from rabbit_cbf.planner import LIBRARY_GAITS
+    """The barrier gains for a step planner (`rabbit_cbf.gaits.planner.GAIT_CHOICES`)."""
+    from rabbit_cbf.gaits.planner import LIBRARY_GAITS
 
     return LIBRARY_GAINS if gaits in LIBRARY_GAITS else NOMINAL_GAINS
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 
 
 def transverse_dynamics() -> tuple[np.ndarray, np.ndarray]:

@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 from rabbit_cbf.control import qp as qpmod
 from rabbit_cbf.control.barriers import BarrierParams, BarrierSchedule
 from rabbit_cbf.control.clf import ResClf
 from rabbit_cbf.control.clf_qp import ClfQp
-from rabbit_cbf.gait import Gait
-from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.gaits.gait import Gait
+from rabbit_cbf.model.robot import Rabbit
 
 CONTACT_FRICTION = 0.55
 """Friction coefficient of the QP's contact rows: a margin below the simulated ground's 0.6

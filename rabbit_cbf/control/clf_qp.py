@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 from rabbit_cbf.control import qp as qpmod
 from rabbit_cbf.control.clf import ResClf
 from rabbit_cbf.control.problem import QpProblem, RowLayout
@@ -23,8 +23,8 @@ from rabbit_cbf.control.virtual_constraints import (
     check_torque_limit,
     tick_state,
 )
-from rabbit_cbf.gait import Gait, reanchored
-from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.gaits.gait import Gait, reanchored
+from rabbit_cbf.model.robot import Rabbit
 from rabbit_cbf.timing import percentiles_us
 
 

@@ -9,15 +9,15 @@ import time
 
 import numpy as np
 
-from rabbit_cbf import parameters as par
+from rabbit_model import parameters as par
 from rabbit_cbf.control.tick_log import NO_QP, TickLog
 from rabbit_cbf.control.virtual_constraints import (
     VirtualConstraints,
     check_torque_limit,
     tick_state,
 )
-from rabbit_cbf.gait import Gait
-from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.gaits.gait import Gait
+from rabbit_cbf.model.robot import Rabbit
 
 
 class IoPd:

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 from rabbit_cbf.control.qp.base import dense_A
 
 ROW_KINDS = ("clf", "barrier", "contact", "torque")

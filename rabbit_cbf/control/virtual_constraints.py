@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from rabbit_cbf import state as st
-from rabbit_cbf.gait import Gait
-from rabbit_cbf.robot import Rabbit, as_vector, finite_number
+from rabbit_model import state as st
+from rabbit_cbf.gaits.gait import Gait
+from rabbit_cbf.model.robot import Rabbit, as_vector, finite_number
 
 _STATE_SHAPE = (st.N_Q,)
 

@@ -18,17 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 from rabbit_cbf.control import CONTROLLERS
-from rabbit_cbf.gait import Gait
-from rabbit_cbf.planner import GAIT_CHOICES, LIBRARY_GAITS
+from rabbit_cbf.gaits.gait import Gait
+from rabbit_cbf.gaits.planner import GAIT_CHOICES, LIBRARY_GAITS
 from rabbit_cbf.control.qp import BACKENDS as QP_BACKENDS
 from rabbit_cbf.control.qp import DEFAULT_BACKEND as QP_DEFAULT_BACKEND
-from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.model.robot import Rabbit
 from rabbit_cbf.options import FIELD_DEFAULT, gain, option
 from rabbit_cbf.runs.terrain_spec import SCENARIOS, TerrainSpec
-from rabbit_cbf.simulator import HybridSimulator, ModelError, SimConfig
+from rabbit_cbf.sim.hybrid import HybridSimulator, ModelError, SimConfig
 from rabbit_cbf.terrain import Scenario
 
 DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": "clf-cbf-qp",
@@ -36,7 +36,7 @@ DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": 
 """The controller of each scenario when none is given: the nominal gait needs no barriers."""
 DEFAULT_GAITS = {"nominal": "nominal", "footholds": "library", "ceiling": "library",
                  "obstacle": "library"}
-"""The step planner of each scenario when none is given (`rabbit_cbf.planner`): footholds ask
+"""The step planner of each scenario when none is given (`rabbit_cbf.gaits.planner`): footholds ask
 for a different step length every step, and a ceiling or an obstacle for crouched steps under
 it, which the gait library (and its crouched families) plan for; the nominal scenario walks
 the nominal gait's 0.45 m steps."""
@@ -65,7 +65,7 @@ class ControllerSpec:
     """The controller of a walk and the gaits it tracks; checked on construction.
 
     name: one of `CONTROLLERS`, or None: the scenario's `DEFAULT_CONTROLLER`.
-    gaits: the step planner, one of `rabbit_cbf.planner.GAIT_CHOICES` ("library": the gait
+    gaits: the step planner, one of `rabbit_cbf.gaits.planner.GAIT_CHOICES` ("library": the gait
         library with one-step preview; "nominal": the paper's single gait for every step), or
         None: the scenario's `DEFAULT_GAITS`.
     torque_limit: N m, the controller's symmetric torque limit, or None: the controller's own
@@ -110,7 +110,7 @@ class ControllerSpec:
         "or 'wide' (0.15-0.75 m, for spacings beyond the paper's), or a library file built "
         "by python -m gaitopt.library --grid A:B --out PATH", shown="standard",
         metavar="NAME|PATH"))
-    """Library gaits: the gait library, a name of `rabbit_cbf.gait_library.LIBRARY_FILES`
+    """Library gaits: the gait library, a name of `rabbit_cbf.gaits.library.LIBRARY_FILES`
     ("standard": 0.20-0.65 m, "wide": 0.15-0.75 m) or a library file's path; None: the
     standard one."""
 
@@ -244,7 +244,7 @@ class SimulatorSpec:
         the controller's torque, which the controller clips at the same limit."""
         if self.name == "hybrid":
             return HybridSimulator(robot, self.config, self.model_error)
-        from rabbit_cbf.mujoco_sim import MujocoSimulator
+        from rabbit_cbf.sim.mujoco_plant import MujocoSimulator
 
         return MujocoSimulator(robot, self.config, model_error=self.model_error,
                                actuator_limit=actuator_limit)

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from numpy.lib import format as npy_format
 
-from rabbit_cbf.outputs import publish_file
+from rabbit_cbf.files.outputs import publish_file
 from rabbit_cbf.runs.summary import fold
 
 STREAM_STEPS = 100

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
-from rabbit_cbf.robot import Rabbit
-from rabbit_cbf.simulator import WalkResult
+from rabbit_model import parameters as par
+from rabbit_model import state as st
+from rabbit_cbf.model.robot import Rabbit
+from rabbit_cbf.sim.hybrid import WalkResult
 from rabbit_cbf.terrain import Scenario
 
 

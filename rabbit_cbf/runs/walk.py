@@ -20,14 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from rabbit_cbf.control.tick_log import NO_QP
-from rabbit_cbf.gait import Gait
-from rabbit_cbf.outputs import SUMMARY_NAME, RunDirectory
-from rabbit_cbf.planner import LIBRARY_GAITS, make_planner
-from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.gaits.gait import Gait
+from rabbit_cbf.files.outputs import SUMMARY_NAME, RunDirectory
+from rabbit_cbf.gaits.planner import LIBRARY_GAITS, make_planner
+from rabbit_cbf.model.robot import Rabbit
 from rabbit_cbf.runs.spec import MAX_STEPS, WalkSpec, check_steps
 from rabbit_cbf.runs.summary import (constraint_violations, contact_summary, head_clearance,
                                      pad_rows, summarize)
-from rabbit_cbf.simulator import Resume, WalkResult
+from rabbit_cbf.sim.hybrid import Resume, WalkResult
 from rabbit_cbf.runs.streaming import STREAM_STEPS, SummaryMerger, TrajectoryStream
 from rabbit_cbf.terrain import Scenario
 
@@ -38,8 +38,8 @@ def _model_files_now() -> tuple | None:
     """What the shared models were loaded from, as it is now: the generated directory and
     the (inode, size, mtime) of its manifest and of the nominal gait file; None if one is
     missing (loading then raises the error that says so)."""
-    from rabbit_cbf import generated
-    from rabbit_cbf.gait import GAITS_DIR, NOMINAL_FILE
+    from rabbit_cbf.model import generated
+    from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE
 
     directory = Path(os.environ.get(generated.GENERATED_DIR_ENV,
                                     generated.DEFAULT_GENERATED_DIR)).resolve()
@@ -166,7 +166,7 @@ class Walk:
     def draw_figures(self, result: WalkResult, directory: Path, stop=None) -> list[Path]:
         """The walk's figures (`plotting.walk_figures`) drawn into `directory`; stop:
         callable() -> bool, asked between figures."""
-        from rabbit_cbf import plotting
+        from rabbit_cbf.figures import plotting
 
         return plotting.walk_figures(self.robot, self.gait, result, directory, self.scenario,
                                      u_max=float(self.controller.torque_limit), stop=stop)
@@ -298,7 +298,7 @@ figures): an older run's are cleared from a reused directory."""
 
 def write_outputs(result: WalkResult, summary: dict, out, draw=None, stop=None) -> list[Path]:
     """Write summary.json, trajectory.npz and the figures into `out`: a path (locked for the
-    writing) or a `RunDirectory` already held (`rabbit_cbf.outputs`: the previous run's
+    writing) or a `RunDirectory` already held (`rabbit_cbf.files.outputs`: the previous run's
     files cleared, every file renamed into place whole, summary.json last, listing them in
     `files`). draw: callable(directory) -> [paths] drawing the figures there (None: none;
     `Walk.draw_figures`). stop: callable() -> bool (an interrupt arrived): summary

@@ -24,7 +24,7 @@ import numpy as np
 
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, WalkSpec
 from rabbit_cbf.runs.walk import Walk
-from rabbit_cbf.simulator import ModelError
+from rabbit_cbf.sim.hybrid import ModelError
 
 HERE = Path(__file__).resolve().parent
 RECORD = HERE / "walks.json"
@@ -106,7 +106,7 @@ def campaign_runs(runs: list[dict]) -> list[dict]:
 
 
 def run_reference_campaign(out: Path) -> list[dict]:
-    from rabbit_cbf.campaign import CampaignSpec, run_campaign
+    from rabbit_cbf.runs.campaign import CampaignSpec, run_campaign
 
     spec = CampaignSpec(WalkSpec(TerrainSpec("footholds"), steps=CAMPAIGN["steps"]),
                         CAMPAIGN["seeds"])
@@ -115,8 +115,8 @@ def run_reference_campaign(out: Path) -> list[dict]:
 
 
 def record() -> None:
-    from rabbit_cbf.gait import Gait
-    from rabbit_cbf.robot import Rabbit
+    from rabbit_cbf.gaits.gait import Gait
+    from rabbit_cbf.model.robot import Rabbit
 
     robot, gait = Rabbit(), Gait.load()
     walks = {}

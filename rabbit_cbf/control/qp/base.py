@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 
 if TYPE_CHECKING:
     from rabbit_cbf.control.problem import QpProblem

@@ -35,7 +35,7 @@ import clarabel
 import numpy as np
 from scipy import sparse
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 from rabbit_cbf.control.qp import base
 
 TOLERANCE = 1e-9
@@ -231,7 +231,7 @@ VERSION = clarabel.__version__
 
 def naive_solver(H, A: np.ndarray, b: np.ndarray) -> clarabel.DefaultSolver:
     """A new Clarabel solver with default settings for min 1/2 x^T H x s.t. A x <= b (dense A):
-    the benchmark's naive baseline builds one every tick (`rabbit_cbf.tick_bench`)."""
+    the benchmark's naive baseline builds one every tick (`rabbit_cbf.bench.tick`)."""
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     return clarabel.DefaultSolver(sparse.csc_matrix(H), np.zeros(A.shape[1]),

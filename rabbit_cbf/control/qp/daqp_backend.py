@@ -31,7 +31,7 @@ import importlib.metadata
 import daqp
 import numpy as np
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 from rabbit_cbf.control.qp import base
 
 LOWER_BOUND = 1e30

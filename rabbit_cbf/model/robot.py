@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rabbit_cbf import generated
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
+from rabbit_cbf.model import generated
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 
 
 def as_vector(x, name: str, n: int) -> np.ndarray:
@@ -65,7 +65,7 @@ class ImpactResult:
 
 
 class Rabbit:
-    """The RABBIT model compiled from codegen/ (see `rabbit_cbf.state` for the coordinates).
+    """The RABBIT model compiled from codegen/ (see `rabbit_model.state` for the coordinates).
 
     rotor_inertia: include the reflected rotor inertia (0.83 kg m^2 on each actuated joint).
     friction: include joint friction (viscous + smoothed Coulomb, `parameters.py`).

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rabbit_cbf.simulator import HybridSimulator
+from rabbit_cbf.sim.hybrid import HybridSimulator
 
 
 def return_map(sim: HybridSimulator, controller, q_minus, dq_minus):

@@ -30,13 +30,13 @@ import math
 
 import numpy as np
 
-from rabbit_cbf import mujoco_model as mjm
-from rabbit_cbf import state as st
-from rabbit_cbf import monitors
-from rabbit_cbf import parameters as par
-from rabbit_cbf.monitors import MIN_HIP_HEIGHT
-from rabbit_cbf.robot import Rabbit, as_vector, finite_number
-from rabbit_cbf.simulator import (
+from rabbit_cbf.sim import mujoco_model as mjm
+from rabbit_model import state as st
+from rabbit_cbf.sim import monitors
+from rabbit_model import parameters as par
+from rabbit_cbf.sim.monitors import MIN_HIP_HEIGHT
+from rabbit_cbf.model.robot import Rabbit, as_vector, finite_number
+from rabbit_cbf.sim.hybrid import (
     ModelError,
     Resume,
     SimConfig,
@@ -301,7 +301,7 @@ def compare_impact(robot: Rabbit, q_minus, dq_minus, duration: float = 0.01) -> 
     the new stance leg's coordinates."""
     import mujoco
 
-    from rabbit_cbf.simulator import HybridSimulator
+    from rabbit_cbf.sim.hybrid import HybridSimulator
 
     model, data = mjm.load_model()
     post = robot.impact(q_minus, dq_minus)

@@ -8,7 +8,7 @@ longer owns one gait for its life.
     NominalPlanner   the paper's method: the same periodic gait for every step, bent by the
                      barriers (`--gaits nominal`).
     LibraryPlanner   a step-to-step gait library with one-step preview (`--gaits library`,
-                     `rabbit_cbf.gait_library`).
+                     `rabbit_cbf.gaits.library`).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rabbit_cbf.gait import Gait
+from rabbit_cbf.gaits.gait import Gait
 
 GAIT_CHOICES = ("library", "nominal", "library-periodic")
 """library: transitions T(L_prev, c_in, L_next) with one-step preview; nominal: the paper's
@@ -74,18 +74,18 @@ class NominalPlanner:
 def make_planner(gaits: str, gait: Gait | None = None, reanchor: bool = True,
                  head_room=(), library=None):
     """The planner for `--gaits`: "nominal" (the paper's single gait, `gait` or the shipped
-    0.45 m one), "library" (the shipped gait library, `rabbit_cbf.gait_library`) or
+    0.45 m one), "library" (the shipped gait library, `rabbit_cbf.gaits.library`) or
     "library-periodic" (its periodic gaits only). reanchor: the library planners re-anchor
     each step's gait on the actual post-impact state (False: the ablation). head_room: (n,)
     m per step, the lowest thing over the head (inf: nothing): the library planners crouch
     under it (`LibraryPlanner`); the nominal gait walks as it is. library: the gait library
-    of the library planners (`rabbit_cbf.gait_library.GaitLibrary.load`: "standard", "wide",
+    of the library planners (`rabbit_cbf.gaits.library.GaitLibrary.load`: "standard", "wide",
     a file's path, or None: the standard one)."""
     if gaits not in GAIT_CHOICES:
         raise ValueError(f"unknown gaits {gaits!r}; choose from {list(GAIT_CHOICES)}")
     if gaits == "nominal":
         return NominalPlanner(gait or Gait.load())
-    from rabbit_cbf.gait_library import GaitLibrary, LibraryPlanner
+    from rabbit_cbf.gaits.library import GaitLibrary, LibraryPlanner
 
     mode = "periodic" if gaits == "library-periodic" else "transitions"
     return LibraryPlanner(GaitLibrary.load(library), mode=mode, reanchor=reanchor,

@@ -5,7 +5,7 @@ Gait files are written by `make gait` (gaitopt/design.py) into rabbit_cbf/gaits/
 Every gait file is checked when it is read (`records.RecordCheck`, `gait_fields`): a missing or
 truncated file, a missing key, a value of the wrong type or shape, a NaN or a bound out of
 order is refused with one error naming the file, the field and the command that rebuilds
-the file, before anything is simulated. The gait libraries (`rabbit_cbf.gait_library`) are
+the file, before anything is simulated. The gait libraries (`rabbit_cbf.gaits.library`) are
 read through the same checks.
 """
 
@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 from rabbit_cbf.errors import GaitFileError, MissingGaitFile
-from rabbit_cbf.records import RecordCheck
+from rabbit_cbf.files.records import RecordCheck
 
-GAITS_DIR = Path(__file__).resolve().parent / "gaits"
+GAITS_DIR = Path(__file__).resolve().parent
 NOMINAL_FILE = "nominal.json"
 """The shipped nominal gait's file name in `GAITS_DIR` (`make gait`)."""
 

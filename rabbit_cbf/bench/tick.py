@@ -27,13 +27,13 @@ import time
 
 import numpy as np
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 from rabbit_cbf.control import ClfQp
 from rabbit_cbf.control.clf import transverse_dynamics
 from rabbit_cbf.control.qp import clarabel_backend
-from rabbit_cbf.gait import Gait
-from rabbit_cbf.robot import Rabbit
-from rabbit_cbf.simulator import HybridSimulator
+from rabbit_cbf.gaits.gait import Gait
+from rabbit_cbf.model.robot import Rabbit
+from rabbit_cbf.sim.hybrid import HybridSimulator
 from rabbit_cbf.timing import percentiles_us
 from rabbit_cbf.runs.summary import ticks_at_limit
 

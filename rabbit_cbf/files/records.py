@@ -1,6 +1,6 @@
 """Records read back are checked before they are trusted: one checker for every JSON record
-rabbit-cbf reads (gait files and libraries, `rabbit_cbf.gait`, `rabbit_cbf.gait_library`;
-campaign.json, `rabbit_cbf.campaign`).
+rabbit-cbf reads (gait files and libraries, `rabbit_cbf.gaits.gait`, `rabbit_cbf.gaits.library`;
+campaign.json, `rabbit_cbf.runs.campaign`).
 
 A fault (a missing or truncated file, a missing key, a value of the wrong type, shape or
 sign, a NaN, a grid out of order) raises one error whose message names the file, the field

@@ -14,10 +14,10 @@ import time
 
 import numpy as np
 
-from rabbit_cbf import parameters as par
+from rabbit_model import parameters as par
 from rabbit_cbf.control.barriers import BarrierParams
 from rabbit_cbf.control.clf import ResClf
-from rabbit_cbf.robot import Rabbit
+from rabbit_cbf.model.robot import Rabbit
 from rabbit_cbf.timing import percentiles_us
 
 API_CALLS = {
@@ -59,7 +59,7 @@ def time_model_functions(robot: Rabbit | None = None, n_calls: int = 10_000,
     robot = robot or Rabbit()
     rng = np.random.default_rng(seed)
     q, dq, u = rng.uniform(-1, 1, 5), rng.uniform(-3, 3, 5), rng.uniform(-100, 100, 4)
-    from rabbit_cbf.gait import Gait
+    from rabbit_cbf.gaits.gait import Gait
 
     gait = Gait.load()
     by_name = {"q": q, "q_minus": q, "dq": dq, "dq_minus": dq, "u": u,

@@ -13,7 +13,7 @@ neighbouring transitions; and re-anchors the first two Bezier columns on the act
 post-impact state (`gait.reanchored`), so the outputs start at zero error. Outside the grid
 the indices are clamped to its edge (recorded in the plan).
 
-Library files are checked when read (`rabbit_cbf.records.RecordCheck`, in the constructors of
+Library files are checked when read (`rabbit_cbf.files.records.RecordCheck`, in the constructors of
 `GaitLibrary` and `CrouchLibrary`): types, shapes, finiteness, the grids strictly increasing
 and every transition on the grid, each fault one `GaitLibraryError` naming the file, the
 field (e.g. `transitions[17].alpha`) and the command that rebuilds the file.
@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rabbit_cbf import state as st
+from rabbit_model import state as st
 from rabbit_cbf.errors import GaitLibraryError
-from rabbit_cbf.gait import GAITS_DIR, Gait, file_kind, gait_fields, poses_on_gait, reanchored
-from rabbit_cbf.records import RecordCheck, field_name
+from rabbit_cbf.gaits.gait import GAITS_DIR, Gait, file_kind, gait_fields, poses_on_gait, reanchored
+from rabbit_cbf.files.records import RecordCheck, field_name
 
 LIBRARY_FILE = GAITS_DIR / "library.json"
 LIBRARY_FILES = {"standard": (LIBRARY_FILE, "make gait-library"),
@@ -76,7 +76,7 @@ def _read_library(path: Path, what: str, command: str, check_model: bool,
         check.command = command.replace("A:B", f"{grid[0]:.2f}:{grid[-1]:.2f}")
     built_for = check.string(check.mapping(record, "made_by"), "model_hash", "made_by")
     if check_model:
-        from rabbit_cbf.generated import REPO_ROOT, hash_model_inputs
+        from rabbit_cbf.model.generated import REPO_ROOT, hash_model_inputs
 
         if (REPO_ROOT / "codegen").is_dir() and built_for != hash_model_inputs():
             raise GaitLibraryError(f"{what} {path} was built for another model (model hash "
@@ -328,7 +328,7 @@ class GaitLibrary:
         """m: the highest head (torso top) position over every converged gait of the table,
         sampled at n points of theta per gait (the NLP's 30-interval grid: n = 31)."""
         if getattr(self, "_head_peak", None) is None:
-            from rabbit_cbf.robot import Rabbit
+            from rabbit_cbf.model.robot import Rabbit
 
             robot = robot or Rabbit()
             peak = -np.inf

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
+from rabbit_model import parameters as par
+from rabbit_model import state as st
 
 LEGS = ("a", "b")
 QPOS = ("x_hip", "z_hip", "torso", "hip_a", "knee_a", "hip_b", "knee_b")
@@ -34,7 +34,7 @@ def load_model(generated_dir=None):
     except ImportError as exc:
         raise RuntimeError(f"the MuJoCo simulator needs mujoco ({exc}); install the mujoco "
                            f"extra: pip install -e '.[mujoco]' (make setup does)") from None
-    from rabbit_cbf import generated
+    from rabbit_cbf.model import generated
 
     model = mujoco.MjModel.from_xml_path(str(generated.generated_file(MJCF_NAME, generated_dir)))
     return model, mujoco.MjData(model)

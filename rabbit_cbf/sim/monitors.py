@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rabbit_cbf import parameters as par
+from rabbit_model import parameters as par
 
 MIN_STEP_LENGTH = 0.10
 """m: a touchdown closer than this in front of the stance foot is a scuff, not a step."""

@@ -23,12 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rabbit_cbf import parameters as par
-from rabbit_cbf import state as st
-from rabbit_cbf import monitors
-from rabbit_cbf.monitors import MIN_HIP_HEIGHT, SWING_FOOT_PENETRATION, Failure
+from rabbit_model import parameters as par
+from rabbit_model import state as st
+from rabbit_cbf.sim import monitors
+from rabbit_cbf.sim.monitors import MIN_HIP_HEIGHT, SWING_FOOT_PENETRATION, Failure
 from rabbit_cbf.options import FIELD_DEFAULT, option
-from rabbit_cbf.robot import Rabbit, as_vector, finite_number
+from rabbit_cbf.model.robot import Rabbit, as_vector, finite_number
 
 GUARD_TIME_TOL = 1e-9
 """s, width of the bracket the touchdown time is located to."""
@@ -60,7 +60,7 @@ def start_step(controller, planner, k, stance_x, q, dq, previous_length, limits)
     sets up the step (barrier geometry, output re-anchoring). Every simulator calls this.
     limits: (l_min, l_max) of the step's foothold relative to the stance foot, or Nones."""
     if planner is not None:
-        from rabbit_cbf.planner import StepContext
+        from rabbit_cbf.gaits.planner import StepContext
 
         target = None if limits[0] is None else (float(limits[0]), float(limits[1]))
         context = StepContext(k, q.copy(), dq.copy(), float(stance_x),
@@ -394,7 +394,7 @@ class HybridSimulator:
         relative to its stance foot at world x stance_x; recorded on each step, and a step that
         lands outside it ends the run ("missed foothold"). progress: optional
         callable(step_record) after each impact. planner: optional step planner
-        (`rabbit_cbf.planner`): at the start of every step its `plan(StepContext)` gives the
+        (`rabbit_cbf.gaits.planner`): at the start of every step its `plan(StepContext)` gives the
         gait handed to `controller.set_gait` before `controller.begin_step`. resume: continue
         a walk (a streamed walk's next part, `Resume`): its time, the stance foot's world x,
         the first step's index and the length of the step before it; the steps are numbered

@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rabbit_cbf import state as st  # noqa: E402
+from rabbit_model import state as st  # noqa: E402
 
 SAMPLE_Q = np.array([0.2, -0.8, 0.25, 1.0, 0.12])
 """A mid-stride pose where every angle is clearly non-zero, used for the convention figure."""
@@ -57,7 +57,7 @@ def draw_robot(ax, points: dict, *, alpha: float = 1.0, lw: float = 2.5) -> None
 def plot_angle_convention(robot, path: Path | str, q=SAMPLE_Q) -> Path:
     """Draw the robot at q with each angle q1..q5 and each named point labelled; save a PNG.
 
-    This figure documents the convention of `rabbit_cbf.state` (forward pitch positive, zero
+    This figure documents the convention of `rabbit_model.state` (forward pitch positive, zero
     when standing straight); the positions come from `robot.points(q)`, its ground truth.
     """
     q = np.asarray(q, dtype=float)
@@ -110,7 +110,7 @@ def nominal_orbit(robot, gait, n: int = 200):
     """(q5, dq5) along the gait's periodic orbit, by simulating one io-pd step from its
     fixed point (so the cycle is the one the closed loop actually follows)."""
     from rabbit_cbf.control import IoPd
-    from rabbit_cbf.simulator import HybridSimulator
+    from rabbit_cbf.sim.hybrid import HybridSimulator
 
     res = HybridSimulator(robot).run(IoPd(robot, gait), gait.q_plus, gait.dq_plus, 1)
     return res.q[:, st.TORSO], res.dq[:, st.TORSO]
@@ -510,7 +510,7 @@ def walk_figures(robot, gait, result, out: Path, scenario=None, *, u_max: float,
 
 
 def plot_campaign(campaign: dict, path) -> Path:
-    """campaign.png from a campaign.json record (`rabbit_cbf.campaign`), two panels.
+    """campaign.png from a campaign.json record (`rabbit_cbf.runs.campaign`), two panels.
 
     Top: steps landed per seed (bar; green: the run completed, red: it ended early), the
     campaign's steps per run dashed. Bottom: for every run that ended early, the length of the

@@ -45,12 +45,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rabbit_cbf.console import say
-from rabbit_cbf.gait import GAITS_DIR, file_sha256
-from rabbit_cbf.gait_library import CROUCH_FILE
-from rabbit_cbf.outputs import (CAMPAIGN_FORMAT, LOCK_NAME, OutputError, RunDirectory,
+from rabbit_cbf.gaits.gait import GAITS_DIR, file_sha256
+from rabbit_cbf.gaits.library import CROUCH_FILE
+from rabbit_cbf.files.outputs import (CAMPAIGN_FORMAT, LOCK_NAME, OutputError, RunDirectory,
                                 publish_file, read_record, write_json_atomically)
-from rabbit_cbf.planner import LIBRARY_GAITS
-from rabbit_cbf.records import RecordCheck, field_name, json_type
+from rabbit_cbf.gaits.planner import LIBRARY_GAITS
+from rabbit_cbf.files.records import RecordCheck, field_name, json_type
 from rabbit_cbf.runs import ControllerSpec, WalkSpec
 from rabbit_cbf.runs.spec import MAX_STEPS
 from rabbit_cbf.runs.walk import Walk, check_walk, walk_directory
@@ -217,7 +217,7 @@ class CampaignSpec:
         for the nominal gait."""
         if self.controller.gaits not in LIBRARY_GAITS:
             return None
-        from rabbit_cbf.gait_library import GaitLibrary
+        from rabbit_cbf.gaits.library import GaitLibrary
 
         return GaitLibrary.load(self.controller.library).describe()
 
@@ -236,7 +236,7 @@ class CampaignSpec:
         library (`reads_crouch_library`)."""
         library = None
         if self.controller.gaits in LIBRARY_GAITS:
-            from rabbit_cbf.gait_library import library_file
+            from rabbit_cbf.gaits.library import library_file
 
             library = library_file(self.controller.library)[0]
         return {"nominal_gait": NOMINAL_GAIT_FILE, "library": library,
@@ -299,8 +299,8 @@ _MODELS: dict = {}
 
 def _models():
     if not _MODELS:
-        from rabbit_cbf.gait import Gait
-        from rabbit_cbf.robot import Rabbit
+        from rabbit_cbf.gaits.gait import Gait
+        from rabbit_cbf.model.robot import Rabbit
 
         _MODELS["robot"], _MODELS["gait"] = Rabbit(), Gait.load(NOMINAL_GAIT_FILE)
     return _MODELS["robot"], _MODELS["gait"]
@@ -848,7 +848,7 @@ def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, res
         raise
     final = record("done")
     if figure:
-        from rabbit_cbf.plotting import plot_campaign
+        from rabbit_cbf.figures.plotting import plot_campaign
 
         try:
             with _naming(out / FIGURE_NAME):

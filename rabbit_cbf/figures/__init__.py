@@ -1,0 +1,1 @@
+"""Figures from walks, libraries and campaigns (matplotlib, Agg)."""

@@ -1,0 +1,2 @@
+"""Files: run directories, atomic writes and provenance (`outputs`), and every record read
+back checked field by field (`records`)."""
