@@ -35,7 +35,7 @@ import json
 import multiprocessing as mp
 import sys
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np

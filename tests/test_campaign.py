@@ -33,7 +33,7 @@ def gait():
 
 
 def _without_timing(record: dict) -> dict:
-    from rabbit_cbf.runs.campaign import TIMING_FIELDS
+    from rabbit_cbf.runs.campaign_record import TIMING_FIELDS
 
     record = json.loads(json.dumps(record))
     for field in TIMING_FIELDS:
@@ -203,7 +203,7 @@ def test_u_max_is_the_controllers_torque_limit(robot, gait, tmp_path, monkeypatc
     walk.controller = ClfQp(robot, gait, torque_limit=120)
     summary = walk.run().summary
     assert summary["u_max"] == 120.0 and summary["controller"] == "clf-qp"
-    from rabbit_cbf.figures import plotting
+    from rabbit_cbf.figures import walk as plotting
 
     drawn = []
     original = plotting.plot_joints_and_torques

@@ -19,9 +19,10 @@ from pathlib import Path
 
 import pytest
 
-from rabbit_cbf.runs import campaign
+from rabbit_cbf.runs import campaign, campaign_output, campaign_record
 from rabbit_cbf.files import outputs
-from rabbit_cbf.runs.campaign import CampaignSpec, parse_seeds, run_campaign, table_row
+from rabbit_cbf.runs.campaign import CampaignSpec, parse_seeds, run_campaign
+from rabbit_cbf.runs.campaign_record import table_row
 from rabbit_cbf.cli import main
 from rabbit_cbf.gaits.gait import GAITS_DIR
 from rabbit_cbf.files.outputs import LOCK_NAME
@@ -114,7 +115,7 @@ def test_a_tampered_record_is_refused(finished, tmp_path, capsys, tamper, messag
     line = _one_error_line(capsys)
     assert f"{file}: {message}" in line
     with pytest.raises(ValueError, match="edited or is damaged"):
-        campaign.check_campaign_record(record, file)
+        campaign_record.check_campaign_record(record, file)
 
 
 def test_campaign_table_refuses_a_done_campaign_without_runs(finished, tmp_path, capsys):
@@ -129,13 +130,14 @@ def test_campaign_table_refuses_a_done_campaign_without_runs(finished, tmp_path,
 
 def test_the_untampered_record_passes_and_a_run_without_ticks_fits_the_table(finished):
     record, out = finished
-    assert campaign.check_campaign_record(copy.deepcopy(record), out / "campaign.json") == record
+    assert campaign_record.check_campaign_record(copy.deepcopy(record),
+                                                 out / "campaign.json") == record
     assert list(record)[0] == "format" and record["format"] == outputs.CAMPAIGN_FORMAT
     # min F_n and max |t/n| are null for a run without ticks: the table says "-" for them.
     record = copy.deepcopy(record)
     for run in record["runs"]:
         run["min_normal_force_N"] = run["max_friction_ratio"] = None
-    campaign.check_campaign_record(record, "x")
+    campaign_record.check_campaign_record(record, "x")
     cells = [c.strip() for c in table_row(record, "row").strip("|").split(" | ")]
     assert cells[4] == cells[5] == "-"
 
@@ -321,7 +323,7 @@ def test_a_campaign_that_could_not_write_is_not_reported_running(tmp_path, monke
     line = _one_error_line(capsys)
     assert "says 'running' but no rabbit-cbf process holds" in line and "--resume" in line
     # While a campaign holds the directory, a running campaign is just not done yet.
-    with campaign.campaign_directory(out):
+    with campaign_output.campaign_directory(out):
         assert main(["campaign-table", str(out)]) == 2
         line = _one_error_line(capsys)
         assert "'running', not done" in line and "no rabbit-cbf process" not in line

@@ -13,7 +13,7 @@ from rabbit_cbf.control import qp as qpmod
 from rabbit_cbf.control.qp import clarabel_backend
 from rabbit_model import state as st
 from rabbit_cbf.control.clf import ResClf, transverse_dynamics
-from rabbit_cbf.control import ClfQp, QpProblem, VirtualConstraints
+from rabbit_cbf.control import ClfQp, QpProblem, QpTuning, VirtualConstraints
 from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import ControllerSpec, StartState, Walk, WalkSpec
 from rabbit_cbf.runs.summary import summarize
@@ -98,7 +98,7 @@ def _rows_by_hand(vc_out, clf, slack_coefficient, u_max):
 @pytest.mark.parametrize("relaxed", [True, False])
 def test_generated_qp_data_equals_the_formulas(robot, gait, hard_walk, relaxed):
     """At 50 states of a walk: A (in CSC order) and b equal eq. 19-20 built by hand."""
-    ctrl = ClfQp(robot, gait, relaxed=relaxed)
+    ctrl = ClfQp(robot, gait, tuning=QpTuning(relaxed=relaxed))
     vc = VirtualConstraints(robot, gait)
     for q, dq in zip(hard_walk.q[::150], hard_walk.dq[::150]):
         problem = ctrl.evaluate(q, dq)
@@ -236,7 +236,7 @@ def test_infeasible_qp_gives_the_fallback_and_a_failed_tick(robot, gait):
     """The hard CLF condition (eq. 16, no d1) with the torque limits, far from the orbit: no
     torque meets it. The tick is retried with a fresh solver, then falls back to the saturated
     eps-scaled Riccati feedback; nothing raises."""
-    ctrl = ClfQp(robot, gait, relaxed=False)
+    ctrl = ClfQp(robot, gait, tuning=QpTuning(relaxed=False))
     q, dq = gait.q_plus.copy(), gait.dq_plus.copy()
     q[st.SWING_HIP] += 0.2
     dq[:4] += 2.0
@@ -258,7 +258,7 @@ def test_infeasible_qp_gives_the_fallback_and_a_failed_tick(robot, gait):
 
 
 def test_failed_ticks_reach_the_walk_summary(robot, gait):
-    ctrl = ClfQp(robot, gait, relaxed=False)
+    ctrl = ClfQp(robot, gait, tuning=QpTuning(relaxed=False))
     q0, dq0 = gait.q_plus.copy(), gait.dq_plus.copy()
     q0[st.SWING_HIP] += 0.2
     dq0[:4] += 2.0
@@ -284,7 +284,7 @@ def test_clf_qp_parameters_are_checked(robot, gait):
     with pytest.raises(ValueError, match="torque_limit"):
         ClfQp(robot, gait, torque_limit=-1.0)
     with pytest.raises(ValueError, match="slack_penalty"):
-        ClfQp(robot, gait, slack_penalty=float("inf"))
+        ClfQp(robot, gait, tuning=QpTuning(slack_penalty=float("inf")))
 
 
 # --- command line ---------------------------------------------------------------------------

@@ -14,7 +14,7 @@ import pytest
 from rabbit_cbf.cli import build_parser
 from rabbit_cbf.options import cli_fields, dest, help_text, shown_default
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, Walk, WalkSpec
-from rabbit_cbf.sim.hybrid import ModelError
+from rabbit_cbf.sim.loop import ModelError
 
 SPECS = (TerrainSpec, ControllerSpec, SimulatorSpec, ModelError)
 NOT_ON_THE_COMMAND_LINE = {
@@ -82,14 +82,14 @@ def test_the_defaults_the_help_states_are_the_ones_the_specs_fill_in():
 
 def test_options_not_given_leave_the_specs_defaults():
     args = build_parser().parse_args(["walk", "--out", "x"])
-    from rabbit_cbf.cli import _controller_spec, _model_error, _terrain_spec
+    from rabbit_cbf.cli.specs import controller_spec, model_error, terrain_spec
 
-    assert _terrain_spec(args) == TerrainSpec()
-    assert _controller_spec(args) == ControllerSpec()
-    assert _model_error(args) == ModelError()
+    assert terrain_spec(args) == TerrainSpec()
+    assert controller_spec(args) == ControllerSpec()
+    assert model_error(args) == ModelError()
     args = build_parser().parse_args(["walk", "--noise", "0.001", "0.02", "--controller",
                                       "clf-qp", "--simulator", "mujoco", "--out", "x"])
     assert (args.controller, args.simulator) == ("clf-qp", "mujoco")
-    assert _model_error(args) == ModelError(noise_q=0.001, noise_dq=0.02)
+    assert model_error(args) == ModelError(noise_q=0.001, noise_dq=0.02)
     assert {dest(f) for spec in (ControllerSpec, SimulatorSpec) for f in cli_fields(spec)
             } >= {"controller", "simulator"}

@@ -24,7 +24,7 @@ from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.files.outputs import LOCK_NAME, OutputError, RunDirectory
 from rabbit_cbf.runs import ControllerSpec, StartState, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.runs.spec import MAX_STEPS
-from rabbit_cbf.sim.hybrid import SimConfig
+from rabbit_cbf.sim.loop import SimConfig
 
 
 def complete_run(out) -> dict:

@@ -56,7 +56,7 @@ def regular_walk(robot, gait):
     """30 steps over 4 cm footholds spaced exactly like the gait (0.45 m)."""
     walk = Walk(WalkSpec(TerrainSpec("footholds", spacings=(0.45,) * 30, width=0.04),
                          ControllerSpec("clf-cbf-qp", "nominal"), steps=30), robot, gait)
-    ctrl = walk.controller = CheckedClfCbfQp(robot, gait, footholds=walk.scenario.footholds)
+    ctrl = walk.controller = CheckedClfCbfQp(robot, gait, walk.scenario)
     record = walk.run(figures=False)
     return record.result, record.summary, ctrl
 

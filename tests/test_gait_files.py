@@ -19,7 +19,8 @@ import pytest
 
 from rabbit_cbf.errors import GaitFileError, GaitLibraryError
 from rabbit_cbf.gaits.gait import GAITS_DIR, Gait
-from rabbit_cbf.gaits.library import CROUCH_FILE, LIBRARY_FILES, CrouchLibrary, GaitLibrary
+from rabbit_cbf.gaits.library import GaitLibrary, LIBRARY_FILES
+from rabbit_cbf.gaits.crouch import CROUCH_FILE, CrouchLibrary
 
 NOMINAL_FILE = GAITS_DIR / "nominal.json"
 LIBRARY_FILE = LIBRARY_FILES["standard"][0]

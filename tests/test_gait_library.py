@@ -8,7 +8,8 @@ import pytest
 from rabbit_model import parameters as par
 from rabbit_cbf.control import ClfQp
 from rabbit_cbf.gaits.gait import Gait, reanchored
-from rabbit_cbf.gaits.library import GaitLibrary, LibraryPlanner, _bracket
+from rabbit_cbf.gaits.library import GaitLibrary, bracket
+from rabbit_cbf.gaits.planner import LibraryPlanner
 from rabbit_cbf.gaits.planner import StepContext
 from rabbit_cbf.sim.hybrid import HybridSimulator
 from rabbit_cbf.runs.summary import contact_summary
@@ -102,7 +103,7 @@ def test_interpolation_reproduces_grid_entries_and_blends_between_them(library):
     # Outside the grid: clamped and said so.
     _, _, plan = library.interpolate(0.9, 5.0, 0.1)
     assert set(plan["clamped"]) == {"L_prev", "c_in", "L_next"}
-    assert _bracket(np.array([0.2, 0.3]), 0.25) == (0, 1, pytest.approx(0.5), False)
+    assert bracket(np.array([0.2, 0.3]), 0.25) == (0, 1, pytest.approx(0.5), False)
 
 
 def test_planner_reanchors_on_the_actual_state(library):
@@ -243,7 +244,8 @@ def test_libraries_are_tied_to_the_model_not_to_every_codegen_file(tmp_path):
     import shutil
 
     from rabbit_cbf.errors import GaitLibraryError
-    from rabbit_cbf.gaits.library import CROUCH_FILE, LIBRARY_FILE, CrouchLibrary
+    from rabbit_cbf.gaits.library import LIBRARY_FILE
+    from rabbit_cbf.gaits.crouch import CROUCH_FILE, CrouchLibrary
     from rabbit_cbf.model.generated import MODEL_INPUTS, REPO_ROOT, hash_model_inputs
 
     for name in MODEL_INPUTS:

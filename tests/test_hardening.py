@@ -277,7 +277,7 @@ def test_an_interrupt_during_a_streamed_walks_figures_is_recorded(robot, tmp_pat
     """A streamed walk whose first part ends early (a 1.5 m spacing: the step fails) and a
     Ctrl-C while that part's figures are drawn: the figures stop and the summary says
     interrupted (it said only "ended early", exit 1, with figures silently missing)."""
-    import rabbit_cbf.figures.plotting as plotting
+    import rabbit_cbf.figures.walk as plotting
     import rabbit_cbf.runs.walk as walk_module
 
     monkeypatch.setattr(walk_module, "STREAM_STEPS", 2)

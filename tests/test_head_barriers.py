@@ -10,7 +10,9 @@ import pytest
 
 from rabbit_model import parameters as par
 from rabbit_cbf.control.barriers import BarrierParams
-from rabbit_cbf.gaits.library import HEAD_MARGIN, CrouchLibrary, GaitLibrary, LibraryPlanner
+from rabbit_cbf.gaits.library import GaitLibrary
+from rabbit_cbf.gaits.crouch import CrouchLibrary, HEAD_MARGIN
+from rabbit_cbf.gaits.planner import LibraryPlanner
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.terrain import (DEFAULT_CEILING, DEFAULT_OBSTACLE, NOMINAL_HEAD_PEAK, Ceiling,
                                 Obstacle)

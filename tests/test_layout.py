@@ -118,3 +118,92 @@ def test_a_carried_model_hash_is_the_same_model_moved():
              for name in contract.MODEL_INPUTS}
     assert (contract.model_inputs_sha256(names=tuple(texts), texts=texts)
             == contract.CARRIED_MODEL_HASHES[raw] == contract.hash_model_inputs(ROOT))
+
+
+# --- the runtime's rooms and floors -----------------------------------------------------------
+FLOORS = {
+    "errors": 0, "console": 0, "options": 0, "timing": 0,
+    "model": 1, "files": 1, "terrain": 1,
+    "gaits": 2,
+    "control": 3,
+    "sim": 4,
+    "figures": 5,
+    "runs": 6,
+    "bench": 7,
+    "cli": 8,
+    "__init__": 9, "__main__": 9,
+}
+"""The rooms of rabbit_cbf/ (a subpackage or a top-level module) and their floors: a room
+imports only rooms on lower floors, so the rooms cannot import in a circle."""
+
+
+def room_arrows(root: Path) -> set[tuple[str, str]]:
+    """(room, room it imports) for every import between two rooms of rabbit_cbf/."""
+    arrows = set()
+    for name, modules in zone_imports(root, "rabbit_cbf").items():
+        here = name.split("/")[1].removesuffix(".py")
+        for module in modules:
+            parts = module.split(".")
+            if parts[0] == "rabbit_cbf" and len(parts) > 1 and parts[1] != here:
+                arrows.add((here, parts[1]))
+    return arrows
+
+
+def test_every_room_has_a_floor_and_imports_only_below_it():
+    rooms = {p.name.removesuffix(".py") for p in (ROOT / "rabbit_cbf").iterdir()
+             if (p.suffix == ".py" or (p / "__init__.py").is_file())}
+    assert rooms == set(FLOORS), f"rooms without a floor: {rooms - set(FLOORS)}"
+    upward = sorted(f"{a} (floor {FLOORS[a]}) imports {b} (floor {FLOORS[b]})"
+                    for a, b in room_arrows(ROOT) if FLOORS[b] >= FLOORS[a])
+    assert upward == []
+
+
+def test_the_floor_check_can_fail(tmp_path):
+    (tmp_path / "rabbit_cbf" / "model").mkdir(parents=True)
+    (tmp_path / "rabbit_cbf" / "model" / "x.py").write_text(
+        "def f():\n    from rabbit_cbf.runs import run\n")
+    assert room_arrows(tmp_path) == {("model", "runs")}
+
+
+MAX_MODULE_LINES = 500
+
+
+def test_no_module_is_over_500_lines():
+    long = sorted(f"{p.relative_to(ROOT)}: {n} lines"
+                  for zone in ("rabbit_cbf", "rabbit_model", "codegen", "gaitopt")
+                  for p in (ROOT / zone).rglob("*.py")
+                  if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES)
+    assert long == []
+
+
+MAX_ARGUMENTS = 8
+
+
+def test_no_public_function_takes_more_than_8_arguments():
+    """Public functions and methods (self / cls aside; __init__ counts, it is the class's)."""
+    wide = []
+    for zone in ("rabbit_cbf", "rabbit_model", "codegen", "gaitopt"):
+        for path in (ROOT / zone).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if not isinstance(node, ast.FunctionDef) or (
+                        node.name.startswith("_") and node.name != "__init__"):
+                    continue
+                a = node.args
+                names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs]
+                n = len(names) - (names[:1] in (["self"], ["cls"]))
+                if n > MAX_ARGUMENTS:
+                    wide.append(f"{path.relative_to(ROOT)}: {node.name} takes {n}")
+    assert sorted(wide) == []
+
+
+def test_no_test_reads_a_private_name():
+    """A test reads no attribute whose name starts with one underscore (dunders and a test
+    class's own attributes of self aside)."""
+    private = re.compile(r"\b(?!self\b)([A-Za-z_]\w*)\.(_[a-z]\w*)\b")
+    found = []
+    for path in sorted((ROOT / "tests").rglob("*.py")):
+        for number, line in enumerate(path.read_text().splitlines(), 1):
+            code = line.split("#", 1)[0]
+            found += [f"{path.relative_to(ROOT)}:{number}: {m.group(0)}"
+                      for m in private.finditer(code) if not m.group(2).startswith("__")]
+    assert found == []

@@ -11,7 +11,8 @@ from rabbit_model import state as st
 from rabbit_cbf.control import IoPd
 from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, Walk, WalkSpec
-from rabbit_cbf.sim.hybrid import HybridSimulator, ModelError
+from rabbit_cbf.sim.hybrid import HybridSimulator
+from rabbit_cbf.sim.loop import ModelError
 
 
 @pytest.mark.parametrize("mass, friction", [(1.1, 1.0), (0.9, 1.3), (1.25, 0.7)])

@@ -11,7 +11,7 @@ import pytest
 from rabbit_cbf.cli import main
 from rabbit_cbf.runs import (ControllerSpec, SimulatorSpec, StartState, TerrainSpec, Walk,
                              WalkSpec)
-from rabbit_cbf.sim.hybrid import ModelError, SimConfig
+from rabbit_cbf.sim.loop import ModelError, SimConfig
 
 TRAJECTORY_ARRAYS = ("t", "q", "dq", "u", "stance_x", "impact_t", "impact_q", "impact_dq")
 
@@ -146,7 +146,7 @@ def test_a_missed_foothold_is_judged_alike_in_both_plants(simulator):
 
 
 def test_a_failure_is_fields_and_the_campaign_counts_its_kind(tmp_path):
-    from rabbit_cbf.runs.campaign import failure_reason
+    from rabbit_cbf.runs.campaign_record import failure_reason
     from rabbit_cbf.sim.monitors import Failure
 
     walk = Walk(WalkSpec(steps=3))

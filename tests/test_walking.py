@@ -12,7 +12,8 @@ from rabbit_cbf.sim.analysis import fixed_point, return_map_jacobian
 from rabbit_cbf.control import IoPd
 from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import StartState, Walk, WalkSpec
-from rabbit_cbf.sim.hybrid import HybridSimulator, SimConfig
+from rabbit_cbf.sim.hybrid import HybridSimulator
+from rabbit_cbf.sim.loop import SimConfig
 
 
 @pytest.fixture(scope="module")

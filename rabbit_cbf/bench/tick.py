@@ -126,19 +126,19 @@ def bench_barrier_tick(n_ticks: int, robot: Rabbit, gait: Gait, progress=print) 
     regularly spaced 4 cm footholds (0.45 m, the gait's own step), timed in the walk and
     replayed on its recorded states like the fast path above (no naive baseline)."""
     from rabbit_cbf.control import ClfCbfQp
-    from rabbit_cbf.terrain import Footholds
+    from rabbit_cbf.terrain import Footholds, Scenario
 
     n_steps = _steps_for(n_ticks, gait, HybridSimulator(robot).config.control_dt)
     footholds = Footholds.from_centres(0.45 * np.arange(1, n_steps + 1), 0.04)
     progress(f"bench: walking clf-cbf-qp over {n_steps} regular footholds ...")
-    walker = ClfCbfQp(robot, gait, footholds=footholds)
+    walker = ClfCbfQp(robot, gait, Scenario("footholds", footholds))
     walk = HybridSimulator(robot).run(walker, gait.q_plus, gait.dq_plus, n_steps,
                                       footholds=footholds.limits)
     if not walk.completed:
         raise RuntimeError(f"the clf-cbf-qp benchmark walk failed: {walk.failure}")
     n = walker.report()["ticks"]
     progress(f"bench: clf-cbf-qp fast path on the {n} recorded states ...")
-    fast = ClfCbfQp(robot, gait, footholds=footholds)
+    fast = ClfCbfQp(robot, gait, Scenario("footholds", footholds))
     step_of_tick = walk.step_of_tick(walk.t[:n])
     for k in range(n):
         if k == 0 or step_of_tick[k] != step_of_tick[k - 1]:

@@ -21,7 +21,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from rabbit_cbf.control.clf_cbf_qp import ClfCbfQp
-from rabbit_cbf.control.clf_qp import ClfQp
+from rabbit_cbf.control.clf_qp import ClfQp, QpTuning
 from rabbit_cbf.control.io_pd import IoPd
 from rabbit_cbf.control.problem import QpProblem, RowLayout
 from rabbit_cbf.control.tick_log import TickLog
@@ -64,5 +64,5 @@ class Controller(Protocol):
 CONTROLLERS = {"io-pd": IoPd, "clf-qp": ClfQp, "clf-cbf-qp": ClfCbfQp}
 """Controller name -> class."""
 
-__all__ = ["CONTROLLERS", "ClfCbfQp", "ClfQp", "Controller", "IoPd", "QpProblem", "RowLayout",
+__all__ = ["CONTROLLERS", "ClfCbfQp", "ClfQp", "Controller", "IoPd", "QpProblem", "QpTuning", "RowLayout",
            "TickLog", "VirtualConstraints"]

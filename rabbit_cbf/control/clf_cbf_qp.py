@@ -13,6 +13,7 @@ from rabbit_cbf.control.clf import ResClf
 from rabbit_cbf.control.clf_qp import ClfQp
 from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.model.robot import Rabbit
+from rabbit_cbf.terrain import Scenario
 
 CONTACT_FRICTION = 0.55
 """Friction coefficient of the QP's contact rows: a margin below the simulated ground's 0.6
@@ -32,14 +33,14 @@ SOFT_BARRIER_PENALTY = 1e8
 class ClfCbfQp(ClfQp):
     """CLF-CBF-QP with torque saturation (paper eq. 31-33, 45): the CLF-QP plus barrier rows.
 
-    footholds: a `rabbit_cbf.terrain.Footholds` (or None): at the start of step k the two
-        foothold barriers get [l_min, l_max] of foothold k relative to the stance foot.
-    friction_coefficient, min_normal_force: the contact rows (`state.CONTACT_ROWS`) keep the
-        stance foot's reaction in a friction cone narrower than the ground's 0.6 and pressed
-        down with at least this force (N). None switches them off (the paper's QP).
-    ceiling: a `rabbit_cbf.terrain.Ceiling` (or None): the ceiling barrier is on during its
-        steps. obstacle: a `rabbit_cbf.terrain.Obstacle` (or None), on in every step, placed
-        relative to each step's stance foot.
+    scenario: the `rabbit_cbf.terrain.Scenario` whose barriers it keeps (None: none). Its
+        footholds: at the start of step k the two foothold barriers get [l_min, l_max] of
+        foothold k relative to the stance foot. Its ceiling: the ceiling barrier is on during
+        its steps. Its obstacle: on in every step, placed relative to each step's stance foot.
+    contact: (friction coefficient, min normal force N): the contact rows
+        (`state.CONTACT_ROWS`) keep the stance foot's reaction in a friction cone narrower
+        than the ground's 0.6 and pressed down with at least this force. None switches them
+        off (the paper's QP).
     gains: `rabbit_cbf.control.barriers.BarrierGains`.
     Other arguments and the failure rule as `ClfQp`. `barriers` is the `BarrierParams`
     vector of the QP data function, `schedule` the `BarrierSchedule` that writes each
@@ -52,14 +53,14 @@ class ClfCbfQp(ClfQp):
     qp_function = "clf_cbf_qp_data"
     row_names = st.CLF_CBF_QP_ROWS
 
-    def __init__(self, robot: Rabbit, gait: Gait, footholds=None, ceiling=None, obstacle=None,
-                 gains=None,
-                 friction_coefficient: float | None = CONTACT_FRICTION,
-                 min_normal_force: float = CONTACT_MIN_NORMAL_FORCE, reanchor: bool = True,
-                 swing_clearance: bool = True,
-                 **kwargs):
-        self._terrain = (footholds, ceiling, obstacle, bool(swing_clearance))
+    def __init__(self, robot: Rabbit, gait: Gait, scenario: Scenario | None = None,
+                 gains=None, contact: tuple | None = (CONTACT_FRICTION, CONTACT_MIN_NORMAL_FORCE),
+                 reanchor: bool = True, swing_clearance: bool = True, **options):
+        terrain = ((None, None, None) if scenario is None
+                   else (scenario.footholds, scenario.ceiling, scenario.obstacle))
+        self._terrain = (*terrain, bool(swing_clearance))
         self.gains = gains
+        friction_coefficient, min_normal_force = (None, None) if contact is None else contact
         if friction_coefficient is not None and not (
                 0 < friction_coefficient <= par.GROUND_FRICTION and min_normal_force is not None
                 and np.isfinite(min_normal_force) and min_normal_force >= 0):
@@ -68,9 +69,12 @@ class ClfCbfQp(ClfQp):
                              f"({friction_coefficient}, {min_normal_force})")
         self.contact = (None if friction_coefficient is None
                         else (friction_coefficient, min_normal_force))
-        kwargs.setdefault("clf", ResClf(epsilon=CBF_CLF_EPSILON))
-        super().__init__(robot, gait, reanchor=reanchor, **kwargs)
+        super().__init__(robot, gait, reanchor=reanchor, **options)
         self.soft_qp = self.problem.relaxed("barrier", SOFT_BARRIER_PENALTY)
+
+    def default_clf(self) -> ResClf:
+        """The CLF-CBF-QP's RES-CLF: epsilon `CBF_CLF_EPSILON`."""
+        return ResClf(epsilon=CBF_CLF_EPSILON)
 
     def _preload(self, inputs: dict) -> None:
         self.barriers = BarrierParams(self.gains, vector=inputs["barrier_params"])

@@ -9,6 +9,7 @@ controller's `TickLog`.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,10 +29,14 @@ from rabbit_cbf.model.robot import Rabbit
 from rabbit_cbf.timing import percentiles_us
 
 
-class ClfQp:
-    """CLF-QP with torque saturation (paper eq. 17-20) on a reused QP solver.
+@dataclass(frozen=True)
+class QpTuning:
+    """How a CLF-QP weighs and relaxes (`ClfQp(tuning=...)`; every field has the paper's
+    default).
 
-    clf: the RES-CLF (epsilon, Q, lambda; `rabbit_cbf.control.clf.ResClf`).
+    clf: the RES-CLF (epsilon, Q, lambda; `rabbit_cbf.control.clf.ResClf`; None: the
+        controller's own, `ResClf()` for the CLF-QP, epsilon `CBF_CLF_EPSILON` for the
+        CLF-CBF-QP).
     slack_penalty: p1 of eq. 17, the weight of d1^2 against mu^T mu. Large, so the CLF
         condition is only relaxed where the torque limits leave no other choice (d1 has the
         units of dV/dt; normalising the row does not rescale the variable).
@@ -39,12 +44,26 @@ class ClfQp:
         condition (eq. 16), which torque limits can make infeasible.
     output_weights: W (4,) of the cost mu^T W mu (default I, the paper's); a small weight
         makes that output the one the QP prefers to move.
+    settings: Clarabel's settings for the reused solver (Clarabel only; None: the backend's).
+    """
+
+    clf: ResClf | None = None
+    slack_penalty: float = 1e6
+    relaxed: bool = True
+    output_weights: object = None
+    settings: object = None
+
+
+class ClfQp:
+    """CLF-QP with torque saturation (paper eq. 17-20) on a reused QP solver.
+
+    tuning: `QpTuning` (the CLF, the slack penalty, the relaxation, the output weights,
+        Clarabel's settings).
     reanchor: at the start of every step, re-anchor the outputs on the actual initial state
         (`reanchor_outputs`), so an off-orbit impact leaves no output error to correct.
     torque_limit: u_max = -u_min, N m.
     qp_backend: the QP solver, one of `rabbit_cbf.control.qp.BACKENDS` ("clarabel", the
-        default, or "daqp"). settings: Clarabel's settings for the reused solver (Clarabel
-        only).
+        default, or "daqp").
 
     Built once: `vc` (the generated `<qp>_data` function bound with the gait, the CLF and
     the QP parameters), `problem` (the `QpProblem` on its output buffers: H, the row layout,
@@ -68,13 +87,14 @@ class ClfQp:
     qp_function = "clf_qp_data"
     row_names = st.CLF_QP_ROWS
 
-    def __init__(self, robot: Rabbit, gait: Gait, clf: ResClf | None = None,
-                 slack_penalty: float = 1e6, relaxed: bool = True,
-                 torque_limit: float = par.TORQUE_LIMIT, settings=None,
-                 reanchor: bool = False, output_weights=None,
-                 qp_backend: str = qpmod.DEFAULT_BACKEND):
+    def __init__(self, robot: Rabbit, gait: Gait, torque_limit: float = par.TORQUE_LIMIT,
+                 reanchor: bool = False, qp_backend: str = qpmod.DEFAULT_BACKEND,
+                 tuning: QpTuning | None = None):
         torque_limit = check_torque_limit(torque_limit)
-        self.clf = clf or ResClf()
+        tuning = tuning or QpTuning()
+        slack_penalty, relaxed = tuning.slack_penalty, tuning.relaxed
+        settings, output_weights = tuning.settings, tuning.output_weights
+        self.clf = tuning.clf or self.default_clf()
         self.gait = gait
         self.reanchor = bool(reanchor)
         self.torque_limit = float(torque_limit)
@@ -102,6 +122,10 @@ class ClfQp:
         self._u_star, self._LgLf_inv, self._eta = p.u_star, p.LgLf_inv, p.eta
         self._u_out = p.u_answer
         self.log = TickLog(h_source=p.h)
+
+    def default_clf(self) -> ResClf:
+        """The RES-CLF when the tuning gives none."""
+        return ResClf()
 
     def _preload(self, inputs: dict) -> None:
         """Hook for subclasses with more runtime inputs (before the first evaluation)."""

@@ -105,9 +105,11 @@ class QpProblem:
     checked x. check: callable(x as a list) -> max(A x - b) on the current data, or None.
     """
 
-    def __init__(self, H, rows: RowLayout, A_data: np.ndarray, b: np.ndarray, *,
-                 data_sum=None, A_rows=None, u_star=None, LgLf_inv=None, eta=None, V=None,
-                 h=None):
+    STATE_OUTPUTS = ("data_sum", "A_rows", "u_star", "LgLf_inv", "eta", "V", "h")
+    """The generated QP function's outputs besides A_data and b (the class docstring)."""
+
+    def __init__(self, H, rows: RowLayout, A_data: np.ndarray, b: np.ndarray,
+                 outputs: dict | None = None):
         if b.shape != (rows.n_rows,) or A_data.shape != (st.N_U * rows.n_rows + 1,):
             raise ValueError(f"QP data of shape A_data {A_data.shape}, b {b.shape} does not "
                              f"fit the {rows.n_rows} rows {rows.names}")
@@ -115,9 +117,13 @@ class QpProblem:
         self.rows = rows
         self.n_rows = rows.n_rows
         self.A_data, self.b = _readonly(A_data), _readonly(b)
-        self.data_sum, self.A_rows = _readonly(data_sum), _readonly(A_rows)
-        self.u_star, self.LgLf_inv = _readonly(u_star), _readonly(LgLf_inv)
-        self.eta, self.V, self.h = _readonly(eta), _readonly(V), _readonly(h)
+        outputs = outputs or {}
+        unknown = set(outputs) - set(self.STATE_OUTPUTS)
+        if unknown:
+            raise ValueError(f"unknown QP outputs {sorted(unknown)}; a QpProblem takes "
+                             f"{list(self.STATE_OUTPUTS)}")
+        for name in self.STATE_OUTPUTS:  # (None where the source has no such output)
+            setattr(self, name, _readonly(outputs.get(name)))
         self.answer = None
         self.u_answer = None
         self.check = None
@@ -136,10 +142,8 @@ class QpProblem:
         """The problem on the output buffers `data` (name -> array) of the generated
         `qp_function` (e.g. "clf_qp_data") of `lib`, with its `_answer` check (at the torque
         limit `torque_limit` N m) and its `_far_rows` filter."""
-        problem = cls(H, rows, data["A_data"], data["b"], data_sum=data["data_sum"],
-                      A_rows=data["A_rows"], u_star=data["u_star"],
-                      LgLf_inv=data["LgLf_inv"], eta=data["eta"], V=data["V"],
-                      h=data.get("h"))
+        problem = cls(H, rows, data["A_data"], data["b"],
+                      {name: data[name] for name in cls.STATE_OUTPUTS if name in data})
         stem = qp_function.removesuffix("_data")
         answer = lib.bind(f"{stem}_answer")
         for i, name in enumerate(answer.input_names):

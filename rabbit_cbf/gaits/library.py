@@ -1,4 +1,5 @@
-"""The step-to-step gait library at run time: loading, interpolation, the one-step planner.
+"""The step-to-step gait library at run time: loading, checking, interpolation (the one-step
+planner over it is `planner.LibraryPlanner`; the crouched families `crouch.CrouchLibrary`).
 
 The library (`make gait-library`, `gaitopt/library.py`, shipped as gaits/library.json)
 holds transitions T(L_prev, c_in, L_next): a step that starts at the periodic gait P(L_prev)'s
@@ -27,7 +28,7 @@ import numpy as np
 
 from rabbit_model import state as st
 from rabbit_cbf.errors import GaitLibraryError
-from rabbit_cbf.gaits.gait import GAITS_DIR, Gait, file_kind, gait_fields, poses_on_gait, reanchored
+from rabbit_cbf.gaits.gait import GAITS_DIR, Gait, file_kind, gait_fields, poses_on_gait
 from rabbit_cbf.files.records import RecordCheck, field_name
 
 LIBRARY_FILE = GAITS_DIR / "library.json"
@@ -41,7 +42,6 @@ NEW_LIBRARY_ADVICE = ("give a library file built by python -m gaitopt.library --
                       "--out PATH, or standard / wide")
 """What to do when the file given as a gait library is not one (a gait file, the crouch
 library)."""
-CROUCH_FILE = GAITS_DIR / "crouch.json"
 DEFAULT_START_STEP = 0.45
 """m: a walk starts as if it had just landed a step of this length (the paper's nominal)."""
 SUBSTITUTE_SCALE = (0.05, 0.05)
@@ -53,14 +53,9 @@ GRID_DECIMALS = 4
 SPEED_TOLERANCE = 1e-3
 """A transition's c_in is on its speed grid within this (the grids' values are 4-decimal
 and at least 0.07 apart)."""
-HEAD_MARGIN = 0.01
-"""m: a gait family whose head stays below h serves head room (a ceiling, an obstacle's lowest
-point) of h + HEAD_MARGIN or more. The bound holds at the NLP's 31 grid points; the margin
-covers the head between them, the interpolation between grid gaits and the tracking error,
-and leaves the barrier room to act."""
 
 
-def _read_library(path: Path, what: str, command: str, check_model: bool,
+def read_library(path: Path, what: str, command: str, check_model: bool,
                   advice: str | None = None) -> tuple[dict, str, str]:
     """(record, sha256, command) of library file `path` ("gait library" / "crouch library",
     rebuilt by `command`; a user's file's command with its own grid for A:B), or a
@@ -105,7 +100,7 @@ def library_file(library: Path | str | None) -> tuple[Path, str]:
     return path, f"python -m gaitopt.library --grid A:B --out {target}"
 
 
-def _bracket(grid: np.ndarray, x: float) -> tuple[int, int, float, bool]:
+def bracket(grid: np.ndarray, x: float) -> tuple[int, int, float, bool]:
     """(i, j, w, clamped): x ~ (1 - w) grid[i] + w grid[j] with j = i + 1 (or i = j at an
     edge); clamped is True if x lay outside the grid."""
     n = len(grid)
@@ -276,7 +271,7 @@ class GaitLibrary:
         path, or None (the standard one). check_model: refuse a library built for another
         model (its `made_by.model_hash` against `generated.hash_model_inputs()` now)."""
         path, command = library_file(path)
-        record, sha256, command = _read_library(path, "gait library", command, check_model,
+        record, sha256, command = read_library(path, "gait library", command, check_model,
                                                 advice=NEW_LIBRARY_ADVICE)
         library = cls(record, path, command)
         library.sha256 = sha256
@@ -363,14 +358,14 @@ class GaitLibrary:
         A corner whose solve did not converge is replaced by the nearest converged one
         (`nearest_converged`; counted in `substituted`). Units: L in m, c dimensionless.
         """
-        i0, i1, wi, clamp_prev = _bracket(self.step_grid, L_prev)
-        m0, m1, wm, clamp_next = _bracket(self.step_grid, L_next)
+        i0, i1, wi, clamp_prev = bracket(self.step_grid, L_prev)
+        m0, m1, wm, clamp_next = bracket(self.step_grid, L_next)
         alpha = np.zeros((st.N_U, st.N_ALPHA))
         tb = np.zeros(2)
         c_out = 0.0
         corners, substituted, clamp_speed = [], 0, False
         for i, w_i in _weighted(i0, i1, wi):
-            j0, j1, wj, clamped = _bracket(self.speed_grid[i], c_in)
+            j0, j1, wj, clamped = bracket(self.speed_grid[i], c_in)
             clamp_speed |= clamped
             for j, w_j in _weighted(j0, j1, wj):
                 for m, w_m in _weighted(m0, m1, wm):
@@ -388,235 +383,3 @@ class GaitLibrary:
                                                   ("L_next", clamp_next)) if c],
                 "substituted": int(substituted)}
         return alpha, tb, plan
-
-
-class CrouchLibrary:
-    """The crouched gait families (`make crouch-library`, shipped as gaits/crouch.json):
-    per head bound h (m above the stance foot, `levels`, highest first) three transition
-    tables over the level's step grid, each a `GaitLibrary`:
-
-        enter   from the normal library's P(L_prev) to the crouched P_h(L_next)
-        within  from P_h(L_prev) to P_h(L_next), head <= h throughout
-        leave   from P_h(L_prev) to the normal P(L_next)
-
-    `families(head_room)` chooses the family of every step end from the head room of every
-    step; the planner then walks enter ... within ... leave through each stretch of steps
-    under something.
-    """
-
-    def __init__(self, record: dict, normal: GaitLibrary, path: Path | None = None,
-                 command: str = "make crouch-library"):
-        """Check `record` (the crouch file's) and build its tables over `normal`: levels a
-        non-empty list, each with head_max (m, finite > 0), step_grid (strictly increasing,
-        lengths the normal library has periodic gaits for), enter_speed_grid, speed_grid,
-        periodic and tables {enter, within, leave}, each table checked as a library
-        (`GaitLibrary`: its fields named `levels[i]....`). Every fault is one
-        GaitLibraryError naming the file, the field and `command`."""
-        self.record, self.normal, self.path = record, normal, path
-        self.sha256 = None  # of the file, set by `load`
-        check = RecordCheck(path, "crouch library", command, GaitLibraryError)
-        by_length = {round(float(p["step_length"]), GRID_DECIMALS): p for p in normal.periodic}
-        self.tables: dict[float, dict[str, GaitLibrary]] = {}
-        levels = check.sequence(record, "levels")
-        if not levels:
-            check.fail("levels", "is empty, expected one or more head bounds")
-        for index, level in enumerate(levels):
-            where = f"levels[{index}]"
-            check.as_mapping(level, where)
-            h = check.number(level, "head_max", where, positive=True)
-            grid = check.grid(level, "step_grid", where).tolist()
-            missing = [L for L in grid if round(L, GRID_DECIMALS) not in by_length]
-            if missing:
-                check.fail((where, "step_grid"), f"(head_max {h} m) has step lengths {missing} m "
-                                                 f"that the gait library has no periodic gait "
-                                                 f"for")
-            if h in self.tables:
-                check.fail((where, "head_max"), f"is {h}, the head bound of an earlier level")
-            normal_p = [by_length[round(L, GRID_DECIMALS)] for L in grid]
-            crouched = check.get(level, "periodic", where)
-            tables, tables_name = check.mapping(level, "tables", where), f"{where}.tables"
-            ours, theirs = f"{where}.periodic", "(the gait library's) periodic"
-            pieces = {"enter": ("enter_speed_grid", normal_p, crouched, theirs, ours),
-                      "within": ("speed_grid", crouched, crouched, ours, ours),
-                      "leave": ("speed_grid", crouched, normal_p, ours, theirs)}
-            self.tables[h] = {}
-            for name, (speeds, start, end, start_name, end_name) in pieces.items():
-                table = {"step_grid": grid, "speed_grid": check.get(level, speeds, where),
-                         "periodic": start, "end_periodic": end,
-                         "transitions": check.get(tables, name, tables_name)}
-                names = {"step_grid": f"{where}.step_grid", "speed_grid": f"{where}.{speeds}",
-                         "periodic": start_name, "end_periodic": end_name,
-                         "transitions": f"{tables_name}.{name}"}
-                self.tables[h][name] = GaitLibrary(table, path, command, "crouch library", names)
-        self.levels = tuple(sorted(self.tables, reverse=True))
-
-    @classmethod
-    def load(cls, normal: GaitLibrary, path: Path | str | None = None,
-             check_model: bool = True) -> CrouchLibrary:
-        """Load and check a crouch library file (default: the shipped one) over the normal
-        library `normal`; refuse one built for another model (as `GaitLibrary.load`). Its
-        sha256 is `.sha256`."""
-        path = Path(path) if path is not None else CROUCH_FILE
-        command = "make crouch-library"
-        record, sha256, _ = _read_library(path, "crouch library", command, check_model,
-                                          advice=f"give a crouch library built by {command}")
-        crouch = cls(record, normal, path, command)
-        crouch.sha256 = sha256
-        return crouch
-
-    @property
-    def lowest_passable(self) -> float:
-        """m: the lowest head room any family serves (the lowest level + `HEAD_MARGIN`)."""
-        return self.levels[-1] + HEAD_MARGIN
-
-    def level_for(self, room: float) -> float | None:
-        """The family for a step end under head room `room` (m; inf: nothing overhead): None
-        (the normal gaits) if they pass with `HEAD_MARGIN` to spare, else the highest level
-        h with h + HEAD_MARGIN <= room. A ValueError if room is below `lowest_passable`."""
-        if not room < np.inf or room - HEAD_MARGIN >= self.normal.head_peak():
-            return None
-        fitting = [h for h in self.levels if h + HEAD_MARGIN <= room + 1e-12]
-        if not fitting:
-            raise ValueError(f"head room {room:.4f} m is below what the crouched gaits can "
-                             f"pass: the lowest keeps the head below {self.levels[-1]} m, so "
-                             f"the lowest passable ceiling or obstacle is "
-                             f"{self.lowest_passable:.3f} m")
-        return max(fitting)
-
-    def families(self, head_room) -> list:
-        """The family (a level, or None: normal) of every step end, from `head_room` (n,):
-        per step, the lowest thing over the head in that step (m; inf: nothing).
-
-        Returns (n + 1,): entry k + 1 is step k's end (= step k+1's start), entry 0 the
-        walk's start. A step end needs the room of both steps it joins; each stretch of
-        crouched step ends takes its tightest level (there are no tables between levels).
-        """
-        room = [np.inf, *[float(r) for r in head_room], np.inf]  # steps -1 .. n
-        families = []
-        for k in range(len(room) - 1):  # the end of step k - 1
-            try:
-                families.append(self.level_for(min(room[k], room[k + 1])))
-            except ValueError as exc:
-                step = k if room[k + 1] <= room[k] else k - 1
-                raise ValueError(f"step {step}: {exc}") from None
-        k = 0
-        while k < len(families):
-            if families[k] is None:
-                k += 1
-                continue
-            end = k
-            while end < len(families) and families[end] is not None:
-                end += 1
-            families[k:end] = [min(families[k:end])] * (end - k)
-            k = end
-        return families
-
-    def table(self, start, end) -> GaitLibrary:
-        """The transition table from family `start` to family `end` (levels or None)."""
-        if start is None and end is None:
-            return self.normal
-        if start is None:
-            return self.tables[end]["enter"]
-        if end is None:
-            return self.tables[start]["leave"]
-        if start != end:
-            raise ValueError(f"no transitions between crouch levels {start} and {end} m")
-        return self.tables[start]["within"]
-
-
-class LibraryPlanner:
-    """One-step preview over a `GaitLibrary` (`--gaits library`).
-
-    mode "transitions" (default): T(L_prev, c_in, L_next) interpolated over all three indices.
-    mode "periodic" (an ablation): the periodic gait P(L_next) alone, interpolated in L_next,
-        ignoring where the previous step left the robot (but for re-anchoring).
-    reanchor: re-anchor the first two Bezier columns on the actual post-impact state (the
-        default); False is the "no re-anchoring" ablation.
-    default_step: m, the step length planned where no foothold is given.
-    head_room: (n,) m per step, the lowest thing over the head in that step (a ceiling, an
-        obstacle's lowest point; inf: nothing), or empty. Where it is finite, the steps are
-        planned from `crouch` (a `CrouchLibrary`, default the shipped one) by
-        `CrouchLibrary.families`; a head room no family passes is refused (ValueError) here,
-        before any simulation.
-    """
-
-    name = "library"
-
-    def __init__(self, library: GaitLibrary, mode: str = "transitions", reanchor: bool = True,
-                 default_step: float = DEFAULT_START_STEP, crouch: CrouchLibrary | None = None,
-                 head_room=()):
-        if mode not in ("transitions", "periodic"):
-            raise ValueError(f"mode must be 'transitions' or 'periodic', got {mode!r}")
-        self.library, self.mode, self.reanchor = library, mode, bool(reanchor)
-        self.default_step = float(default_step)
-        self.plans: list[dict] = []
-        head_room = [float(r) for r in head_room]
-        if any(np.isnan(head_room)):
-            raise ValueError(f"head room must be numbers (m) or inf, got {head_room}")
-        self.crouch = None
-        self.families = [None] * (len(head_room) + 1)
-        if any(r < np.inf for r in head_room):
-            self.crouch = crouch or CrouchLibrary.load(library)
-            self.families = self.crouch.families(head_room)
-
-    def family(self, k: int):
-        """The family of step k's end (k = -1: the walk's start): a level (m) or None."""
-        return self.families[k + 1] if k + 1 < len(self.families) else None
-
-    def _table(self, index: int) -> GaitLibrary:
-        if self.crouch is None:
-            return self.library
-        return self.crouch.table(self.family(index - 1), self.family(index))
-
-    def start_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Where a walk planned by this library starts: P(default_step)'s post-impact state
-        (of the crouched family if the first step is under something)."""
-        if self.family(-1) is not None:
-            return self.crouch.tables[self.family(-1)]["within"].periodic_state(
-                self.default_step)
-        return self.library.periodic_state(self.default_step)
-
-    def plan(self, context) -> Gait:
-        if context.index == 0:
-            self.plans = []
-        lib = self._table(context.index)
-        L_prev = (self.default_step if context.previous_step_length is None
-                  else context.previous_step_length)
-        L_next = (self.default_step if context.target is None
-                  else 0.5 * (context.target[0] + context.target[1]))
-        dtheta = float(np.dot(st.THETA_COEFFS, context.dq))
-        c_in = lib.speed_factor(L_prev, dtheta)
-        if self.mode == "transitions":
-            alpha, tb, plan = lib.interpolate(L_prev, c_in, L_next)
-        else:
-            m0, m1, wm, clamped = _bracket(lib.step_grid, L_next)
-            p0, p1 = lib.end_periodic[m0], lib.end_periodic[m1]
-            alpha = (1 - wm) * np.array(p0["alpha"]) + wm * np.array(p1["alpha"])
-            tb = (1 - wm) * np.array(p0["theta_bounds"]) + wm * np.array(p1["theta_bounds"])
-            plan = {"L_prev": float(L_prev), "c_in": float(c_in), "L_next": float(L_next),
-                    "periodic": [[int(m0), round(1 - wm, 6)], [int(m1), round(wm, 6)]],
-                    "clamped": ["L_next"] if clamped else []}
-        plan["step"] = int(context.index)
-        if self.crouch is not None:  # the head bound of the step's start and end families
-            plan["crouch"] = [self.family(context.index - 1), self.family(context.index)]
-        plan["reanchored"] = False
-        if self.reanchor:
-            anchored = reanchored(alpha, tb, context.q, context.dq)
-            if anchored is not None:
-                alpha, tb = anchored
-                plan["reanchored"] = True
-        self.plans.append(plan)
-        return Gait(alpha=alpha, theta_bounds=np.asarray(tb, dtype=float),
-                    q_minus=np.full(st.N_Q, np.nan), dq_minus=np.full(st.N_Q, np.nan),
-                    q_plus=np.asarray(context.q, float), dq_plus=np.asarray(context.dq, float),
-                    step_length=L_next, period=float("nan"), speed=float("nan"), record=plan)
-
-    def record(self) -> list[dict]:
-        """Per step: the plan (indices, interpolation corners and weights, c_out planned)."""
-        return list(self.plans)
-
-    def drain_record(self) -> list[dict]:
-        """The records so far, forgotten here (a streamed walk writes them out part by
-        part; the plans carry no state between steps)."""
-        plans, self.plans = self.plans, []
-        return plans

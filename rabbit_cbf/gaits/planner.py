@@ -17,7 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rabbit_cbf.gaits.gait import Gait
+from rabbit_model import state as st
+from rabbit_cbf.gaits.crouch import CrouchLibrary
+from rabbit_cbf.gaits.gait import Gait, reanchored
+from rabbit_cbf.gaits.library import DEFAULT_START_STEP, GaitLibrary, bracket
 
 GAIT_CHOICES = ("library", "nominal", "library-periodic")
 """library: transitions T(L_prev, c_in, L_next) with one-step preview; nominal: the paper's
@@ -85,8 +88,105 @@ def make_planner(gaits: str, gait: Gait | None = None, reanchor: bool = True,
         raise ValueError(f"unknown gaits {gaits!r}; choose from {list(GAIT_CHOICES)}")
     if gaits == "nominal":
         return NominalPlanner(gait or Gait.load())
-    from rabbit_cbf.gaits.library import GaitLibrary, LibraryPlanner
 
     mode = "periodic" if gaits == "library-periodic" else "transitions"
     return LibraryPlanner(GaitLibrary.load(library), mode=mode, reanchor=reanchor,
                           head_room=head_room)
+
+
+class LibraryPlanner:
+    """One-step preview over a `GaitLibrary` (`--gaits library`).
+
+    mode "transitions" (default): T(L_prev, c_in, L_next) interpolated over all three indices.
+    mode "periodic" (an ablation): the periodic gait P(L_next) alone, interpolated in L_next,
+        ignoring where the previous step left the robot (but for re-anchoring).
+    reanchor: re-anchor the first two Bezier columns on the actual post-impact state (the
+        default); False is the "no re-anchoring" ablation.
+    default_step: m, the step length planned where no foothold is given.
+    head_room: (n,) m per step, the lowest thing over the head in that step (a ceiling, an
+        obstacle's lowest point; inf: nothing), or empty. Where it is finite, the steps are
+        planned from `crouch` (a `CrouchLibrary`, default the shipped one) by
+        `CrouchLibrary.families`; a head room no family passes is refused (ValueError) here,
+        before any simulation.
+    """
+
+    name = "library"
+
+    def __init__(self, library: GaitLibrary, mode: str = "transitions", reanchor: bool = True,
+                 default_step: float = DEFAULT_START_STEP, crouch: CrouchLibrary | None = None,
+                 head_room=()):
+        if mode not in ("transitions", "periodic"):
+            raise ValueError(f"mode must be 'transitions' or 'periodic', got {mode!r}")
+        self.library, self.mode, self.reanchor = library, mode, bool(reanchor)
+        self.default_step = float(default_step)
+        self.plans: list[dict] = []
+        head_room = [float(r) for r in head_room]
+        if any(np.isnan(head_room)):
+            raise ValueError(f"head room must be numbers (m) or inf, got {head_room}")
+        self.crouch = None
+        self.families = [None] * (len(head_room) + 1)
+        if any(r < np.inf for r in head_room):
+            self.crouch = crouch or CrouchLibrary.load(library)
+            self.families = self.crouch.families(head_room)
+
+    def family(self, k: int):
+        """The family of step k's end (k = -1: the walk's start): a level (m) or None."""
+        return self.families[k + 1] if k + 1 < len(self.families) else None
+
+    def _table(self, index: int) -> GaitLibrary:
+        if self.crouch is None:
+            return self.library
+        return self.crouch.table(self.family(index - 1), self.family(index))
+
+    def start_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where a walk planned by this library starts: P(default_step)'s post-impact state
+        (of the crouched family if the first step is under something)."""
+        if self.family(-1) is not None:
+            return self.crouch.tables[self.family(-1)]["within"].periodic_state(
+                self.default_step)
+        return self.library.periodic_state(self.default_step)
+
+    def plan(self, context) -> Gait:
+        if context.index == 0:
+            self.plans = []
+        lib = self._table(context.index)
+        L_prev = (self.default_step if context.previous_step_length is None
+                  else context.previous_step_length)
+        L_next = (self.default_step if context.target is None
+                  else 0.5 * (context.target[0] + context.target[1]))
+        dtheta = float(np.dot(st.THETA_COEFFS, context.dq))
+        c_in = lib.speed_factor(L_prev, dtheta)
+        if self.mode == "transitions":
+            alpha, tb, plan = lib.interpolate(L_prev, c_in, L_next)
+        else:
+            m0, m1, wm, clamped = bracket(lib.step_grid, L_next)
+            p0, p1 = lib.end_periodic[m0], lib.end_periodic[m1]
+            alpha = (1 - wm) * np.array(p0["alpha"]) + wm * np.array(p1["alpha"])
+            tb = (1 - wm) * np.array(p0["theta_bounds"]) + wm * np.array(p1["theta_bounds"])
+            plan = {"L_prev": float(L_prev), "c_in": float(c_in), "L_next": float(L_next),
+                    "periodic": [[int(m0), round(1 - wm, 6)], [int(m1), round(wm, 6)]],
+                    "clamped": ["L_next"] if clamped else []}
+        plan["step"] = int(context.index)
+        if self.crouch is not None:  # the head bound of the step's start and end families
+            plan["crouch"] = [self.family(context.index - 1), self.family(context.index)]
+        plan["reanchored"] = False
+        if self.reanchor:
+            anchored = reanchored(alpha, tb, context.q, context.dq)
+            if anchored is not None:
+                alpha, tb = anchored
+                plan["reanchored"] = True
+        self.plans.append(plan)
+        return Gait(alpha=alpha, theta_bounds=np.asarray(tb, dtype=float),
+                    q_minus=np.full(st.N_Q, np.nan), dq_minus=np.full(st.N_Q, np.nan),
+                    q_plus=np.asarray(context.q, float), dq_plus=np.asarray(context.dq, float),
+                    step_length=L_next, period=float("nan"), speed=float("nan"), record=plan)
+
+    def record(self) -> list[dict]:
+        """Per step: the plan (indices, interpolation corners and weights, c_out planned)."""
+        return list(self.plans)
+
+    def drain_record(self) -> list[dict]:
+        """The records so far, forgotten here (a streamed walk writes them out part by
+        part; the plans carry no state between steps)."""
+        plans, self.plans = self.plans, []
+        return plans

@@ -17,7 +17,7 @@ def foothold_runs(seeds, steps: int = 30, controller: ControllerSpec | None = No
     min_step, max_step, width; controller: default clf-cbf-qp with the library gaits);
     returns their summaries and, with `out`, writes each walk's files into out/seed_<S>/ and
     the figure out/step_lengths_seeds.png."""
-    from rabbit_cbf.figures import plotting
+    from rabbit_cbf.figures import walk as plotting
 
     controller = controller or ControllerSpec("clf-cbf-qp")
     summaries = []
@@ -45,7 +45,7 @@ def fig5_runs(out, steps: int = 10, progress=None) -> dict:
     nominal gait (no barriers, no crouching); `steps` steps per walk. Writes each walk's files
     into out/<scenario>-<controller>/ and the two-panel figure out/fig5.png. Returns
     {"ceiling": (summary, baseline summary), "obstacle": (...)}."""
-    from rabbit_cbf.figures import plotting
+    from rabbit_cbf.figures import robot as plotting
 
     out = Path(out)
     panels, summaries = [], {}

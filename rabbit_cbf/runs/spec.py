@@ -28,7 +28,8 @@ from rabbit_cbf.control.qp import DEFAULT_BACKEND as QP_DEFAULT_BACKEND
 from rabbit_cbf.model.robot import Rabbit
 from rabbit_cbf.options import FIELD_DEFAULT, gain, option
 from rabbit_cbf.runs.terrain_spec import SCENARIOS, TerrainSpec
-from rabbit_cbf.sim.hybrid import HybridSimulator, ModelError, SimConfig
+from rabbit_cbf.sim.hybrid import HybridSimulator
+from rabbit_cbf.sim.loop import ModelError, SimConfig
 from rabbit_cbf.terrain import Scenario
 
 DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": "clf-cbf-qp",
@@ -196,10 +197,9 @@ class ControllerSpec:
         if self.qp_backend is not None and self.name != "io-pd":
             options["qp_backend"] = self.qp_backend
         if self.name == "clf-cbf-qp":  # the barriers of the scenario (and the gains)
-            if scenario is not None:
-                options.update(footholds=scenario.footholds if self.foothold_barriers else None,
-                               ceiling=scenario.ceiling, obstacle=scenario.obstacle)
-            options.update(reanchor=self.reanchor, gains=self.gains())
+            if scenario is not None and not self.foothold_barriers:
+                scenario = dataclasses.replace(scenario, footholds=None)
+            options.update(scenario=scenario, reanchor=self.reanchor, gains=self.gains())
         return CONTROLLERS[self.name](robot, gait, **options)
 
 SIMULATORS = ("hybrid", "mujoco")

@@ -8,7 +8,7 @@ import numpy as np
 from rabbit_model import parameters as par
 from rabbit_model import state as st
 from rabbit_cbf.model.robot import Rabbit
-from rabbit_cbf.sim.hybrid import WalkResult
+from rabbit_cbf.sim.loop import WalkResult
 from rabbit_cbf.terrain import Scenario
 
 

@@ -27,7 +27,7 @@ from rabbit_cbf.model.robot import Rabbit
 from rabbit_cbf.runs.spec import MAX_STEPS, WalkSpec, check_steps
 from rabbit_cbf.runs.summary import (constraint_violations, contact_summary, head_clearance,
                                      pad_rows, summarize)
-from rabbit_cbf.sim.hybrid import Resume, WalkResult
+from rabbit_cbf.sim.loop import Resume, WalkResult
 from rabbit_cbf.runs.streaming import STREAM_STEPS, SummaryMerger, TrajectoryStream
 from rabbit_cbf.terrain import Scenario
 
@@ -166,7 +166,7 @@ class Walk:
     def draw_figures(self, result: WalkResult, directory: Path, stop=None) -> list[Path]:
         """The walk's figures (`plotting.walk_figures`) drawn into `directory`; stop:
         callable() -> bool, asked between figures."""
-        from rabbit_cbf.figures import plotting
+        from rabbit_cbf.figures import walk as plotting
 
         return plotting.walk_figures(self.robot, self.gait, result, directory, self.scenario,
                                      u_max=float(self.controller.torque_limit), stop=stop)

@@ -36,16 +36,7 @@ from rabbit_cbf.sim import monitors
 from rabbit_model import parameters as par
 from rabbit_cbf.sim.monitors import MIN_HIP_HEIGHT
 from rabbit_cbf.model.robot import Rabbit, as_vector, finite_number
-from rabbit_cbf.sim.hybrid import (
-    ModelError,
-    Resume,
-    SimConfig,
-    StepRecord,
-    WalkResult,
-    _Recorder,
-    measured_controller,
-    start_step,
-)
+from rabbit_cbf.sim.loop import ModelError, Recorder, Resume, SimConfig, StepRecord, WalkResult, measured_controller, start_step
 
 LIFT_HEIGHT = 0.005
 """m: the swing foot must rise this far above the ground before a contact counts as its
@@ -190,7 +181,7 @@ class MujocoSimulator:
         data.qpos[:], data.qvel[:] = mjm.to_mujoco(q, dq, stance, stance_x0)
         mj.mj_forward(model, data)
         cfg = self.config
-        rec = _Recorder()
+        rec = Recorder()
         contact_force: list = []
         steps: list[StepRecord] = []
         t, t_step, k = t0, t0, 0

@@ -24,7 +24,7 @@ import numpy as np
 
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, WalkSpec
 from rabbit_cbf.runs.walk import Walk
-from rabbit_cbf.sim.hybrid import ModelError
+from rabbit_cbf.sim.loop import ModelError
 
 HERE = Path(__file__).resolve().parent
 RECORD = HERE / "walks.json"

@@ -1,0 +1,252 @@
+"""The walking subcommands: walk, rerun, campaign, campaign-table, step-lengths and fig5
+(their options and what each runs and reports)."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from rabbit_cbf.cli import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from rabbit_cbf.cli.arguments import JoinSeeds, bad_input, out_path, positive_int
+from rabbit_cbf.cli.specs import (add_controller_options, add_simulator_options,
+                                  add_terrain_options, controller_spec, simulator_spec,
+                                  terrain_spec)
+from rabbit_cbf.console import say
+from rabbit_cbf.options import non_negative_int
+
+
+def _cmd_walk(args) -> int:
+    from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.runs import Walk, WalkSpec
+    from rabbit_cbf.runs.spec import check_steps
+
+    try:
+        spec = WalkSpec(terrain_spec(args), controller_spec(args), simulator_spec(args),
+                        args.steps)
+        # A walk into --out streams its records in the hybrid simulator only; MuJoCo's
+        # walks are held in memory: at most MAX_STEPS.
+        check_steps(spec.steps, streamed=spec.simulator.name == "hybrid",
+                    simulator=spec.simulator.name)
+        # Refuses too few spacings, a ceiling beyond the walk, or a ceiling / obstacle lower
+        # than any planned gait can pass, before anything runs; the walk is built once.
+        walk = Walk(spec)
+    except (ValueError, GaitLibraryError) as exc:
+        return bad_input("walk", exc)
+    return _run_and_report("walk", walk, args.out)
+
+
+def _run_and_report(command: str, walk, out: Path) -> int:
+    """Run `walk` into `out`, a line per step, and its outcome; the exit status."""
+    from rabbit_cbf.runs.summary import describe_violations
+
+    spec = walk.spec
+    steps, controller = spec.steps, spec.controller
+
+    def progress(step):
+        foothold = ("" if step.l_min is None else
+                    f", foothold [{step.l_min:.3f}, {step.l_max:.3f}] m "
+                    f"{'hit' if step.in_range else 'MISSED'}")
+        impulse = ("" if step.impulse is None else
+                   f", impulse (t, n) = ({step.impulse[0]:+.2f}, {step.impulse[1]:+.2f}) N s")
+        say(f"  step {step.index + 1:3d}/{steps}: length {step.step_length:.4f} m"
+            f"{foothold}, duration {step.duration:.3f} s{impulse}")
+
+    say(f"{command}: {spec.terrain.scenario} scenario, {controller.name} controller, "
+        f"{controller.gaits} gaits, {steps} steps, {spec.simulator.name} simulator")
+    summary = walk.run(out, progress).summary
+    if summary["interrupted"]:
+        say(f"{command}: {summary['failure'] or 'interrupted while drawing the figures'}; "
+            f"wrote the partial run to {out}",
+            file=sys.stderr)
+        return EXIT_INTERRUPTED
+    status = "completed" if summary["completed"] else f"ended early: {summary['failure']}"
+    violated = summary["constraint_violated"]
+    if violated:
+        status += f"; CONSTRAINT VIOLATED: {describe_violations(violated)}"
+    say(f"{command}: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time "
+        f"factor {summary['real_time_factor']:.1f}; wrote {out}")
+    return EXIT_OK if summary["completed"] and not violated else EXIT_FAILED
+
+
+def _cmd_rerun(args) -> int:
+    from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.runs import Walk, WalkSpec
+
+    try:
+        walk = Walk(WalkSpec.from_summary(args.summary))
+    except (ValueError, GaitLibraryError) as exc:
+        return bad_input("rerun", exc)
+    return _run_and_report("rerun", walk, args.out)
+
+
+def _cmd_campaign_table(args) -> int:
+    from rabbit_cbf.runs.campaign_record import TABLE_HEADER, read_campaign, table_row
+
+    rows = []
+    for item in args.campaigns:
+        path, _, label = item.partition("=")
+        try:
+            rows.append(table_row(read_campaign(path), label or Path(path).name))
+        except ValueError as exc:
+            return bad_input("campaign-table", exc)
+    say(TABLE_HEADER)
+    say("\n".join(rows))
+    return 0
+
+
+def _cmd_campaign(args) -> int:
+    from rabbit_cbf.runs.campaign import CampaignSpec, InputChanged, run_campaign
+    from rabbit_cbf.runs.campaign_record import resumed_runs
+    from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.runs import WalkSpec
+
+    try:
+        walk = WalkSpec(terrain_spec(args), controller_spec(args), simulator_spec(args),
+                        args.steps)
+        spec = CampaignSpec(walk, args.seeds)
+        if args.resume:  # refused now, not after the workers start
+            kept = len(resumed_runs(spec, Path(args.out)))
+            say(f"campaign: resuming: {kept} of {len(spec.seeds)} runs already done")
+    except (ValueError, GaitLibraryError) as exc:
+        return bad_input("campaign", exc)
+    jobs = min(args.jobs, len(spec.seeds))
+    say(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
+        f"{spec.controller.name} controller, {spec.controller.gaits} gaits, spacing "
+        f"[{walk.terrain.min_step}, {walk.terrain.max_step}] m, width {walk.terrain.width} m; "
+        f"{jobs} "
+        f"{'process' if jobs == 1 else 'worker processes'}")
+    try:
+        record = run_campaign(spec, args.out, jobs=jobs, keep_runs=args.keep_runs,
+                              resume=args.resume,
+                              command=args.command_line,
+                              progress=say)
+    except InputChanged as exc:  # campaign.json says "error" and keeps the finished runs
+        return bad_input("campaign", exc)
+    except KeyboardInterrupt:
+        say(f"campaign: interrupted; {Path(args.out) / 'campaign.json'} keeps the finished "
+            f"runs (status 'interrupted'); rerun with --resume to finish it",
+            file=sys.stderr)
+        return EXIT_INTERRUPTED
+    t = record["totals"]
+    say(f"campaign: {t['steps_landed']}/{t['runs'] * spec.steps} steps landed "
+        f"({100 * t['step_success_rate']:.1f}%; {t['steps_landed']}/{t['steps_tried']} of "
+        f"the steps tried), {t['runs_completed']}/{t['runs']} runs completed; failures: "
+        f"{t['failures_by_reason'] or 'none'}"
+        + "".join(f"; smallest head clearance {name} {100 * t[f'{name}_min_m']:+.1f} cm"
+                    for name in ("ceiling", "obstacle") if t[f"{name}_min_m"] is not None)
+          + (f"; {t['runs_violating_a_constraint']} runs with the head through the ceiling or "
+             f"the obstacle" if t["runs_violating_a_constraint"] else "")
+          + f"; {record['wall_time_s']:.1f} s wall, {record['real_time_factor']:.1f}x real "
+            f"time; wrote {Path(args.out) / 'campaign.json'}, {Path(args.out) / 'campaign.png'}")
+    return (EXIT_OK if t["runs_completed"] == t["runs"] and not t["runs_violating_a_constraint"]
+            else EXIT_FAILED)
+
+
+def _cmd_fig5(args) -> int:
+    from rabbit_cbf.runs.paper import fig5_runs
+    from rabbit_cbf.runs.summary import describe_violations
+
+    def progress(scenario, controller, summary):
+        violated = summary["constraint_violated"]
+        say(f"  {scenario}, {controller} ({summary['gaits']} gaits): "
+            f"{'completed' if summary['completed'] else 'ended: ' + summary['failure']}; "
+            f"head clearance {100 * summary['clearance'][scenario + '_min_m']:+.1f} cm"
+            f"{'; ' + describe_violations(violated) if violated else ''}")
+
+    say(f"fig5: ceiling and obstacle walks of {args.steps} steps, clf-cbf-qp (library gaits) "
+        f"against clf-qp (nominal gait)")
+    fig5_runs(args.out, args.steps, progress)
+    say(f"wrote {Path(args.out) / 'fig5.png'}")
+    return EXIT_OK
+
+
+def _cmd_step_lengths(args) -> int:
+    from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.runs.paper import foothold_runs
+    from rabbit_cbf.runs import TerrainSpec, WalkSpec
+    from rabbit_cbf.runs.spec import check_steps
+    from rabbit_cbf.runs.walk import check_walk
+
+    terrain = {k: getattr(args, k) for k in ("min_step", "max_step", "width")}
+    try:
+        check_steps(args.steps, streamed=False)
+        check_walk(WalkSpec(TerrainSpec("footholds", **terrain), controller_spec(args),
+                            steps=args.steps))
+    except (ValueError, GaitLibraryError) as exc:
+        return bad_input("step-lengths", exc)
+
+    def progress(summary):
+        landed = sum(1 for s in summary["steps"] if s["in_range"])
+        say(f"  seed {summary['seed']}: {landed}/{args.steps} steps on their footholds"
+            f"{'' if summary['completed'] else '; ended: ' + summary['failure']}")
+
+    say(f"step-lengths: {len(args.seeds)} foothold walks of {args.steps} steps "
+        f"({args.controller or 'clf-cbf-qp'})")
+    summaries = foothold_runs(args.seeds, args.steps, controller_spec(args), args.out,
+                              progress, **terrain)
+    say(f"wrote {Path(args.out) / 'step_lengths_seeds.png'}")
+    return EXIT_OK if all(s["completed"] for s in summaries) else EXIT_FAILED
+
+
+def add_commands(sub) -> None:
+    """Add walk, rerun, campaign, campaign-table, step-lengths and fig5 to the subparsers
+    `sub`."""
+    from rabbit_cbf.runs.campaign import CAMPAIGN_SCENARIOS
+    from rabbit_cbf.runs.terrain_spec import DEFAULT_STEPS
+
+    p = sub.add_parser("walk", help="simulate a walk and write its files")
+    add_terrain_options(p)
+    add_controller_options(p)
+    add_simulator_options(p)
+    p.add_argument("--steps", type=positive_int, default=None,
+                   help=f"number of steps (default {DEFAULT_STEPS}, or one per --spacings "
+                        f"entry)")
+    p.add_argument("--out", required=True, type=out_path, help="output directory (created)")
+    p.set_defaults(run=_cmd_walk)
+    p = sub.add_parser("rerun", help="rerun a recorded walk from its summary.json (the same "
+                                     "trajectory, bit for bit)")
+    p.add_argument("summary", type=Path, metavar="SUMMARY_JSON",
+                   help="a walk's summary.json (its `spec` gives everything the walk was)")
+    p.add_argument("--out", required=True, type=out_path, help="output directory (created)")
+    p.set_defaults(run=_cmd_rerun)
+    p = sub.add_parser("campaign", help="one foothold walk per seed, in worker processes")
+    add_simulator_options(p)
+    p.add_argument("--seeds", nargs="+", required=True, action=JoinSeeds,
+                   help="seeds: ranges and single seeds, e.g. 0-49, '0 1 2' or 0,3,7")
+    p.add_argument("--steps", type=positive_int, default=30,
+                   help="steps per walk (default 30)")
+    add_terrain_options(p, skip=("seed", "spacings"),
+                        scenario={"choices": CAMPAIGN_SCENARIOS, "default": "footholds"})
+    add_controller_options(p)
+    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
+                   help=f"worker processes (default: the CPU count, {os.cpu_count()})")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the finished runs of the campaign.json already in --out (same "
+                        "options required) and run only the seeds it lacks")
+    p.add_argument("--keep-runs", action="store_true", dest="keep_runs",
+                   help="also write each walk's summary.json and trajectory.npz into "
+                        "OUT/runs/seed_<S>/")
+    p.add_argument("--out", required=True, type=out_path,
+                   help="output directory (campaign.json, campaign.png)")
+    p.set_defaults(run=_cmd_campaign)
+    p = sub.add_parser("campaign-table",
+                       help="print finished campaigns as the README's markdown table")
+    p.add_argument("campaigns", nargs="+", metavar="DIR[=LABEL]",
+                   help="a campaign's --out directory (or its campaign.json), optionally "
+                        "with the row's label after '=' (default: the directory's name)")
+    p.set_defaults(run=_cmd_campaign_table)
+    p = sub.add_parser("step-lengths", help="foothold walks for several seeds (paper Fig. 6)")
+    p.add_argument("--seeds", type=non_negative_int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--steps", type=positive_int, default=30)
+    add_controller_options(p)
+    add_terrain_options(p, skip=("scenario", "seed", "spacings", "with_obstacle",
+                                 "ceiling_height", "ceiling_steps", "obstacle_center",
+                                 "obstacle_radius"))
+    p.add_argument("--out", required=True, type=out_path, help="output directory")
+    p.set_defaults(run=_cmd_step_lengths)
+    p = sub.add_parser("fig5", help="walks under the ceiling and past the obstacle, with and "
+                       "without barriers and crouched gaits (paper Fig. 5)")
+    p.add_argument("--steps", type=positive_int, default=10)
+    p.add_argument("--out", required=True, type=out_path, help="output directory")
+    p.set_defaults(run=_cmd_fig5)

@@ -1,0 +1,150 @@
+"""Figures of studies over many walks or gaits: the gait library on its grid, a campaign's
+steps landed and failures, and the same walks in two simulators. Uses matplotlib's Agg
+backend (no screen needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rabbit_model import state as st  # noqa: E402
+
+
+def plot_library(library, path) -> Path:
+    """The gait library on its grid: the planned outgoing speed factor c_out and the peak
+    torque of each transition T(L_prev, c_in, L_next) at the middle c_in, and the periodic
+    gaits' durations; crosses mark solves that did not converge."""
+    path = Path(path)
+    grid = library.step_grid
+    j = library.speed_grid.shape[1] // 2
+    entries = {(round(e["L_prev"], 3), round(e["L_next"], 3)): e
+               for e in library.record["transitions"]
+               if any(abs(e["c_in"] - library.speed_grid[i, j]) < 1e-9
+                      for i in range(len(grid)) if abs(grid[i] - e["L_prev"]) < 1e-9)}
+    c_out = np.full((len(grid), len(grid)), np.nan)
+    torque = np.full_like(c_out, np.nan)
+    for (a, b), e in entries.items():
+        i, m = int(np.argmin(np.abs(grid - a))), int(np.argmin(np.abs(grid - b)))
+        if e["converged"]:
+            c_out[i, m], torque[i, m] = e["c_out"], max(e["peak_torque"])
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    extent = [grid[0] - 0.025, grid[-1] + 0.025, grid[0] - 0.025, grid[-1] + 0.025]
+    for ax, data, label, cmap in ((axes[0], c_out, "c_out (outgoing speed factor)", "coolwarm"),
+                                  (axes[1], torque, "peak |u| (N m)", "viridis")):
+        im = ax.imshow(data, origin="lower", extent=extent, cmap=cmap, aspect="equal")
+        fig.colorbar(im, ax=ax, label=label)
+        bad = np.argwhere(np.isnan(data))
+        ax.plot(grid[bad[:, 1]], grid[bad[:, 0]], "kx") if bad.size else None
+        ax.set_xlabel("L_next (m)")
+        ax.set_ylabel("L_prev (m)")
+        ax.set_title(f"{label}, middle c_in")
+    periods = [p["period"] for p in library.periodic]
+    axes[2].plot(grid, periods, "o-", label="duration (s)")
+    axes[2].plot(grid, [p["speed"] for p in library.periodic], "s-", label="speed (m/s)")
+    axes[2].set_xlabel("step length L (m)")
+    axes[2].set_title("periodic gaits P(L)")
+    axes[2].legend()
+    axes[2].grid(alpha=0.3)
+    fig.suptitle(f"gait library: {library.record['made_by']['converged']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_campaign(campaign: dict, path) -> Path:
+    """campaign.png from a campaign.json record (`rabbit_cbf.runs.campaign`), two panels.
+
+    Top: steps landed per seed (bar; green: the run completed, red: it ended early), the
+    campaign's steps per run dashed. Bottom: for every run that ended early, the length of the
+    step before the failing step (m) against the target spacing of the failing step (m),
+    coloured by failure reason; the diagonal is "the same step again".
+    """
+    runs, spec = campaign["runs"], campaign["spec"]
+    steps = spec["steps"]
+    fig, (ax_bar, ax_fail) = plt.subplots(2, 1, figsize=(10, 7.5),
+                                          gridspec_kw={"height_ratios": [1, 1.3]})
+    position = np.arange(len(runs))
+    ax_bar.bar(position, [r["steps_landed"] for r in runs], width=0.8,
+               color=["tab:green" if r["completed"] else "tab:red" for r in runs])
+    ax_bar.axhline(steps, color="0.4", ls="--", lw=0.8)
+    tick_every = max(1, len(runs) // 25)  # at most ~25 seed labels stay readable
+    ax_bar.set_xticks(position[::tick_every], [str(r["seed"]) for r in runs][::tick_every],
+                      fontsize=7)
+    ax_bar.set_xlim(-0.6, len(runs) - 0.4)
+    ax_bar.set_ylim(0, steps * 1.08)
+    ax_bar.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax_bar.set_xlabel("seed")
+    ax_bar.set_ylabel("steps landed")
+    t = campaign["totals"]
+    rate = "-" if t["step_success_rate"] is None else f"{100 * t['step_success_rate']:.1f}%"
+    ax_bar.set_title(f"{spec['controller']} ({spec['gaits']} gaits), spacing "
+                     f"[{spec['min_step']}, {spec['max_step']}] m, width {spec['width']} m: "
+                     f"{t['steps_landed']}/{t['runs'] * steps} steps landed ({rate}), "
+                     f"{t['runs_completed']}/{t['runs']} runs completed", fontsize=9)
+    failed = [r for r in runs if r["failing_step"] is not None
+              and r["failing_step"]["target_spacing"] is not None]
+    reasons = sorted({r["failure_reason"] for r in failed})
+    colours = plt.get_cmap("tab10")
+    for i, reason in enumerate(reasons):
+        mine = [r["failing_step"] for r in failed if r["failure_reason"] == reason]
+        ax_fail.plot([f["previous_step_length"] for f in mine],
+                     [f["target_spacing"] for f in mine], "o", color=colours(i % 10), ms=5,
+                     alpha=0.8, label=f"{reason} ({len(mine)})")
+    lo, hi = spec["min_step"], spec["max_step"]
+    shown = [lo, hi] + [v for r in failed for v in (r["failing_step"]["previous_step_length"],
+                                                    r["failing_step"]["target_spacing"])]
+    limits = (min(shown) - 0.03, max(shown) + 0.03)
+    ax_fail.plot(limits, limits, color="0.7", lw=0.8, ls=":", label="same step again")
+    ax_fail.axhspan(lo, hi, color="0.93", zorder=0)
+    ax_fail.set_xlim(*limits)
+    ax_fail.set_ylim(*limits)
+    ax_fail.set_xlabel("length of the step before the failing step (m)")
+    ax_fail.set_ylabel("target spacing of the failing step (m)")
+    if failed:
+        ax_fail.legend(fontsize=8, loc="upper left")
+    else:
+        ax_fail.text(0.5, 0.5, "no run ended early", transform=ax_fail.transAxes, ha="center")
+    ax_fail.set_title("where runs ended (grey band: the spacing range)", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_simulator_comparison(runs: dict, path, orbit=None) -> Path:
+    """Torso phase portraits and step lengths of the same walks in two simulators.
+    runs: {(controller, simulator): WalkResult} for the controllers and simulators compared."""
+    controllers = sorted({c for c, _ in runs})
+    fig, axes = plt.subplots(2, len(controllers), figsize=(6 * len(controllers), 8.5),
+                             squeeze=False)
+    for col, controller in enumerate(controllers):
+        ax, ax_len = axes[0, col], axes[1, col]
+        for (c, simulator), result in sorted(runs.items()):
+            if c != controller:
+                continue
+            style = {"hybrid": dict(lw=0.9), "mujoco": dict(lw=0.9, ls="--")}[simulator]
+            ax.plot(result.q[:, st.TORSO], result.dq[:, st.TORSO], label=simulator, **style)
+            lengths = [s.step_length for s in result.steps]
+            ax_len.plot(range(1, len(lengths) + 1), lengths, "o-", ms=3, label=simulator)
+        if orbit is not None:
+            ax.plot(*orbit, color="red", lw=2.5, alpha=0.5, label="nominal limit cycle")
+        ax.set_xlabel("torso angle q5 (rad)")
+        ax.set_ylabel("torso velocity dq5 (rad/s)")
+        ax.set_title(f"{controller}: torso phase portrait")
+        ax.legend()
+        ax_len.set_xlabel("step")
+        ax_len.set_ylabel("step length (m)")
+        ax_len.set_title(f"{controller}: step lengths")
+        ax_len.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
