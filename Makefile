@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup codegen gait gait-library gait-library-wide crouch-library library-check campaigns ceiling-campaigns robustness-campaigns demo figures test bench bench-model clean distclean
+.PHONY: setup codegen gait gait-library gait-library-wide crouch-library library-check campaigns ceiling-campaigns robustness-campaigns demo figures test test-quick bench bench-model clean distclean
 
 ## setup: create the virtual environment in .venv/ and install rabbit_cbf (editable) with the
 ##        codegen, test and mujoco extras (casadi and mujoco pinned in pyproject.toml).
@@ -131,9 +131,14 @@ figures: codegen
 	cp $(OUT)/figures/library/library.png docs/gait_library.png
 	cp $(OUT)/figures/fig5/fig5.png docs/fig5.png
 
-## test: run the whole test suite (builds what it needs first).
+## test: run the whole test suite (builds what it needs first; what CI runs, about 10 min).
 test: codegen
 	$(PY) -m pytest
+
+## test-quick: the edit-test loop: every test but those marked slow (more than about 2 s
+##        each: the long walks, the IPOPT rebuilds, the codegen recoveries), under 2 min.
+test-quick: codegen
+	$(PY) -m pytest -m "not slow" -q
 
 ## bench: time the clf-qp control tick (>= 10,000 ticks of a real walk) against a naive
 ##        baseline, and the clf-cbf-qp tick; writes $(OUT)/bench/bench.json (about 20 s).

@@ -50,3 +50,14 @@ def walking_pre_impact_state(step_length: float = 0.45, knee: float = 0.25,
     dq = np.array([0.0, swing_hip_rate, 0.0, 0.0, pitch_rate])
     return q, dq
 
+
+
+LONG_WALK_FIXTURES = {"compared", "walk50", "clf_walk50", "regular_walk", "campaign"}
+"""Module fixtures that walk or campaign for seconds before their first test: every test that
+uses one is `slow` (`make test-quick` leaves them out, so it never builds them)."""
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if LONG_WALK_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)

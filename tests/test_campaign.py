@@ -150,6 +150,7 @@ def test_controller_spec_defaults_and_checks():
             ControllerSpec(**options)
 
 
+@pytest.mark.slow
 def test_walk_over_spacings(robot, gait, tmp_path):
     """The Python API and the command line walk the same explicit terrain; --steps defaults to
     the number of spacings."""
@@ -243,6 +244,7 @@ def test_contact_forces_balance_the_momentum(robot, gait):
 
 
 # --- the campaign ---------------------------------------------------------------------------
+@pytest.mark.slow
 def test_campaign_is_deterministic(campaign):
     """The same command gives the same campaign.json, timing fields aside."""
     (first, second), codes, _ = campaign
@@ -339,6 +341,7 @@ def test_campaign_run_equals_walk(campaign, robot, gait):
         assert run["max_abs_torque"] == summary["max_abs_torque"]
 
 
+@pytest.mark.slow
 def test_campaign_in_one_process_gives_the_same_runs(campaign, tmp_path):
     """--jobs 1 (no worker processes) gives the same runs and totals, and keeps each walk's
     files with --keep-runs; a campaign whose runs all complete exits 0."""
@@ -438,6 +441,7 @@ def test_options_that_would_change_nothing_are_refused():
                  "/tmp/never-written"]) == 2
 
 
+@pytest.mark.slow
 def test_a_campaign_under_a_random_ceiling_records_each_seeds_ceiling(tmp_path):
     """Footholds with a ceiling over 3 random steps: each seed draws its own ceiling steps
     (recorded per run, the same as `walk --seed S` with the options), and the totals carry

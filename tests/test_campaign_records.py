@@ -354,6 +354,7 @@ def _alive(pid: int) -> bool:
     return state not in ("Z", "X")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_a_killed_campaign_takes_its_workers_with_it(tmp_path, capsys):
     """kill -9 of a campaign while its workers walk: no worker is left walking, and an
@@ -443,6 +444,7 @@ def test_the_seed_count_is_capped(capsys):
     assert f"at most {cap}" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_ten_thousand_seeds_are_checked_in_seconds():
     """The spec's pre-check of every seed (under a random ceiling, so with the crouched
     planner) is cheap: the planner is checked once per distinct run of steps under something,

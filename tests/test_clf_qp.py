@@ -153,6 +153,7 @@ def test_reused_qp_refuses_what_clarabel_would_mishandle(robot, gait):
 
 
 # --- acceptance -----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_fifty_clf_qp_steps_converge_to_the_gait(clf_walk50, robot, gait):
     """Like io-pd: every step valid, converging to the 0.45 m orbit, |u| <= 150 every tick."""
     result, summary, _ = clf_walk50
@@ -193,6 +194,7 @@ def _fresh_torque(ctrl):
     return np.clip(u, -U_MAX, U_MAX)
 
 
+@pytest.mark.slow
 def test_reused_solver_equals_a_freshly_built_one_on_every_tick(robot, gait, hard_walk):
     """Replaying the recorded walk: reused+updated solver vs new solver, within 1e-4 N m."""
     ctrl = ClfQp(robot, gait)
@@ -296,6 +298,7 @@ def test_cli_walk_clf_qp(tmp_path):
     assert summary["controller"] == "clf-qp" and summary["qp"]["ticks"] > 1000
 
 
+@pytest.mark.slow
 def test_cli_bench_writes_bench_json(tmp_path):
     from rabbit_cbf.cli import main
 

@@ -48,6 +48,7 @@ def _random_spd(rng, n):
     return root @ root.T + n * np.eye(n)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("function", all_functions(), ids=lambda f: f.name())
 def test_compiled_equals_symbolic(function, lib):
     compiled = lib.functions[function.name()]

@@ -64,6 +64,7 @@ def test_two_writers_to_one_directory_never_corrupt_it(robot, tmp_path):
         complete_run(out)
 
 
+@pytest.mark.slow
 def test_a_reused_directory_holds_only_the_new_run(robot, tmp_path):
     """A footholds walk with figures, then a nominal walk without: the old figures go."""
     out = tmp_path / "reused"
@@ -139,6 +140,7 @@ def _walk_process(out):
                             stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signals_at_random_moments_leave_a_whole_run(tmp_path, sig):
     """A 100-step CLI walk (about 4 s of simulation, then the figures) signalled 2 s in and at
@@ -272,6 +274,7 @@ BROKEN_STATES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("state", list(BROKEN_STATES))
 def test_make_codegen_recovers_from_every_broken_state(tmp_path, state):
     """Each broken generated/ is refused with a message (no crash, checked in a child

@@ -56,7 +56,7 @@ def regular_walk(robot, gait):
     """30 steps over 4 cm footholds spaced exactly like the gait (0.45 m)."""
     walk = Walk(WalkSpec(TerrainSpec("footholds", spacings=(0.45,) * 30, width=0.04),
                          ControllerSpec("clf-cbf-qp", "nominal"), steps=30), robot, gait)
-    ctrl = walk.controller = CheckedClfCbfQp(robot, gait, walk.scenario)
+    ctrl = walk.controller = CheckedClfCbfQp(robot, gait, scenario=walk.scenario)
     record = walk.run(figures=False)
     return record.result, record.summary, ctrl
 
@@ -181,6 +181,7 @@ def test_cbf_condition_holds_for_the_applied_torque(regular_walk):
     assert ctrl.worst >= -1e-7, ctrl.worst
 
 
+@pytest.mark.slow
 def test_scenario_params_record_the_footholds(robot, gait, tmp_path):
     Walk(WalkSpec(TerrainSpec("footholds", seed=7), ControllerSpec("clf-cbf-qp", "nominal"),
                   steps=3), robot, gait).run(tmp_path)

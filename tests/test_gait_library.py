@@ -65,6 +65,7 @@ def test_library_covers_the_terrain_and_records_its_provenance(each_library):
     assert failed == REACHABLE_FAILURES[name], "reachable transitions that failed"
 
 
+@pytest.mark.slow
 def test_every_grid_gait_walks_its_step_under_the_clf_qp(robot, each_library):
     """Library validity: each grid gait from its exact start state, one step under the
     CLF-QP on the full model: lands within 5 mm of its step length, |u| <= 150 N m, the

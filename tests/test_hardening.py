@@ -118,6 +118,7 @@ def test_a_directory_in_the_way_is_refused_before_simulating(tmp_path, capsys,
 
 
 # --- nothing left behind ---------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_killed_walks_staging_is_reclaimed_by_the_next_run(robot, tmp_path):
     """kill -9 while the figures are drawn leaves the staging folder; the next walk into the
     same --out reclaims it (and a dead writer's temporary files of the walk's own names),
@@ -175,6 +176,7 @@ def test_files_are_fsynced_before_the_rename(tmp_path, monkeypatch):
 
 
 # --- progress output never kills a run -------------------------------------------------------
+@pytest.mark.slow
 def test_a_closed_pipe_stops_the_printing_not_the_walk(tmp_path):
     """`walk ... | head -1` ended the walk with "error: Broken pipe", exit 2, nothing
     written. Now the walk goes on and writes its whole run, with its own exit status."""
@@ -188,6 +190,7 @@ def test_a_closed_pipe_stops_the_printing_not_the_walk(tmp_path):
     assert summary["completed"] and len(summary["steps"]) == 3
 
 
+@pytest.mark.slow
 def test_a_closed_pipe_does_not_end_a_campaign(tmp_path):
     """`campaign ... | head -1` ended `status: error` after 2 runs."""
     proc = subprocess.Popen([*CLI, "campaign", "--seeds", "0-2", "--steps", "2", "--jobs", "1",
@@ -200,6 +203,7 @@ def test_a_closed_pipe_does_not_end_a_campaign(tmp_path):
     assert record["status"] == "done" and [r["seed"] for r in record["runs"]] == [0, 1, 2]
 
 
+@pytest.mark.slow
 def test_an_interrupt_stops_the_figures_too(tmp_path):
     """A SIGINT while the figures are drawn (10 steps: about 12 s of figures on an idle
     machine, mostly the GIF) ends the command within a figure, exit 130, with the run

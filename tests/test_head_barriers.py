@@ -54,6 +54,7 @@ def _check_physics(summary):
     assert summary["constraint_violated"] is None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SAFE_WALKS)
 def test_clf_cbf_qp_keeps_the_head_clear_and_walks_on(robot, gait, name, tmp_path):
     """The clearance is recomputed here from trajectory.npz at every sample: below the
@@ -82,6 +83,7 @@ def test_clf_cbf_qp_keeps_the_head_clear_and_walks_on(robot, gait, name, tmp_pat
     assert any(end is not None for _, end in crouched), "no step was planned crouched"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SAFE_WALKS)
 def test_without_barriers_or_crouching_the_head_hits_and_says_so(robot, gait, name):
     """clf-qp with the paper's nominal gait walks straight through: summary.json records the
@@ -97,6 +99,7 @@ def test_without_barriers_or_crouching_the_head_hits_and_says_so(robot, gait, na
     assert violation["step"] == summary["clearance"][f"{key}_min_at"]["step"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["clf-qp", "io-pd"])
 def test_cli_reports_a_violation_and_exits_1(tmp_path, capsys, controller):
     from rabbit_cbf.cli import main
@@ -132,6 +135,7 @@ def test_the_crouch_library_keeps_its_bounds(crouch):
         assert crouch.tables[h]["within"].converged.any()
 
 
+@pytest.mark.slow
 def test_crouched_grid_gaits_walk_their_step_under_the_clf_qp(robot, crouch):
     """Each crouched grid gait that the 0.45 m scenarios use (L_prev or L_next = 0.45 m, every
     level and table) from its exact start, one step under the CLF-QP on the full model: lands
@@ -291,6 +295,7 @@ def test_footholds_with_an_obstacle(robot, gait):
     assert np.isfinite(summary["clearance"]["obstacle_min_m"])
 
 
+@pytest.mark.slow
 def test_scenario_params_and_figure(robot, gait, tmp_path):
     Walk(WalkSpec(TerrainSpec("obstacle"), ControllerSpec("clf-cbf-qp"), steps=4), robot,
          gait).run(tmp_path)
@@ -326,6 +331,7 @@ def test_cli_with_obstacle_needs_footholds(tmp_path, capsys):
     assert "--scenario footholds" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_fig5_command_draws_both_panels_from_its_runs(tmp_path, capsys):
     from rabbit_cbf.cli import main
 

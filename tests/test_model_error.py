@@ -84,6 +84,7 @@ def test_model_error_options_are_validated(tmp_path):
         ModelError(torso_com_shift=1.0)
 
 
+@pytest.mark.slow
 def test_mujoco_applies_the_model_error_to_its_model(robot):
     """MuJoCo scales the masses, inertias and damping and moves the torso COM of its own
     copy of the model; a 2 cm higher torso COM still walks the nominal gait."""

@@ -100,6 +100,7 @@ def test_nominal_walks_in_mujoco_match_the_hybrid_simulator(nominal_walks, contr
     assert all(s["impulse"] is None for s in mujoco_run["steps"])  # no impact map in MuJoCo
 
 
+@pytest.mark.slow
 def test_library_walk_over_footholds_in_mujoco(robot, tmp_path):
     """The clf-cbf-qp with the gait library over 10 random footholds in MuJoCo lands every
     step, with MuJoCo's measured contact force in the records; summary.json says which

@@ -92,6 +92,7 @@ def compared(robot):
     return summary, rows
 
 
+@pytest.mark.slow
 def test_daqp_equals_a_fresh_clarabel_solve_on_every_tick(compared):
     """Every tick, DAQP against two freshly built Clarabel solvers on the same data.
 
@@ -141,6 +142,7 @@ def test_kkt_conditions_of_daqp_answers_on_every_tick(compared):
     assert active > 1000  # the rows do bind: the check is not vacuous
 
 
+@pytest.mark.slow
 def test_clarabel_without_far_rows_equals_a_fresh_solve_of_the_true_qp(robot):
     """The reused Clarabel solver gets the rows that cannot bind as 0 x <= 1
     (`clarabel_backend.FAR_ROW_FACTOR`); on every tick of a 10-step library walk over footholds its

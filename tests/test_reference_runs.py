@@ -19,6 +19,7 @@ def gait() -> Gait:
     return Gait.load()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(ref.CASES))
 def test_a_reference_walk_is_bit_identical(name, robot, gait):
     expected = RECORDED["walks"][name]
@@ -31,5 +32,6 @@ def test_a_reference_walk_is_bit_identical(name, robot, gait):
     assert got["ticks"] == expected["ticks"]
 
 
+@pytest.mark.slow
 def test_the_reference_campaign_is_identical_apart_from_timing(tmp_path):
     assert ref.run_reference_campaign(tmp_path / "campaign") == RECORDED["campaign"]

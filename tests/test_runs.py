@@ -53,6 +53,7 @@ def trajectory(path) -> dict:
         return {name: npz[name] for name in npz.files}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(RERUN_GRID))
 def test_a_recorded_walk_reruns_itself_bit_for_bit(name, tmp_path):
     spec = RERUN_GRID[name]
@@ -67,6 +68,7 @@ def test_a_recorded_walk_reruns_itself_bit_for_bit(name, tmp_path):
         assert np.array_equal(first[array], again[array], equal_nan=True), array
 
 
+@pytest.mark.slow
 def test_the_cli_reruns_a_recorded_walk(tmp_path):
     assert main(["walk", "--scenario", "footholds", "--seed", "3", "--steps", "2",
                  "--barrier-gain", "far_gamma_b=95", "--out", str(tmp_path / "a")]) == 0
@@ -96,6 +98,7 @@ def test_a_spec_record_reads_back_equal():
         WalkSpec.from_record({"terrain": {}})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("simulator", ["hybrid", "mujoco"])
 def test_the_specs_torque_limit_is_the_limit_in_both_plants(simulator, tmp_path):
     """120 N m in the controller spec: the controller clips and the QP holds there, MuJoCo's

@@ -28,6 +28,7 @@ def walk50(robot, gait, tmp_path_factory):
     return record.result, record.summary, out
 
 
+@pytest.mark.slow
 def test_fifty_steps_from_the_fixed_point(walk50, gait):
     """Every step length within 1 mm of 0.45 m after the first 5; |u| <= 150 N m every tick."""
     result, summary, _ = walk50
@@ -117,6 +118,7 @@ def test_perturbed_start_returns_to_the_orbit(robot, gait):
     assert np.abs(result.impact_q[-1] - result.impact_q[-2]).max() < 1e-4
 
 
+@pytest.mark.slow
 def test_return_map_eigenvalues_inside_unit_circle(robot, gait):
     sim = HybridSimulator(robot)
     ctrl = IoPd(robot, gait)
