@@ -192,7 +192,8 @@ def _cmd_step_lengths(args) -> int:
 def add_commands(sub) -> None:
     """Add walk, rerun, campaign, campaign-table, step-lengths and fig5 to the subparsers
     `sub`."""
-    from rabbit_cbf.runs.campaign import CAMPAIGN_SCENARIOS
+    from rabbit_cbf.runs.campaign import CAMPAIGN_SCENARIOS, CAMPAIGN_STEPS
+    from rabbit_cbf.runs.paper import FIG5_STEPS, FIG6_SEEDS, FIG6_STEPS
     from rabbit_cbf.runs.terrain_spec import DEFAULT_STEPS
 
     p = sub.add_parser("walk", help="simulate a walk and write its files")
@@ -214,8 +215,8 @@ def add_commands(sub) -> None:
     add_simulator_options(p)
     p.add_argument("--seeds", nargs="+", required=True, action=JoinSeeds,
                    help="seeds: ranges and single seeds, e.g. 0-49, '0 1 2' or 0,3,7")
-    p.add_argument("--steps", type=positive_int, default=30,
-                   help="steps per walk (default 30)")
+    p.add_argument("--steps", type=positive_int, default=CAMPAIGN_STEPS,
+                   help=f"steps per walk (default {CAMPAIGN_STEPS})")
     add_terrain_options(p, skip=("seed", "spacings"),
                         scenario={"choices": CAMPAIGN_SCENARIOS, "default": "footholds"})
     add_controller_options(p)
@@ -237,8 +238,10 @@ def add_commands(sub) -> None:
                         "with the row's label after '=' (default: the directory's name)")
     p.set_defaults(run=_cmd_campaign_table)
     p = sub.add_parser("step-lengths", help="foothold walks for several seeds (paper Fig. 6)")
-    p.add_argument("--seeds", type=non_negative_int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--steps", type=positive_int, default=30)
+    p.add_argument("--seeds", type=non_negative_int, nargs="+", default=list(FIG6_SEEDS),
+                   help=f"the walks' terrain seeds (default {' '.join(map(str, FIG6_SEEDS))})")
+    p.add_argument("--steps", type=positive_int, default=FIG6_STEPS,
+                   help=f"steps per walk (default {FIG6_STEPS})")
     add_controller_options(p)
     add_terrain_options(p, skip=("scenario", "seed", "spacings", "with_obstacle",
                                  "ceiling_height", "ceiling_steps", "obstacle_center",
@@ -247,6 +250,7 @@ def add_commands(sub) -> None:
     p.set_defaults(run=_cmd_step_lengths)
     p = sub.add_parser("fig5", help="walks under the ceiling and past the obstacle, with and "
                        "without barriers and crouched gaits (paper Fig. 5)")
-    p.add_argument("--steps", type=positive_int, default=10)
+    p.add_argument("--steps", type=positive_int, default=FIG5_STEPS,
+                   help=f"steps per walk (default {FIG5_STEPS})")
     p.add_argument("--out", required=True, type=out_path, help="output directory")
     p.set_defaults(run=_cmd_fig5)

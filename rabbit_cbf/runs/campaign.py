@@ -45,6 +45,8 @@ from rabbit_cbf.runs.walk import Walk, check_walk
 
 CAMPAIGN_SCENARIOS = ("footholds",)
 """A campaign counts the steps that land on their footholds, so it needs footholds."""
+CAMPAIGN_STEPS = 30
+"""Steps of a campaign's walks when none are given (the paper's 30 footholds)."""
 MAX_SEEDS = 10_000
 """Seeds of one campaign at most: its record holds every run and is rewritten after each one
 (10^4 runs of 30 steps take about 8 h on two cores). Split a bigger study into campaigns."""

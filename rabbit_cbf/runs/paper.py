@@ -11,7 +11,15 @@ from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec
 from rabbit_cbf.runs.walk import Walk
 
 
-def foothold_runs(seeds, steps: int = 30, controller: ControllerSpec | None = None, out=None,
+FIG6_SEEDS = (0, 1, 2)
+"""The seeds of Fig. 6's foothold walks when none are given."""
+FIG6_STEPS = 30
+"""Steps of each Fig. 6 walk (the paper's 30 footholds)."""
+FIG5_STEPS = 10
+"""Steps of each Fig. 5 walk (the ceiling or the obstacle, then 5 steps more)."""
+
+
+def foothold_runs(seeds, steps: int = FIG6_STEPS, controller: ControllerSpec | None = None, out=None,
                   progress=None, **terrain) -> list[dict]:
     """Paper Fig. 6: one foothold walk per seed (terrain: `TerrainSpec` fields such as
     min_step, max_step, width; controller: default clf-cbf-qp with the library gaits);
@@ -39,7 +47,7 @@ def foothold_runs(seeds, steps: int = 30, controller: ControllerSpec | None = No
     return summaries
 
 
-def fig5_runs(out, steps: int = 10, progress=None) -> dict:
+def fig5_runs(out, steps: int = FIG5_STEPS, progress=None) -> dict:
     """Paper Fig. 5: the clf-cbf-qp (library gaits, crouched under the head constraints) under
     the default ceiling and past the default obstacle, each against clf-qp with the paper's
     nominal gait (no barriers, no crouching); `steps` steps per walk. Writes each walk's files

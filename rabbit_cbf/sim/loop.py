@@ -77,6 +77,10 @@ class SimConfig:
             raise ValueError(f"substeps must be a whole number >= 1, got {self.substeps!r}")
 
 
+DELAY_TICKS = (0, 1)
+"""The input delays a `ModelError` can give, in control ticks."""
+
+
 @dataclass(frozen=True)
 class ModelError:
     """How the simulated robot (the plant) differs from the model the controller uses.
@@ -87,7 +91,7 @@ class ModelError:
     noise_q, noise_dq: standard deviation of the zero-mean Gaussian noise on the angles (rad)
         and rates (rad/s) the controller is given (the plant keeps the true state), drawn
         from `noise_seed`.
-    delay_ticks: 0, or 1: the torque applied in a tick is the one computed the tick before.
+    delay_ticks: one of `DELAY_TICKS` (0 or 1): the torque applied in a tick is the one computed the tick before.
     torso_com_shift: m, the torso's centre of mass moved along the torso (up > 0); MuJoCo
         only (the hybrid model's geometry is compiled into its C).
 
@@ -110,7 +114,7 @@ class ModelError:
     noise_dq: float = 0.0
     delay_ticks: int = field(default=0, metadata=option(
         "--delay-ticks", "1: the torque is applied one tick late", shown=FIELD_DEFAULT,
-        type=int, choices=(0, 1)))
+        type=int, choices=DELAY_TICKS))
     noise_seed: int = 0
     """The noise generator's seed (a walk: its terrain seed; a campaign: each run's seed)."""
     torso_com_shift: float = field(default=0.0, metadata=option(
@@ -122,7 +126,7 @@ class ModelError:
             finite_number(getattr(self, name), name)
         for name in ("noise_q", "noise_dq"):
             finite_number(getattr(self, name), name, positive=False)
-        if self.delay_ticks not in (0, 1) or isinstance(self.delay_ticks, bool):
+        if self.delay_ticks not in DELAY_TICKS or isinstance(self.delay_ticks, bool):
             raise ValueError(f"delay_ticks must be 0 or 1, got {self.delay_ticks!r}")
         shift = self.torso_com_shift
         if isinstance(shift, bool) or not isinstance(shift, numbers.Real) or not (
