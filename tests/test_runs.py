@@ -35,6 +35,8 @@ RERUN_GRID = {
     "ceiling, random ceiling steps": WalkSpec(
         TerrainSpec("footholds", seed=2, ceiling_height=1.39, ceiling_steps="random:1"),
         steps=5),
+    "ceiling": WalkSpec(TerrainSpec("ceiling", ceiling_height=1.38, ceiling_steps=(1,)),
+                        steps=2),
     "obstacle": WalkSpec(TerrainSpec("obstacle"), steps=2),
     "model error: mass, friction, noise, delay": WalkSpec(
         TerrainSpec("footholds", seed=1),
