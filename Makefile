@@ -131,9 +131,10 @@ figures: codegen
 	cp $(OUT)/figures/library/library.png docs/gait_library.png
 	cp $(OUT)/figures/fig5/fig5.png docs/fig5.png
 
-## test: run the whole test suite (builds what it needs first; what CI runs, about 10 min).
+## test: run the whole test suite (builds what it needs first; what CI runs): two worker
+##        processes (pytest-xdist), one per core of the CI machine, about 8 min.
 test: codegen
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2
 
 ## test-quick: the edit-test loop: every test but those marked slow (more than about 2 s
 ##        each: the long walks, the IPOPT rebuilds, the codegen recoveries), under 2 min.
