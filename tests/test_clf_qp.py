@@ -201,7 +201,7 @@ def test_reused_solver_equals_a_freshly_built_one_on_every_tick(robot, gait, har
     worst, at_limit = 0.0, 0
     for q, dq in zip(hard_walk.q, hard_walk.dq):
         u_fast = ctrl(q, dq).copy()
-        assert ctrl.outcome[-1] == qpmod.SOLVED
+        assert ctrl.log.outcome[-1] == qpmod.SOLVED
         worst = max(worst, np.abs(u_fast - _fresh_torque(ctrl)).max())
         at_limit += np.abs(u_fast).max() >= U_MAX - 1e-3
     print(f"{len(hard_walk.t)} ticks, {at_limit} at the torque limit, worst |du| {worst:.1e} N m")
@@ -279,7 +279,7 @@ def test_non_finite_state_gives_zero_torque_not_an_exception(robot, gait):
     u = ctrl(q, gait.dq_plus)
     assert np.array_equal(u, np.zeros(4))
     assert ctrl.report()["outcomes"] == {"non_finite_data": 1}
-    assert ctrl.fresh_solves == 0  # never handed to a solver
+    assert ctrl.log.fresh_solves == 0  # never handed to a solver
 
 
 def test_clf_qp_parameters_are_checked(robot, gait):

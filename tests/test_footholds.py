@@ -38,7 +38,7 @@ class CheckedClfCbfQp(ClfCbfQp):
 
     def __call__(self, q, dq):
         u = super().__call__(q, dq)
-        if self.outcome[-1] == 0:
+        if self.log.outcome[-1] == 0:
             g, dg, h, dh = self.check_barriers(q, dq, u, self.barriers.vector,
                                                self.model_params)
             gamma = np.array([self.barriers[n] for n in ("far_gamma", "near_gamma",

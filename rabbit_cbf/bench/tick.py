@@ -148,8 +148,8 @@ def bench_barrier_tick(n_ticks: int, robot: Rabbit, gait: Gait, progress=print) 
     report = fast.report()
     return {"n_ticks": n, "rows": fast.n_rows, "steps": len(walk.steps),
             "all_steps_on_their_footholds": all(s.in_range for s in walk.steps),
-            "tick_us": percentiles_us(fast.tick_s), "eval_us": percentiles_us(fast.eval_s),
-            "update_us": percentiles_us(fast.update_s), "solve_us": percentiles_us(fast.solve_s),
+            "tick_us": percentiles_us(fast.log.tick_s), "eval_us": percentiles_us(fast.log.eval_s),
+            "update_us": percentiles_us(fast.log.update_s), "solve_us": percentiles_us(fast.log.solve_s),
             "in_walk_tick_us": walker.report()["tick_us"], "failures": report["failures"]}
 
 
@@ -233,7 +233,7 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
     u_naive = np.array([naive(q, dq) for q, dq in states])
 
     report = fast.report()
-    tick = percentiles_us(fast.tick_s)
+    tick = percentiles_us(fast.log.tick_s)
     baseline = percentiles_us(naive.tick_s)
     outcome = report["outcomes"]
     result = {
@@ -246,9 +246,9 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
                  "ticks_at_torque_limit": ticks_at_limit(walk.u)},
         "unit": "microseconds per tick",
         "tick_us": tick,
-        "eval_us": percentiles_us(fast.eval_s),
-        "update_us": percentiles_us(fast.update_s),
-        "solve_us": percentiles_us(fast.solve_s),
+        "eval_us": percentiles_us(fast.log.eval_s),
+        "update_us": percentiles_us(fast.log.update_s),
+        "solve_us": percentiles_us(fast.log.solve_s),
         "in_walk_tick_us": walker.report()["tick_us"],
         "baseline_tick_us": baseline,
         "baseline_eval_us": percentiles_us(naive.eval_s),

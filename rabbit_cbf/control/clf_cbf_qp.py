@@ -132,17 +132,6 @@ class ClfCbfQp(ClfQp):
         report["soft_fallbacks"] = self.log.soft_fallbacks
         return report
 
-    # --- read-only views of the tick log, for callers written against the old lists -------
-    @property
-    def h(self) -> np.ndarray:
-        """`log.h` (N, 5), +inf where a barrier is off."""
-        return self.log.h
-
-    @property
-    def soft_fallbacks(self) -> int:
-        """`log.soft_fallbacks`."""
-        return self.log.soft_fallbacks
-
     @property
     def footholds(self):
         return self.schedule.footholds

@@ -25,7 +25,7 @@ def foothold_runs(seeds, steps: int = FIG6_STEPS, controller: ControllerSpec | N
     min_step, max_step, width; controller: default clf-cbf-qp with the library gaits);
     returns their summaries and, with `out`, writes each walk's files into out/seed_<S>/ and
     the figure out/step_lengths_seeds.png."""
-    from rabbit_cbf.figures import walk as plotting
+    from rabbit_cbf.figures.walk import plot_step_lengths
 
     controller = controller or ControllerSpec("clf-cbf-qp")
     summaries = []
@@ -40,7 +40,7 @@ def foothold_runs(seeds, steps: int = FIG6_STEPS, controller: ControllerSpec | N
         runs = [(f"seed {s['seed']}" + ("" if s["completed"] else f" (ended: "
                  f"{s['failure'].split(':')[0]})"), s["steps"], steps) for s in summaries]
         p = summaries[0]["scenario_params"]
-        plotting.plot_step_lengths(
+        plot_step_lengths(
             runs, Path(out) / "step_lengths_seeds.png",
             title=f"{summaries[0]['controller']} ({summaries[0]['gaits']} gaits): step length vs "
                   f"foothold, spacing [{p['min_step']}, {p['max_step']}] m, width {p['width']} m")
@@ -53,7 +53,7 @@ def fig5_runs(out, steps: int = FIG5_STEPS, progress=None) -> dict:
     nominal gait (no barriers, no crouching); `steps` steps per walk. Writes each walk's files
     into out/<scenario>-<controller>/ and the two-panel figure out/fig5.png. Returns
     {"ceiling": (summary, baseline summary), "obstacle": (...)}."""
-    from rabbit_cbf.figures import robot as plotting
+    from rabbit_cbf.figures.robot import plot_fig5
 
     out = Path(out)
     panels, summaries = [], {}
@@ -78,5 +78,5 @@ def fig5_runs(out, steps: int = FIG5_STEPS, progress=None) -> dict:
             "title": f"{'low ceiling (eq. 35)' if scenario == 'ceiling' else 'overhead obstacle (eq. 38)'}: "
                      f"clf-cbf-qp with crouched library gaits, steps {shown[0]}-{shown[-1]}"})
         summaries[scenario] = (summary, base_summary)
-    plotting.plot_fig5(walk.robot, panels, out / "fig5.png")
+    plot_fig5(walk.robot, panels, out / "fig5.png")
     return summaries

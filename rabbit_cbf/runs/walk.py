@@ -164,12 +164,12 @@ class Walk:
         return WalkRecord(spec, summary, result)
 
     def draw_figures(self, result: WalkResult, directory: Path, stop=None) -> list[Path]:
-        """The walk's figures (`plotting.walk_figures`) drawn into `directory`; stop:
+        """The walk's figures (`figures.walk.walk_figures`) drawn into `directory`; stop:
         callable() -> bool, asked between figures."""
-        from rabbit_cbf.figures import walk as plotting
+        from rabbit_cbf.figures.walk import walk_figures
 
-        return plotting.walk_figures(self.robot, self.gait, result, directory, self.scenario,
-                                     u_max=float(self.controller.torque_limit), stop=stop)
+        return walk_figures(self.robot, self.gait, result, directory, self.scenario,
+                            u_max=float(self.controller.torque_limit), stop=stop)
 
     def summary(self, result: WalkResult, wall: float, planner_record=None) -> dict:
         """summary.json of a finished (or stopped) walk, or of one part of a streamed one."""
@@ -292,7 +292,7 @@ def stop_on_signals(sim):
 WALK_FILES = ("trajectory.npz", "stick_figure.png", "joints_torques.png", "phase_portrait.png",
               "head_constraint.png", "barriers.png", "step_lengths.png", "footholds_5_steps.png",
               "walk.gif")
-"""Every file besides summary.json a walk can write (`plotting.walk_figures` names the
+"""Every file besides summary.json a walk can write (`figures.walk.walk_figures` names the
 figures): an older run's are cleared from a reused directory."""
 
 
