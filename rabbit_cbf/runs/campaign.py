@@ -26,6 +26,7 @@ import re
 import sys
 import time
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 
 from rabbit_cbf.console import say
@@ -349,8 +350,8 @@ def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None
     the campaign.json already in `out` (`resumed_record`: whole, same spec, same gait files)
     and run only the other seeds.
 
-    Timing: each session (one call) is recorded in `sessions` ({"command", "wall_time_s",
-    "runs": the runs it finished}); `wall_time_s` is their sum, the wall time of the whole
+    Timing: each session (one call) is recorded in `sessions` ({"command", "started_utc":
+    ISO 8601, "wall_time_s", "runs": the runs it finished}); `wall_time_s` is their sum, the wall time of the whole
     campaign over every session (a killed session's up to its last record), and
     `real_time_factor` the simulated seconds of every run over it.
     """
@@ -383,10 +384,12 @@ def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, res
     tasks = [(spec, seed, keep_dir, spec_record["inputs"]) for seed in spec.seeds
              if seed not in done]
     start = time.perf_counter()
+    started = datetime.now(timezone.utc).isoformat(timespec="seconds")  # for results' dates
 
     def record(status: str) -> dict:
         ordered = sorted(runs, key=lambda r: r["seed"])
-        every = [*sessions, {"command": command, "wall_time_s": time.perf_counter() - start,
+        every = [*sessions, {"command": command, "started_utc": started,
+                             "wall_time_s": time.perf_counter() - start,
                              "runs": len(runs) - len(done)}]
         wall = sum(session["wall_time_s"] for session in every)
         simulated = sum(r["sim_time_s"] for r in ordered)
