@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup codegen gait gait-library gait-library-wide crouch-library library-check campaigns ceiling-campaigns robustness-campaigns demo figures test test-quick bench bench-model clean distclean
+.PHONY: setup codegen gait gait-library gait-library-wide crouch-library library-check campaigns ceiling-campaigns robustness-campaigns results demo figures test test-quick bench bench-model clean distclean
 
 ## setup: create the virtual environment in .venv/ and install rabbit_cbf (editable) with the
 ##        codegen, test and mujoco extras (casadi and mujoco pinned in pyproject.toml).
@@ -54,53 +54,51 @@ crouch-library: codegen
 library-check: codegen
 	$(VENV)/bin/rabbit-cbf library-check --pairs 200 --out $(OUT)/library-check
 
-## campaigns: the README's foothold tables: 50 seeds x 30 steps per row, 2 worker processes
-##       (about 1-3 min per row); writes $(OUT)/campaigns/<row>/campaign.json and .png, then
-##       prints the README's table (rabbit-cbf campaign-table).
-CAMPAIGN := $(VENV)/bin/rabbit-cbf campaign --scenario footholds --seeds 0-49 --steps 30 --jobs 2
+## Campaigns: every results table in docs/results.md comes from a campaign.json shipped in
+## docs/results/campaigns/<row>/, written by these targets; each target ends by rebuilding
+## docs/results.md from the shipped files (rabbit-cbf results), never by hand.
+RESULTS := docs/results/campaigns
+RUN_CAMPAIGN := $(VENV)/bin/rabbit-cbf campaign --scenario footholds --jobs 2
+
+## campaigns: the foothold tables: 50 seeds x 30 steps per row, 2 worker processes (about
+##       1-3 min per row, 25 min in all).
+CAMPAIGN := $(RUN_CAMPAIGN) --seeds 0-49 --steps 30
 campaigns: codegen
-	-$(CAMPAIGN) --gaits nominal --out $(OUT)/campaigns/nominal
-	-$(CAMPAIGN) --gaits library --no-foothold-barriers --out $(OUT)/campaigns/library-no-barriers
-	-$(CAMPAIGN) --gaits library --out $(OUT)/campaigns/library
-	-$(CAMPAIGN) --gaits library --no-reanchor --out $(OUT)/campaigns/library-no-reanchor
-	-$(CAMPAIGN) --gaits library-periodic --out $(OUT)/campaigns/library-periodic
-	-$(CAMPAIGN) --gaits library --width 0.02 --out $(OUT)/campaigns/library-width-0.02
-	-$(CAMPAIGN) --gaits library --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-0.15-0.75
-	-$(CAMPAIGN) --gaits library --library wide --out $(OUT)/campaigns/library-wide
-	-$(CAMPAIGN) --gaits library --library wide --min-step 0.15 --max-step 0.75 --out $(OUT)/campaigns/library-wide-0.15-0.75
-	$(VENV)/bin/rabbit-cbf campaign-table \
-	  '$(OUT)/campaigns/nominal=paper'"'"'s method: one 0.45 m gait bent by the barriers (`--gaits nominal`)' \
-	  '$(OUT)/campaigns/library-no-barriers=library, no foothold barriers (`--no-foothold-barriers`)' \
-	  '$(OUT)/campaigns/library=**library with barriers** (the default)' \
-	  '$(OUT)/campaigns/library-no-reanchor=ablation: no re-anchoring (`--no-reanchor`)' \
-	  '$(OUT)/campaigns/library-periodic=ablation: periodic gaits only, by the next step (`--gaits library-periodic`)' \
-	  '$(OUT)/campaigns/library-width-0.02=library with barriers, 2 cm footholds (`--width 0.02`)' \
-	  '$(OUT)/campaigns/library-0.15-0.75=library with barriers, spacing [0.15, 0.75] m' \
-	  '$(OUT)/campaigns/library-wide=wide library (`--library wide`, grid 0.15-0.75 m), the paper'"'"'s [0.25, 0.60] m' \
-	  '$(OUT)/campaigns/library-wide-0.15-0.75=**wide library, spacing [0.15, 0.75] m**'
+	-$(CAMPAIGN) --gaits nominal --out $(RESULTS)/nominal
+	-$(CAMPAIGN) --gaits library --no-foothold-barriers --out $(RESULTS)/library-no-barriers
+	-$(CAMPAIGN) --gaits library --out $(RESULTS)/library
+	-$(CAMPAIGN) --gaits library --no-reanchor --out $(RESULTS)/library-no-reanchor
+	-$(CAMPAIGN) --gaits library-periodic --out $(RESULTS)/library-periodic
+	-$(CAMPAIGN) --gaits library --width 0.02 --out $(RESULTS)/library-width-0.02
+	-$(CAMPAIGN) --gaits nominal --min-step 0.15 --max-step 0.75 --out $(RESULTS)/nominal-0.15-0.75
+	-$(CAMPAIGN) --gaits library --min-step 0.15 --max-step 0.75 --out $(RESULTS)/library-0.15-0.75
+	-$(CAMPAIGN) --gaits library --library wide --out $(RESULTS)/library-wide
+	-$(CAMPAIGN) --gaits library --library wide --min-step 0.15 --max-step 0.75 --out $(RESULTS)/library-wide-0.15-0.75
+	$(MAKE) results
 
-## ceiling-campaigns: footholds under a 1.39 m ceiling over 3 random steps, 20 seeds x 30 steps,
-##       with the library (crouched under the ceiling) and, for comparison, the nominal gait;
-##       writes $(OUT)/campaigns/ceiling-*/.
-CEILING_CAMPAIGN := $(VENV)/bin/rabbit-cbf campaign --scenario footholds --seeds 0-19 --steps 30 --jobs 2 --ceiling-height 1.39 --ceiling-steps random:3
+## ceiling-campaigns: footholds under a 1.39 m ceiling over 3 random steps, 20 seeds x 30
+##       steps, with the library (crouched under the ceiling) and, for comparison, the
+##       nominal gait (about 5 min).
+CEILING_CAMPAIGN := $(RUN_CAMPAIGN) --seeds 0-19 --steps 30 --ceiling-height 1.39 --ceiling-steps random:3
 ceiling-campaigns: codegen
-	-$(CEILING_CAMPAIGN) --gaits library --out $(OUT)/campaigns/ceiling-library
-	-$(CEILING_CAMPAIGN) --gaits library --controller clf-qp --out $(OUT)/campaigns/ceiling-library-clf-qp
-	-$(CEILING_CAMPAIGN) --gaits nominal --out $(OUT)/campaigns/ceiling-nominal
+	-$(CEILING_CAMPAIGN) --gaits library --out $(RESULTS)/ceiling-library
+	-$(CEILING_CAMPAIGN) --gaits library --controller clf-qp --out $(RESULTS)/ceiling-library-clf-qp
+	-$(CEILING_CAMPAIGN) --gaits nominal --out $(RESULTS)/ceiling-nominal
+	$(MAKE) results
 
-## robustness-campaigns: the README's model-error and MuJoCo tables: 20 seeds x 30 library
-##       steps over footholds per row, 2 worker processes (about 6 min in all); writes
-##       $(OUT)/campaigns/robust-<row>/ and $(OUT)/campaigns/mujoco-library/.
-ROBUST_CAMPAIGN := $(VENV)/bin/rabbit-cbf campaign --scenario footholds --seeds 0-19 --steps 30 --jobs 2
+## robustness-campaigns: the model-error and MuJoCo tables: 20 seeds x 30 library steps
+##       over footholds per row (about 6 min in all).
+ROBUST_CAMPAIGN := $(RUN_CAMPAIGN) --seeds 0-19 --steps 30
 robustness-campaigns: codegen
-	-$(ROBUST_CAMPAIGN) --out $(OUT)/campaigns/robust-nominal
-	-$(ROBUST_CAMPAIGN) --mass-scale 1.1 --out $(OUT)/campaigns/robust-mass+10
-	-$(ROBUST_CAMPAIGN) --mass-scale 0.9 --out $(OUT)/campaigns/robust-mass-10
-	-$(ROBUST_CAMPAIGN) --friction-scale 1.3 --out $(OUT)/campaigns/robust-friction+30
-	-$(ROBUST_CAMPAIGN) --friction-scale 0.7 --out $(OUT)/campaigns/robust-friction-30
-	-$(ROBUST_CAMPAIGN) --noise 0.001 0.01 --out $(OUT)/campaigns/robust-noise
-	-$(ROBUST_CAMPAIGN) --delay-ticks 1 --out $(OUT)/campaigns/robust-delay
-	-$(ROBUST_CAMPAIGN) --simulator mujoco --out $(OUT)/campaigns/mujoco-library
+	-$(ROBUST_CAMPAIGN) --out $(RESULTS)/robust-nominal
+	-$(ROBUST_CAMPAIGN) --mass-scale 1.1 --out $(RESULTS)/robust-mass+10
+	-$(ROBUST_CAMPAIGN) --mass-scale 0.9 --out $(RESULTS)/robust-mass-10
+	-$(ROBUST_CAMPAIGN) --friction-scale 1.3 --out $(RESULTS)/robust-friction+30
+	-$(ROBUST_CAMPAIGN) --friction-scale 0.7 --out $(RESULTS)/robust-friction-30
+	-$(ROBUST_CAMPAIGN) --noise 0.001 0.01 --out $(RESULTS)/robust-noise
+	-$(ROBUST_CAMPAIGN) --delay-ticks 1 --out $(RESULTS)/robust-delay
+	-$(ROBUST_CAMPAIGN) --simulator mujoco --out $(RESULTS)/mujoco-library
+	$(MAKE) results
 
 ## demo: the main demo: the CLF-CBF-QP with the gait library over 30 random 4 cm footholds
 ##       (seed 0, spacing [0.25, 0.60] m: Figs. 6-8, torques, barriers, GIF), Fig. 6 for seeds
@@ -109,7 +107,17 @@ robustness-campaigns: codegen
 demo: codegen
 	$(VENV)/bin/rabbit-cbf walk --scenario footholds --steps 30 --seed 0 --out $(OUT)/demo/footholds
 	$(VENV)/bin/rabbit-cbf step-lengths --seeds 0 1 2 --steps 30 --out $(OUT)/demo/seeds
-	-$(VENV)/bin/rabbit-cbf walk --scenario footholds --gaits nominal --steps 30 --seed 0 --out $(OUT)/demo/nominal
+	$(VENV)/bin/rabbit-cbf walk --scenario footholds --gaits nominal --steps 30 --seed 0 --out $(OUT)/demo/nominal; \
+	status=$$?; \
+	if [ $$status -eq 1 ]; then nominal="the paper's one-gait method ended early on the same footholds, as it should"; \
+	elif [ $$status -eq 0 ]; then nominal="the paper's one-gait method walked them too"; \
+	else exit $$status; fi; \
+	echo "demo: done. The gait library walked 30 random 4 cm footholds (seed 0) and seeds 0-2; $$nominal. Open $(OUT)/demo/footholds/walk.gif first; README.md says what each output shows."
+
+## results: rebuild docs/results.md (and the README's headline table) from the campaign files
+##       shipped in docs/results/campaigns/ (a second; the campaign targets call it).
+results: $(STAMP)
+	$(VENV)/bin/rabbit-cbf results --out docs/results.md
 
 ## figures: regenerate the figures shown in the README (docs/).
 figures: codegen
