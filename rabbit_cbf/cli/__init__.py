@@ -1,16 +1,7 @@
 """Command line: `rabbit-cbf <command>` (also `python -m rabbit_cbf`).
 
-Commands available now:
-  walk         simulate a walk, write summary.json, trajectory.npz and figures
-  campaign     one foothold walk per seed in worker processes, write campaign.json and .png
-  model        print the compiled model's key numbers and draw the angle convention (the demo)
-  step-lengths foothold walks for several seeds and their step lengths (paper Fig. 6)
-  library-check the gait library: its grid figure, and random off-grid step pairs walked
-               with and without barriers (landing errors)
-  convention   draw the angle-convention figure
-  bench        time the clf-qp control tick against a naive baseline, write bench.json
-  bench-model  per-call time of each generated function called from Python
-  compare-simulators  the nominal walks in the hybrid simulator and in MuJoCo (a figure)
+`rabbit-cbf COMMAND --help` gives a command's options; docs/cli.md has them all (written from
+this parser by `python -m rabbit_cbf.cli.reference --out docs/cli.md`).
 
 Exit status (every command):
   0    done (a walk completed, every campaign run completed, no constraint violated)
@@ -42,10 +33,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog="rabbit-cbf", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True)
+    # argparse lists the commands below from the subparsers themselves, each with its help:
+    # the list cannot drift from what the parser accepts.
+    sub = parser.add_subparsers(dest="command", required=True, title="commands",
+                                metavar="COMMAND")
     walks.add_commands(sub)
     tools.add_commands(sub)
     return parser
+
+
+def commands(parser: argparse.ArgumentParser | None = None) -> dict[str, str]:
+    """{command name: its one-line help}, in the order `rabbit-cbf --help` lists them, read
+    from `parser`'s subcommands (default: `build_parser()`)."""
+    parser = parser or build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return {choice.dest: choice.help or "" for choice in sub._choices_actions}
 
 
 def _terminate_as_interrupt(signum, frame):

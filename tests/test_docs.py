@@ -1,0 +1,152 @@
+"""The documentation is true: the README is a front door (at most 200 lines), every Python
+block of README.md and docs/*.md is (part of) an example that tests/test_examples.py runs,
+every `rabbit-cbf` command of the README parses with the real parser and is run here verbatim,
+docs/cli.md is what the parser says today, and `rabbit-cbf --help` lists every command."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import shutil
+from pathlib import Path
+
+import pytest
+
+from rabbit_cbf.cli import build_parser, commands, main
+from rabbit_cbf.cli.reference import COMMAND as REFERENCE_COMMAND, cli_reference
+
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+DOCS = sorted((ROOT / "docs").glob("*.md"))
+EXAMPLES = {p.name: p.read_text() for p in sorted((ROOT / "examples").glob("*.py"))}
+README_MAX_LINES = 200
+
+
+def code_blocks(text: str, language: str) -> list[str]:
+    """The bodies of the fenced ```language blocks of a markdown text."""
+    return re.findall(rf"^```{language}\n(.*?)^```$", text, flags=re.S | re.M)
+
+
+def shell_commands(text: str, program: str) -> list[str]:
+    """Every line of the ```sh blocks that runs `program`, without its trailing comment."""
+    lines = [line.split("  #")[0].strip() for block in code_blocks(text, "sh")
+             for line in block.splitlines()]
+    return [line for line in lines if line.startswith(program + " ")]
+
+
+def test_code_blocks_and_commands_are_found():
+    text = "```sh\nrabbit-cbf walk --out x   # a walk\nmake demo\n```\n```python\nx = 1\n```\n"
+    assert shell_commands(text, "rabbit-cbf") == ["rabbit-cbf walk --out x"]
+    assert code_blocks(text, "python") == ["x = 1\n"]
+
+
+def test_readme_is_a_front_door():
+    lines = README.read_text().splitlines()
+    assert len(lines) <= README_MAX_LINES, f"README.md has {len(lines)} lines"
+
+
+def test_readme_has_one_place_for_the_headline_results():
+    text = README.read_text()
+    start, end = "<!-- results:headline:start -->", "<!-- results:headline:end -->"
+    assert text.count(start) == 1 and text.count(end) == 1
+    assert text.index(start) < text.index(end)
+
+
+@pytest.mark.parametrize("doc", [README, *DOCS], ids=lambda p: p.name)
+def test_no_reference_a_user_cannot_follow(doc):
+    """No DESIGN.md (not shipped) and no issue numbers (the tracker is not public)."""
+    text = doc.read_text()
+    assert not re.search(r"DESIGN\.md|\bissues? ?#?\d", text, flags=re.I), doc.name
+
+
+@pytest.mark.parametrize("doc", [README, *DOCS], ids=lambda p: p.name)
+def test_every_python_block_is_an_example(doc):
+    for block in code_blocks(doc.read_text(), "python"):
+        assert any(block in source for source in EXAMPLES.values()), (
+            f"{doc.name}: this block is in no examples/*.py (copy it there whole, so "
+            f"tests/test_examples.py runs it):\n{block}")
+
+
+@pytest.mark.parametrize("doc", [README, *DOCS], ids=lambda p: p.name)
+def test_every_relative_link_resolves(doc):
+    for target in re.findall(r"\]\(([^)#\s]+)[^)]*\)", doc.read_text()):
+        if "://" not in target:
+            assert (doc.parent / target).exists(), f"{doc.name} links to missing {target}"
+
+
+README_COMMANDS = shell_commands(README.read_text(), "rabbit-cbf")
+
+
+def test_the_readme_gives_commands():
+    assert len(README_COMMANDS) >= 4, README_COMMANDS
+
+
+@pytest.mark.parametrize("line", README_COMMANDS)
+def test_readme_command_parses(line):
+    args = build_parser().parse_args(shlex.split(line)[1:])
+    assert callable(args.run)
+
+
+GAIT_DESIGN_COMMANDS = shell_commands(README.read_text(), "python -m gaitopt.design")
+"""Not run here (an IPOPT design at the full grid takes 30-160 s): the design command's own
+test runs it; the README's walk of the designed gait runs on a copy of the shipped one."""
+
+
+@pytest.mark.slow
+def test_readme_commands_run_verbatim(tmp_path, monkeypatch):
+    """Every `rabbit-cbf` line of the README, in order, from a directory of its own: each
+    exits 0. The designed gait a walk reads (`--gait out/...json`) is the shipped nominal
+    gait, which is what `python -m gaitopt.design` writes."""
+    from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE
+
+    assert [shlex.split(c)[:3] for c in GAIT_DESIGN_COMMANDS] == [
+        ["python", "-m", "gaitopt.design"]]
+    monkeypatch.chdir(tmp_path)
+    for design in GAIT_DESIGN_COMMANDS:
+        words = shlex.split(design)
+        gait_file = Path(words[words.index("--out") + 1])
+        gait_file.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(GAITS_DIR / NOMINAL_FILE, gait_file)
+    for line in README_COMMANDS:
+        assert main(shlex.split(line)[1:]) == 0, line
+
+
+def test_cli_reference_is_current():
+    assert (ROOT / "docs" / "cli.md").read_text() == cli_reference(), (
+        f"docs/cli.md is out of date: run {REFERENCE_COMMAND}")
+
+
+def test_cli_reference_holds_every_commands_help(capsys, monkeypatch):
+    """Each command's section is its `--help` as the command line prints it (at the
+    reference's width), so every option of every command is in docs/cli.md."""
+    from rabbit_cbf.cli.reference import WIDTH
+
+    text = cli_reference()
+    monkeypatch.setenv("COLUMNS", str(WIDTH + 2))
+    for name in commands():
+        with pytest.raises(SystemExit):
+            main([name, "--help"])
+        shown = capsys.readouterr().out.rstrip()
+        shown = re.sub(r"the CPU count, \d+\)", "the CPU count)", shown)
+        assert f"## rabbit-cbf {name}\n" in text and shown in text, name
+    assert "--spacings" in text and "--mass-scale" in text and "--seeds" in text
+
+
+def test_help_lists_every_command(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    text = capsys.readouterr().out
+    section = text[text.index("\ncommands:\n"):]
+    listed = re.findall(r"^    (\S+)", section, flags=re.M)
+    assert listed == list(commands()), listed
+    assert {"walk", "rerun", "campaign", "campaign-table", "step-lengths", "fig5", "model",
+            "library-check", "convention", "bench", "compare-simulators",
+            "bench-model"} <= set(listed)
+    for name in listed:  # each one listed is a command the parser takes
+        with pytest.raises(SystemExit) as exit_:
+            main([name, "--help"])
+        assert exit_.value.code == 0, name
+    with pytest.raises(SystemExit) as exit_:
+        main(["no-such-command"])
+    assert exit_.value.code == 2
