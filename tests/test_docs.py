@@ -52,14 +52,14 @@ def test_readme_has_one_place_for_the_headline_results():
     assert text.index(start) < text.index(end)
 
 
-@pytest.mark.parametrize("doc", [README, *DOCS], ids=lambda p: p.name)
+@pytest.mark.parametrize("doc", [README, *DOCS], ids=lambda p: p.relative_to(ROOT).as_posix())
 def test_no_reference_a_user_cannot_follow(doc):
     """No DESIGN.md (not shipped) and no issue numbers (the tracker is not public)."""
     text = doc.read_text()
     assert not re.search(r"DESIGN\.md|\bissues? ?#?\d", text, flags=re.I), doc.name
 
 
-@pytest.mark.parametrize("doc", [README, *DOCS], ids=lambda p: p.name)
+@pytest.mark.parametrize("doc", [README, *DOCS], ids=lambda p: p.relative_to(ROOT).as_posix())
 def test_every_python_block_is_an_example(doc):
     for block in code_blocks(doc.read_text(), "python"):
         assert any(block in source for source in EXAMPLES.values()), (
@@ -67,11 +67,11 @@ def test_every_python_block_is_an_example(doc):
             f"tests/test_examples.py runs it):\n{block}")
 
 
-@pytest.mark.parametrize("doc", [README, *DOCS], ids=lambda p: p.name)
+@pytest.mark.parametrize("doc", [README, *DOCS], ids=lambda p: p.relative_to(ROOT).as_posix())
 def test_every_relative_link_resolves(doc):
-    for target in re.findall(r"\]\(([^)#\s]+)[^)]*\)", doc.read_text()):
-        if "://" not in target:
-            assert (doc.parent / target).exists(), f"{doc.name} links to missing {target}"
+    targets = re.findall(r"\]\(([^)#\s]+)[^)]*\)", doc.read_text())
+    missing = [t for t in targets if "://" not in t and not (doc.parent / t).exists()]
+    assert missing == [], f"{doc.relative_to(ROOT)} links to missing {missing}"
 
 
 README_COMMANDS = shell_commands(README.read_text(), "rabbit-cbf")
@@ -81,8 +81,12 @@ def test_the_readme_gives_commands():
     assert len(README_COMMANDS) >= 4, README_COMMANDS
 
 
-@pytest.mark.parametrize("line", README_COMMANDS)
-def test_readme_command_parses(line):
+DOC_COMMANDS = sorted({line for doc in DOCS for line in shell_commands(doc.read_text(),
+                                                                        "rabbit-cbf")})
+
+
+@pytest.mark.parametrize("line", sorted(set(README_COMMANDS) | set(DOC_COMMANDS)))
+def test_documented_command_parses(line):
     args = build_parser().parse_args(shlex.split(line)[1:])
     assert callable(args.run)
 
