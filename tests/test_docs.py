@@ -77,6 +77,19 @@ def test_every_relative_link_resolves(doc):
 README_COMMANDS = shell_commands(README.read_text(), "rabbit-cbf")
 
 
+README_PROGRAMS = ("make", "rabbit-cbf", "python -m gaitopt.design")
+"""What the README's shell lines may run: make targets, `rabbit-cbf` (each line parsed and
+run below) and the gait design (its own test runs it)."""
+
+
+def test_every_readme_shell_line_is_one_the_tests_know():
+    lines = [line.split("  #")[0].strip() for block in code_blocks(README.read_text(), "sh")
+             for line in block.splitlines() if line.strip()]
+    unknown = [line for line in lines
+               if not any(line.startswith(program + " ") for program in README_PROGRAMS)]
+    assert unknown == [], f"README shell lines no test parses or runs: {unknown}"
+
+
 def test_the_readme_gives_commands():
     assert len(README_COMMANDS) >= 4, README_COMMANDS
 
