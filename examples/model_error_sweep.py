@@ -20,8 +20,11 @@ for mass_scale in (0.9, 1.0, 1.1):
     walk = WalkSpec(TerrainSpec("footholds"), ControllerSpec("clf-cbf-qp"),
                     SimulatorSpec(model_error=ModelError(mass_scale=mass_scale)), steps=3)
     campaign_dir = out / f"mass-{mass_scale}"
+    # Run again into the same directory, the example resumes its finished campaigns: the
+    # seeds they hold are not walked again (a new campaign would refuse to replace them).
     record = run_campaign(CampaignSpec(walk, seeds=(0, 1)), campaign_dir, jobs=1,
-                          progress=None, figure=False)
+                          progress=None, figure=False,
+                          resume=(campaign_dir / "campaign.json").exists())
     print(f"mass x{mass_scale}: {record['totals']['steps_landed']}/"
           f"{record['totals']['steps_tried']} steps landed")
     rows.append(table_row(read_campaign(campaign_dir), f"mass x{mass_scale}"))

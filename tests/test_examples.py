@@ -24,16 +24,32 @@ def test_there_are_examples():
             "read_campaign"} <= names, names
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("example", EXAMPLES, ids=lambda p: p.name)
-def test_example_runs(example, tmp_path):
-    cwd, out = tmp_path / "cwd", tmp_path / "out"
-    cwd.mkdir()
+def run_example(example: Path, cwd: Path, out: Path) -> subprocess.CompletedProcess:
+    """`python examples/NAME.py OUT` in `cwd`, importing this checkout's package."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]), "MPLBACKEND": "Agg"}
     done = subprocess.run([sys.executable, str(example), str(out)], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=TIMEOUT_S)
     assert done.returncode == 0, f"{example.name} failed:\n{done.stdout}\n{done.stderr}"
+    return done
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("example", EXAMPLES, ids=lambda p: p.name)
+def test_example_runs(example, tmp_path):
+    cwd, out = tmp_path / "cwd", tmp_path / "out"
+    cwd.mkdir()
+    done = run_example(example, cwd, out)
     assert done.stdout.strip(), f"{example.name} printed nothing"
     assert list(cwd.iterdir()) == [], f"{example.name} wrote outside its output directory"
     assert any(out.rglob("*")), f"{example.name} wrote nothing into its output directory"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["model_error_sweep.py", "read_campaign.py"])
+def test_a_campaign_example_runs_again_into_its_directory(name, tmp_path):
+    """A newcomer reruns an example: its campaigns are resumed (nothing walked twice, the same
+    table), not refused as a finished campaign in the way."""
+    first = run_example(ROOT / "examples" / name, tmp_path, tmp_path / "out")
+    again = run_example(ROOT / "examples" / name, tmp_path, tmp_path / "out")
+    assert again.stdout.splitlines()[0] == first.stdout.splitlines()[0]
