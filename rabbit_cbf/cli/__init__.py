@@ -42,12 +42,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _subcommands_action(parser: argparse.ArgumentParser):
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return sub
+
+
 def commands(parser: argparse.ArgumentParser | None = None) -> dict[str, str]:
     """{command name: its one-line help}, in the order `rabbit-cbf --help` lists them, read
     from `parser`'s subcommands (default: `build_parser()`)."""
-    parser = parser or build_parser()
-    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    sub = _subcommands_action(parser or build_parser())
     return {choice.dest: choice.help or "" for choice in sub._choices_actions}
+
+
+def command_parsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """{command name: its own parser} of `parser` (`rabbit-cbf NAME --help` prints its help)."""
+    return dict(_subcommands_action(parser).choices)
 
 
 def _terminate_as_interrupt(signum, frame):

@@ -16,7 +16,7 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
-from rabbit_cbf.cli import build_parser, commands
+from rabbit_cbf.cli import build_parser, command_parsers, commands
 
 WIDTH = 100
 """Columns of the help text (argparse reads $COLUMNS; a terminal's own width would make the
@@ -55,7 +55,7 @@ def cli_reference() -> str:
     """docs/cli.md's text: the top-level help, then one section per command (in the order
     `rabbit-cbf --help` lists them), each its one-line help and its whole `--help`."""
     parser = build_parser()
-    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    parsers = command_parsers(parser)
     with _columns(WIDTH):
         parts = ["# Command-line reference\n",
                  f"Written from the parser by `{COMMAND}`; do not edit by hand (a test "
@@ -65,7 +65,7 @@ def cli_reference() -> str:
                  "## rabbit-cbf\n", "```text\n" + _help_text(parser) + "```\n"]
         for name, line in commands(parser).items():
             parts += [f"## rabbit-cbf {name}\n", f"{line[0].upper()}{line[1:]}.\n",
-                      "```text\n" + _help_text(sub.choices[name]) + "```\n"]
+                      "```text\n" + _help_text(parsers[name]) + "```\n"]
     return "\n".join(parts)
 
 
