@@ -3,6 +3,7 @@ the gaits shipped in rabbit_cbf/gaits/. Never imported at run time, and not a co
 (it writes gait files, not C).
 
     design.py   the step NLP (`StepNlp`) and the nominal gait     python -m gaitopt.design
+    design_cli.py  its command line (--step-length, --speed, the bounds)
     library.py  the step-to-step gait library                    python -m gaitopt.library
     sweep.py    the library's grids, bounds, solve cache and worker processes
     crouch.py   the crouched gait families (ceiling, obstacle)   python -m gaitopt.crouch

@@ -19,16 +19,23 @@ torques, the stance foot's normal force and friction ratio, a valid impact (norm
 > 0, |t/n| <= 0.6, the old stance foot lifting off), swing-foot clearance, theta progressing.
 Cost: integral of |u|^2 dt per metre.
 
-`python -m gaitopt.design --out rabbit_cbf/gaits/nominal.json` writes the gait file.
+`python -m gaitopt.design --out rabbit_cbf/gaits/nominal.json` writes the shipped gait file
+(`make gait`); `python -m gaitopt.design --step-length 0.35 [--speed 0.7] --out mine.json`
+designs another (every bound of `StepBounds` the nominal gait obeys is an option, its default
+the nominal's), which `rabbit-cbf walk --gaits nominal --gait mine.json` walks. The file
+records the model it was designed for (`made_by.model_hash`: `rabbit_cbf.gaits.gait.Gait.load`
+refuses it under another) and the options it was designed with (`made_by.options`, and
+`made_by.arguments`, the command line that rebuilds it).
 """
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
+import math
+import shlex
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import casadi as ca
@@ -36,9 +43,9 @@ import numpy as np
 
 from codegen.model import model_functions
 from codegen.outputs import bezier, bezier_derivative_coeffs
-from rabbit_cbf.files.outputs import write_json_atomically
 from rabbit_model import parameters as par
 from rabbit_model import state as st
+from rabbit_model.contract import hash_model_inputs
 
 STEP_LENGTH = 0.45
 """m, the paper's nominal step."""
@@ -53,6 +60,14 @@ MIN_NORMAL_FORCE = 50.0
 FRICTION_RATIO = 0.6
 STEP_TIME_BOUNDS = (0.45, 0.9)
 """s, step duration range the optimiser may choose from."""
+MIN_N_GRID = 10
+"""RK4 steps at least (--grid): fewer leave the step's constraints unchecked between points
+a tenth of the step apart."""
+LEG_REACH = 2 * (par.FEMUR.length + par.TIBIA.length)
+"""m: the feet of two straight legs at most this far apart (RABBIT: 1.6 m): no step is longer."""
+ROBOT_WEIGHT = par.GRAVITY * (par.TORSO.mass + 2 * (par.FEMUR.mass + par.TIBIA.mass))
+"""N (RABBIT: 314 N). Over a periodic step the stance force averages less than the weight
+(the impact's impulse carries the rest), so no gait keeps the normal force above it."""
 HEAD, SWING_FOOT = st.POINT_NAMES.index("torso_top"), st.POINT_NAMES.index("swing_foot")
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "rabbit_cbf" / "gaits" / "nominal.json"
 IPOPT_OPTIONS = {"ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 3000,
@@ -365,21 +380,82 @@ class StepNlp:
         }
 
 
-def solve_step(bounds: StepBounds, step_length: float, *, verbose: bool = False) -> dict:
-    """Build and solve one periodic step NLP (`StepNlp`)."""
-    nlp = StepNlp(bounds, "periodic")
+def solve_step(bounds: StepBounds, step_length: float, *, verbose: bool = False,
+               n_grid: int = N_GRID) -> dict:
+    """Build and solve one periodic step NLP (`StepNlp`, n_grid RK4 steps)."""
+    nlp = StepNlp(bounds, "periodic", n_grid=n_grid)
     if verbose:
         nlp.opti.solver("ipopt", {**IPOPT_OPTIONS, "ipopt.print_level": 5})
     return nlp.solve(step_length)
 
 
-def design_gait(step_length: float = STEP_LENGTH, verbose: bool = True) -> dict:
-    """Solve the nominal gait NLP; return the gait record written to the gait file."""
-    step = solve_step(StepBounds(), step_length, verbose=verbose)
+def _check(ok: bool, problem: str) -> None:
+    if not ok:
+        raise ValueError(problem)
+
+
+def check_design(step_length: float, speed: float | None, bounds: StepBounds,
+                 n_grid: int) -> None:
+    """Refuse (ValueError, one line: the option, what is wrong, what to give) a gait design
+    no gait can meet or the NLP cannot express: a step length outside (0, `LEG_REACH`) m, a
+    speed <= 0, a torque bound outside (0, par.TORQUE_LIMIT] N m, a normal force floor outside
+    [0, `ROBOT_WEIGHT`) N, a friction ratio <= 0, a clearance outside [0, leg length) m, a
+    period range not 0 < min <= max s, fewer than `MIN_N_GRID` grid steps."""
+    def finite(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+    leg = par.FEMUR.length + par.TIBIA.length
+    _check(finite(step_length), f"--step-length {step_length}: give a finite step length in m")
+    _check(0 < step_length < LEG_REACH,
+           f"--step-length {step_length}: RABBIT's {leg:.2f} m legs put its feet at most "
+           f"{LEG_REACH:.2f} m apart; give a step length in (0, {LEG_REACH:.2f}) m (the gait "
+           f"libraries span 0.15-0.75 m)")
+    _check(speed is None or (finite(speed) and speed > 0),
+           f"--speed {speed}: give a walking speed > 0 m/s (the nominal gait: "
+           f"{STEP_LENGTH / 0.9:.2f}-{STEP_LENGTH / 0.45:.2f} m/s, its period free in "
+           f"{STEP_TIME_BOUNDS[0]}-{STEP_TIME_BOUNDS[1]} s)")
+    _check(finite(bounds.torque) and 0 < bounds.torque <= par.TORQUE_LIMIT,
+           f"--torque-bound {bounds.torque}: give a bound in (0, {par.TORQUE_LIMIT:g}] N m "
+           f"(RABBIT's actuators stop at {par.TORQUE_LIMIT:g} N m)")
+    _check(finite(bounds.min_normal_force) and 0 <= bounds.min_normal_force < ROBOT_WEIGHT,
+           f"--min-normal-force {bounds.min_normal_force}: give a floor in [0, "
+           f"{ROBOT_WEIGHT:.0f}) N (the stance force averages less than the robot's "
+           f"{ROBOT_WEIGHT:.0f} N weight over a step)")
+    _check(finite(bounds.friction_ratio) and bounds.friction_ratio > 0,
+           f"--friction-ratio {bounds.friction_ratio}: give a ratio |t/n| > 0")
+    height = bounds.clearance[0]
+    _check(finite(height) and 0 <= height < leg,
+           f"--clearance {height}: give a mid-step swing-foot height in [0, {leg:.2f}) m")
+    low, high = bounds.duration
+    _check(finite(low) and finite(high) and 0 < low <= high,
+           f"--period {low} {high}: give a step duration range 0 < MIN <= MAX s")
+    _check(isinstance(n_grid, int) and n_grid >= MIN_N_GRID,
+           f"--grid {n_grid}: give at least {MIN_N_GRID} RK4 steps per step")
+
+
+def design_gait(step_length: float = STEP_LENGTH, verbose: bool = True, *,
+                speed: float | None = None, bounds: StepBounds | None = None,
+                n_grid: int = N_GRID, arguments: list[str] | None = None) -> dict:
+    """Solve the periodic gait NLP for a step of `step_length` m (the defaults: the shipped
+    nominal gait) and return the gait record written to the gait file. speed: m/s, the
+    step's period fixed at step_length / speed (None: free within bounds.duration). bounds:
+    `StepBounds` (default the nominal's). n_grid: RK4 steps in theta. arguments: the
+    command-line options that designed it (recorded: `made_by.arguments`). Bad values are
+    refused first (`check_design`, ValueError)."""
+    bounds = StepBounds() if bounds is None else bounds
+    check_design(step_length, speed, bounds, n_grid)
+    if speed is not None:
+        bounds = replace(bounds, duration=(step_length / speed, step_length / speed))
+    step = solve_step(bounds, step_length, verbose=verbose, n_grid=n_grid)
     keys = ("alpha", "theta_bounds", "q_minus", "dq_minus", "q_plus", "dq_plus")
+    options = {"step_length": step_length, "speed": speed, "period": list(bounds.duration),
+               "torque_bound": bounds.torque, "min_normal_force": bounds.min_normal_force,
+               "friction_ratio": bounds.friction_ratio, "clearance": bounds.clearance[0],
+               "n_grid": n_grid}
     record = {
         "name": "nominal",
-        "description": f"periodic HZD walking gait of RABBIT, {step_length} m step",
+        "description": (f"periodic HZD walking gait of RABBIT, {step_length} m step"
+                        + ("" if speed is None else f" at {speed} m/s")),
         "bezier_degree": st.BEZIER_DEGREE,
         **{k: step[k] for k in keys},
         "step_length": step_length,
@@ -388,43 +464,34 @@ def design_gait(step_length: float = STEP_LENGTH, verbose: bool = True) -> dict:
         "peak_torque": step["peak_torque"],
         "impulse": step["impulse"],
         "made_by": {
-            "command": "make gait (python -m gaitopt.design)",
+            "command": ("make gait (python -m gaitopt.design)" if not arguments else
+                        shlex.join(["python", "-m", "gaitopt.design", *arguments])),
             "method": "zero-dynamics RK4 in theta, collocation constraints at grid points, "
                       "IPOPT (CasADi Opti), exact Hessian",
             "casadi_version": ca.__version__,
             "ipopt_status": step["ipopt_status"],
             "iterations": step["iterations"],
             "cost_torque_sq_per_m": step["cost_torque_sq_per_m"],
-            "n_grid": N_GRID,
-            "torque_bound": TORQUE_BOUND,
-            "mid_step_clearance": MID_STEP_CLEARANCE,
-            "min_normal_force": MIN_NORMAL_FORCE,
+            "n_grid": n_grid,
+            "torque_bound": bounds.torque,
+            "mid_step_clearance": bounds.clearance[0],
+            "min_normal_force": bounds.min_normal_force,
             "ipopt_tol": IPOPT_OPTIONS["ipopt.tol"],
             "wall_time_s": step["wall_time_s"],
             "date": _dt.date.today().isoformat(),
+            "model_hash": hash_model_inputs(),
+            "options": options,
+            "arguments": list(arguments or []),
         },
     }
     return record
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gaitopt.design", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    parser.add_argument("--quiet", action="store_true")
-    args = parser.parse_args(argv)
-    print("gait: solving the HZD gait NLP with IPOPT ...", flush=True)
-    record = design_gait(verbose=not args.quiet)
-    if record["made_by"]["ipopt_status"] != "Solve_Succeeded":
-        print(f"gait: error: IPOPT ended with {record['made_by']['ipopt_status']}",
-              file=sys.stderr)
-        return 1
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomically(args.out, record)  # whole or not at all: Gait.load trusts it
-    print(f"gait: period {record['period']:.3f} s, speed {record['speed']:.3f} m/s, peak torques "
-          f"{np.round(record['peak_torque'], 1).tolist()} N m, "
-          f"{record['made_by']['wall_time_s']} s; wrote {args.out}")
-    return 0
+    """`python -m gaitopt.design` (its command line: `gaitopt.design_cli`)."""
+    from gaitopt.design_cli import main as design_main
+
+    return design_main(argv)
 
 
 if __name__ == "__main__":

@@ -163,7 +163,7 @@ def test_make_gait_writes_the_gait_file_whole_or_not_at_all(tmp_path, monkeypatc
 
     record = json.loads(NOMINAL_FILE.read_text())
     record["made_by"]["note"] = "rewritten by the test"
-    monkeypatch.setattr(gait_design, "design_gait", lambda verbose=True: record)  # no IPOPT
+    monkeypatch.setattr(gait_design, "design_gait", lambda *a, **k: record)  # no IPOPT
     out = corrupted(tmp_path, NOMINAL_FILE, text=NOMINAL_FILE.read_text())
     assert gait_design.main(["--out", str(out), "--quiet"]) == 0
     assert Gait.load(out).record == record

@@ -7,6 +7,13 @@ truncated file, a missing key, a value of the wrong type or shape, a NaN or a bo
 order is refused with one error naming the file, the field and the command that rebuilds
 the file, before anything is simulated. The gait libraries (`rabbit_cbf.gaits.library`) are
 read through the same checks.
+
+Every gait file and library records the model it was designed for (`made_by.model_hash`, the
+hash of the model's inputs, `rabbit_model.contract.hash_model_inputs`) and is refused under
+another model (`check_model_hash`): a gait of another robot would walk this one into the
+ground. A file that records no model hash (a gait file designed before gait files recorded
+it) is refused the same way, naming the command that rebuilds it: nothing says which robot
+it is for.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -65,14 +73,47 @@ def gait_fields(check: RecordCheck, record, where: str = "") -> dict:
     return fields
 
 
-def _gait_command(path: Path) -> str:
+DESIGN_COMMAND = "python -m gaitopt.design"
+"""The command that designs a gait file (`gaitopt/design.py`)."""
+
+
+def check_model_hash(check: RecordCheck, record: dict, compare: bool = True) -> str:
+    """The model hash `record` (a gait file's or a library's, read by `check`) was built for:
+    its string `made_by.model_hash`. Refused (`check.fail`, naming the file and `check`'s
+    rebuild command) if it records none (made_by or its model_hash missing: a file of an
+    older rabbit-cbf, built for a model nothing names) or another model's than
+    `generated.hash_model_inputs()` now (compare; False: only that it records one). Where
+    the model's sources are not there to hash (no codegen/ beside the package), the recorded
+    hash is only checked to be a string."""
+    made_by = record.get("made_by")
+    if not isinstance(made_by, dict) or "model_hash" not in made_by:
+        check.fail("made_by.model_hash", "is missing: the file does not record the model it "
+                                         "was built for (it may be another robot's)")
+    built_for = check.string(made_by, "model_hash", "made_by")
+    from rabbit_cbf.model.generated import REPO_ROOT, hash_model_inputs
+
+    if compare and (REPO_ROOT / "codegen").is_dir() and built_for != hash_model_inputs():
+        subject = " ".join(str(part) for part in (check.what, check.path) if part)
+        raise check.error(f"{subject} was built for another model (model hash "
+                          f"{built_for[:12]}..., this model's {hash_model_inputs()[:12]}...); "
+                          f"run: {check.command}")
+    return built_for
+
+
+def gait_command(path: Path, record=None) -> str:
     """The command that rebuilds gait file `path`: `make gait` for the shipped one; else the
-    gait design written to `path`, or to a new PATH for another shipped file (a library)."""
+    gait design (with the options it was designed with, `made_by.arguments` of its `record`
+    if that is a list of strings) written to `path`, or to a new PATH for another shipped
+    file (a library)."""
     resolved = path.resolve()
     if resolved == (GAITS_DIR / NOMINAL_FILE).resolve():
         return "make gait"
     target = "PATH" if resolved.parent == GAITS_DIR.resolve() else str(path)
-    return f"python -m gaitopt.design --out {target}"
+    arguments = (record.get("made_by") or {}).get("arguments") if isinstance(
+        record, dict) and isinstance(record.get("made_by"), dict) else None
+    if not (isinstance(arguments, list) and all(isinstance(a, str) for a in arguments)):
+        arguments = []
+    return shlex.join([*DESIGN_COMMAND.split(), *arguments, "--out", target])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,18 +139,25 @@ class Gait:
     sha256: str | None = dataclasses.field(default=None, compare=False)
 
     @classmethod
-    def load(cls, path: Path | str | None = None) -> "Gait":
+    def load(cls, path: Path | str | None = None, check_model: bool = True) -> "Gait":
         """Load and check a gait file (default: the shipped nominal 0.45 m gait,
         `GAITS_DIR / NOMINAL_FILE`). A missing file raises `MissingGaitFile` (a
-        FileNotFoundError); a malformed one, or one that holds no gait (a gait library),
-        `GaitFileError` naming the file, the field and `make gait`."""
+        FileNotFoundError); a malformed one, one that holds no gait (a gait library), one
+        that records no model hash or (check_model) one built for another model
+        (`check_model_hash`),
+        `GaitFileError` naming the file, the field and the command that rebuilds it
+        (`gait_command`: `make gait` for the shipped one)."""
         path = Path(path) if path is not None else GAITS_DIR / NOMINAL_FILE
-        check = RecordCheck(path, "gait file", _gait_command(path), GaitFileError,
+        check = RecordCheck(path, "gait file", gait_command(path), GaitFileError,
                             missing=MissingGaitFile,
-                            advice="give a gait file written by python -m gaitopt.design "
-                                   "--out PATH (the shipped one: make gait)")
+                            advice=f"give a gait file written by {DESIGN_COMMAND} --step-length "
+                                   f"L --out PATH (the shipped one: make gait)")
         record, sha256 = check.read(kind_of=file_kind)
-        return cls(**gait_fields(check, record), record=record, sha256=sha256)
+        check.command = gait_command(path, record)
+        check.remedy = f"run: {check.command}"
+        gait = cls(**gait_fields(check, record), record=record, sha256=sha256)
+        check_model_hash(check, record, compare=check_model)
+        return gait
 
 
 def reanchored(alpha: np.ndarray, theta_bounds, q: np.ndarray, dq: np.ndarray):

@@ -28,7 +28,8 @@ import numpy as np
 
 from rabbit_model import state as st
 from rabbit_cbf.errors import GaitLibraryError
-from rabbit_cbf.gaits.gait import GAITS_DIR, Gait, file_kind, gait_fields, poses_on_gait
+from rabbit_cbf.gaits.gait import (GAITS_DIR, Gait, check_model_hash, file_kind, gait_fields,
+                                   poses_on_gait)
 from rabbit_cbf.files.records import RecordCheck, field_name
 
 LIBRARY_FILE = GAITS_DIR / "library.json"
@@ -61,7 +62,7 @@ def read_library(path: Path, what: str, command: str, check_model: bool,
     rebuilt by `command`; a user's file's command with its own grid for A:B), or a
     GaitLibraryError naming that command if it is missing, not whole JSON, of another kind
     (a gait file: `advice`), has no string `made_by.model_hash`, or (check_model) was built
-    for another model: its `made_by.model_hash` against `generated.hash_model_inputs()` now.
+    for another model (`gait.check_model_hash`, the gait files' check).
     The rest of the record is checked by the library's constructor."""
     check = RecordCheck(path, what, command, GaitLibraryError, advice=advice)
     record, sha256 = check.read(kind_of=file_kind)
@@ -69,13 +70,8 @@ def read_library(path: Path, what: str, command: str, check_model: bool,
     if "A:B" in command and isinstance(grid, list) and grid and all(
             isinstance(L, (int, float)) for L in grid):  # a user's file: its own grid
         check.command = command.replace("A:B", f"{grid[0]:.2f}:{grid[-1]:.2f}")
-    built_for = check.string(check.mapping(record, "made_by"), "model_hash", "made_by")
-    if check_model:
-        from rabbit_cbf.model.generated import REPO_ROOT, hash_model_inputs
-
-        if (REPO_ROOT / "codegen").is_dir() and built_for != hash_model_inputs():
-            raise GaitLibraryError(f"{what} {path} was built for another model (model hash "
-                                   f"{built_for[:12]}...); run: {check.command}")
+        check.remedy = f"run: {check.command}"
+    check_model_hash(check, record, compare=check_model)
     return record, sha256, check.command
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from rabbit_model import parameters as par
 from rabbit_model import state as st
 from rabbit_cbf.control import CONTROLLERS
-from rabbit_cbf.gaits.gait import Gait
+from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE, Gait
 from rabbit_cbf.gaits.planner import GAIT_CHOICES, LIBRARY_GAITS
 from rabbit_cbf.control.qp import BACKENDS as QP_BACKENDS
 from rabbit_cbf.control.qp import DEFAULT_BACKEND as QP_DEFAULT_BACKEND
@@ -71,6 +71,8 @@ class ControllerSpec:
         None: the scenario's `DEFAULT_GAITS`.
     torque_limit: N m, the controller's symmetric torque limit, or None: the controller's own
         default. summary.json's u_max is read back from the built controller.
+    gait: nominal gaits: a gait file's path (`gait_file`, `load_gait`), or None: the shipped
+        nominal gait. The other fields are documented where they are declared.
     `resolve(scenario)` fills the scenario's defaults in.
     """
 
@@ -114,6 +116,15 @@ class ControllerSpec:
     """Library gaits: the gait library, a name of `rabbit_cbf.gaits.library.LIBRARY_FILES`
     ("standard": 0.20-0.65 m, "wide": 0.15-0.75 m) or a library file's path; None: the
     standard one."""
+    gait: str | None = field(default=None, metadata=option(
+        "--gait", "nominal gaits: the gait file of every step, designed by python -m "
+        "gaitopt.design --step-length L --out PATH", shown="the shipped "
+        "rabbit_cbf/gaits/nominal.json (make gait)", metavar="PATH"))
+    """Nominal gaits: the gait file every step walks (`Gait.load`; written by `python -m
+    gaitopt.design --step-length L --out PATH`), kept as an absolute path (a rerun from
+    another directory reads the same file); None: the shipped nominal gait (`make gait`). The
+    library gaits plan every step from their library (its periodic gaits are the library's
+    own), so they refuse a gait file."""
 
     def __post_init__(self):
         for name, choices in (("name", sorted(CONTROLLERS)), ("gaits", list(GAIT_CHOICES))):
@@ -152,6 +163,17 @@ class ControllerSpec:
             if self.name == "io-pd":
                 raise ValueError("io-pd solves no QP: a QP backend (--qp-backend) is an option "
                                  "of clf-qp and clf-cbf-qp")
+        if self.gait is not None:
+            if not isinstance(self.gait, (str, Path)) or not str(self.gait):
+                raise ValueError(f"gait must be a gait file's path, got {self.gait!r}")
+            object.__setattr__(self, "gait", str(Path(self.gait).expanduser().absolute()))
+            if self.gaits in LIBRARY_GAITS:
+                # (resolve() comes here too, with a scenario's default gaits filled in.)
+                raise ValueError(f"a gait file (--gait {self.gait}) is the one gait of every "
+                                 f"step of the nominal gaits; the {self.gaits} gaits plan each "
+                                 f"step from the gait library (its own periodic gaits: choose "
+                                 f"it with --library; library is the default but for the "
+                                 f"nominal scenario); give --gaits nominal, or drop --gait")
         if self.library is not None:
             object.__setattr__(self, "library", str(self.library))
             if self.gaits is not None and self.gaits not in LIBRARY_GAITS:
@@ -161,6 +183,16 @@ class ControllerSpec:
                                  f"{self.gaits} gaits (nominal is the nominal scenario's "
                                  f"default); give --gaits library, or drop --library")
         self.gains()  # unknown names or bad values are refused now
+
+    def gait_file(self) -> Path:
+        """The nominal gait's file: `gait`, or the shipped one (`GAITS_DIR / NOMINAL_FILE`)."""
+        return Path(self.gait) if self.gait is not None else GAITS_DIR / NOMINAL_FILE
+
+    def load_gait(self) -> Gait:
+        """The nominal gait (`Gait.load(gait_file())`): a missing file raises
+        `MissingGaitFile`, a malformed one or one built for another model `GaitFileError`
+        (both ValueErrors, naming the file and the command that rebuilds it)."""
+        return Gait.load(self.gait_file())
 
     def gains(self):
         """The clf-cbf-qp's `BarrierGains`: the gaits' defaults with `barrier_gains` on top."""
@@ -325,8 +357,8 @@ class WalkSpec:
     `terrain.default_steps`), in [1, `MAX_STREAMED_STEPS`] (a walk held in memory: at most
     `MAX_STEPS`, checked by `run`). start: `StartState`, or None: the planner's start state
     (the planned gaits' periodic post-impact state, stance foot at x = 0, in the middle of
-    the starting foothold). The gaits are the shipped ones (`Gait.load`, the library of
-    `controller.library`).
+    the starting foothold). The gaits are the shipped ones or the files the controller names
+    (`Gait.load` of `controller.gait_file()`, the library of `controller.library`).
     """
 
     terrain: TerrainSpec = field(default_factory=TerrainSpec)
