@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from rabbit_cbf.control.tick_log import NO_QP
-from rabbit_cbf.gaits.gait import Gait
+from rabbit_cbf.gaits.gait import Gait, file_sha256
 from rabbit_cbf.files.outputs import SUMMARY_NAME, RunDirectory
 from rabbit_cbf.gaits.planner import LIBRARY_GAITS, make_planner
 from rabbit_cbf.model.robot import Rabbit
@@ -34,32 +34,34 @@ from rabbit_cbf.terrain import Scenario
 _SHARED_MODELS: dict = {}
 
 
-def _model_files_now() -> tuple | None:
-    """What the shared models were loaded from, as it is now: the generated directory and
-    the (inode, size, mtime) of its manifest and of the nominal gait file; None if one is
-    missing (loading then raises the error that says so)."""
+def _model_files_now(gait_file: Path | str | None = None) -> tuple | None:
+    """What the shared models were loaded from, as it is now: the generated directory, the
+    gait file (`gait_file`, default the shipped nominal gait) and the (inode, size, mtime) of
+    the manifest and of the gait file; None if one is missing (loading then raises the error
+    that says so)."""
     from rabbit_cbf.model import generated
     from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE
 
     directory = Path(os.environ.get(generated.GENERATED_DIR_ENV,
                                     generated.DEFAULT_GENERATED_DIR)).resolve()
+    gait_path = Path(gait_file) if gait_file is not None else GAITS_DIR / NOMINAL_FILE
     try:
-        stats = [os.stat(path) for path in (directory / generated.MANIFEST_NAME,
-                                            GAITS_DIR / NOMINAL_FILE)]
+        stats = [os.stat(path) for path in (directory / generated.MANIFEST_NAME, gait_path)]
     except OSError:
         return None
-    return (str(directory), *((s.st_ino, s.st_size, s.st_mtime_ns) for s in stats))
+    return (str(directory), str(gait_path.absolute()),
+            *((s.st_ino, s.st_size, s.st_mtime_ns) for s in stats))
 
 
-def shared_models() -> tuple[Rabbit, Gait]:
-    """This process's robot model and nominal gait, loaded once and reused by every walk
-    (loading the compiled model and the gait file each walk would cost more than a short
-    walk), and loaded again (with its checks) when the generated code or the gait file has
-    changed or gone since."""
-    key = _model_files_now()
+def shared_models(gait_file: Path | str | None = None) -> tuple[Rabbit, Gait]:
+    """This process's robot model and nominal gait (of `gait_file`, default the shipped one),
+    loaded once and reused by every walk (loading the compiled model and the gait file each
+    walk would cost more than a short walk), and loaded again (with its checks) when the
+    generated code or the gait file has changed or gone since."""
+    key = _model_files_now(gait_file)
     if key is None or key not in _SHARED_MODELS:
         _SHARED_MODELS.clear()
-        models = (Rabbit(), Gait.load())
+        models = (Rabbit(), Gait.load(gait_file))
         if key is not None:
             _SHARED_MODELS[key] = models
         return models
@@ -87,10 +89,13 @@ class WalkRecord:
 
 def check_walk(spec: WalkSpec) -> Scenario:
     """Everything a walk of `spec` would refuse, checked without building a controller or
-    simulating: the terrain for its steps and, for the library planners, that every ceiling
-    and obstacle leaves a head room the crouched gaits pass (ValueError; `GaitLibraryError`
-    for a missing library file). Returns the scenario."""
+    simulating: the terrain for its steps, the spec's own gait file if it names one, and, for
+    the library planners, that every ceiling and obstacle leaves a head room the crouched
+    gaits pass (ValueError, a `GaitFileError` for the gait file; `GaitLibraryError` for a
+    missing library file). Returns the scenario."""
     scenario = spec.terrain.build(spec.steps)
+    if spec.controller.gait is not None:  # a missing or malformed gait file: GaitFileError
+        spec.controller.load_gait()
     if spec.controller.gaits in LIBRARY_GAITS:
         make_planner(spec.controller.gaits, None, spec.controller.reanchor,
                      head_room=scenario.head_room(spec.steps), library=spec.controller.library)
@@ -100,13 +105,20 @@ def check_walk(spec: WalkSpec) -> Scenario:
 class Walk:
     """A walk of `spec`, built and ready to `run`. Public parts (read them, or wrap one to
     instrument a walk): robot, gait (the nominal gait), scenario (the terrain, built once),
-    controller, planner, simulator. robot, gait: reuse loaded ones (default `shared_models`).
+    controller, planner, simulator. robot, gait: reuse loaded ones (default `shared_models`);
+    a spec that names its own gait file (`ControllerSpec.gait`) walks that file's gait,
+    `gait` only if it was loaded from it (the same sha256).
     """
 
     def __init__(self, spec: WalkSpec, robot: Rabbit | None = None, gait: Gait | None = None):
         if not isinstance(spec, WalkSpec):
             raise ValueError(f"a walk is run from a WalkSpec, got {spec!r}")
-        shared = shared_models() if robot is None or gait is None else None
+        gait_file = spec.controller.gait
+        if gait_file is not None and gait is not None and (
+                gait.sha256 is None or not Path(gait_file).is_file()
+                or gait.sha256 != file_sha256(gait_file)):
+            gait = None  # not the spec's gait: the spec's file is loaded (and checked)
+        shared = shared_models(gait_file) if robot is None or gait is None else None
         self.spec = spec
         self.robot = robot or shared[0]
         self.gait = gait or shared[1]
