@@ -90,9 +90,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"gait: solving the HZD gait NLP for a {args.step_length} m step with IPOPT ...",
           flush=True)
+    arguments = _given_arguments(argv)
     record = design.design_gait(args.step_length, verbose=not args.quiet, speed=args.speed,
-                                bounds=bounds, n_grid=args.grid,
-                                arguments=_given_arguments(argv))
+                                bounds=bounds, n_grid=args.grid, arguments=arguments)
     if record["made_by"]["ipopt_status"] != "Solve_Succeeded":
         print(f"gait: error: IPOPT ended with {record['made_by']['ipopt_status']}: no gait "
               f"met these bounds; relax them (--speed, --period, --torque-bound, "
@@ -104,8 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"gait: period {record['period']:.3f} s, speed {record['speed']:.3f} m/s, peak torques "
           f"{np.round(record['peak_torque'], 1).tolist()} N m, "
           f"{record['made_by']['wall_time_s']} s; wrote {args.out}")
-    rebuild = shlex.join(["python", "-m", "gaitopt.design", *record["made_by"]["arguments"],
-                          "--out", str(args.out)])
+    rebuild = shlex.join(["python", "-m", "gaitopt.design", *arguments, "--out", str(args.out)])
     print(f"gait: walk it: rabbit-cbf walk --gaits nominal --gait {shlex.quote(str(args.out))}"
           f" --out DIR; rebuild it: {rebuild}")
     return 0
