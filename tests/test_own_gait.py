@@ -233,3 +233,42 @@ def test_a_gait_file_is_refused_with_library_gaits(tmp_path, capsys):
     spec = WalkSpec(terrain=TerrainSpec("footholds", seed=0),
                     controller=ControllerSpec("clf-cbf-qp", "nominal", gait=str(path)))
     assert spec.controller.gait == str(path)
+
+
+def test_the_library_builds_write_their_files_whole_or_not_at_all(tmp_path, monkeypatch):
+    """gaitopt.library.write_library (the gait libraries' and the crouch library's writer)
+    goes through `outputs.publish_file`: a write that fails half-way leaves the previous
+    file whole and no temporary file behind."""
+    from gaitopt.library import write_library
+
+    out = tmp_path / "library.json"
+    write_library({"name": "first"}, out)
+    previous = out.read_bytes()
+    real_write_text = Path.write_text
+
+    def half_then_fail(self, data, *args, **kwargs):  # a full disk, a kill mid-write
+        real_write_text(self, data[: len(data) // 2], *args, **kwargs)
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_text", half_then_fail)
+    with pytest.raises(OSError, match="No space left on device"):
+        write_library({"name": "second, never whole"}, out)
+    monkeypatch.undo()
+    assert out.read_bytes() == previous
+    assert [p.name for p in tmp_path.iterdir()] == [out.name]
+    crouch_source = (Path(__file__).resolve().parent.parent / "gaitopt" / "crouch.py").read_text()
+    assert "write_library(" in crouch_source and "write_text(" not in crouch_source
+
+
+def test_under_another_model_a_walk_with_its_own_gait_never_reads_the_shipped_one(
+        tmp_path, monkeypatch, capsys):
+    """Your own robot: after the model changed (here: its hash), the shipped nominal.json is
+    refused, and `walk --gait mine.json` (designed for the new model) walks without it."""
+    new_model = "f" * 64
+    monkeypatch.setattr("rabbit_cbf.model.generated.hash_model_inputs", lambda: new_model)
+    mine = copy_of_nominal(tmp_path / "mine.json",
+                           lambda r: r["made_by"].__setitem__("model_hash", new_model))
+    assert main(["walk", "--steps", "1", "--out", str(tmp_path / "shipped")]) == EXIT_BAD_ARGS
+    assert "run: make gait" in stderr_line(capsys)
+    assert main(["walk", "--steps", "1", "--gait", str(mine), "--out",
+                 str(tmp_path / "mine")]) == 0

@@ -109,10 +109,10 @@ def gait_command(path: Path, record=None) -> str:
     if resolved == (GAITS_DIR / NOMINAL_FILE).resolve():
         return "make gait"
     target = "PATH" if resolved.parent == GAITS_DIR.resolve() else str(path)
-    arguments = (record.get("made_by") or {}).get("arguments") if isinstance(
-        record, dict) and isinstance(record.get("made_by"), dict) else None
+    made_by = record.get("made_by") if isinstance(record, dict) else None
+    arguments = made_by.get("arguments") if isinstance(made_by, dict) else None
     if not (isinstance(arguments, list) and all(isinstance(a, str) for a in arguments)):
-        arguments = []
+        arguments = []  # (a file of an older design, or none read yet: the default design)
     return shlex.join([*DESIGN_COMMAND.split(), *arguments, "--out", target])
 
 
@@ -144,9 +144,8 @@ class Gait:
         `GAITS_DIR / NOMINAL_FILE`). A missing file raises `MissingGaitFile` (a
         FileNotFoundError); a malformed one, one that holds no gait (a gait library), one
         that records no model hash or (check_model) one built for another model
-        (`check_model_hash`),
-        `GaitFileError` naming the file, the field and the command that rebuilds it
-        (`gait_command`: `make gait` for the shipped one)."""
+        (`check_model_hash`), `GaitFileError` naming the file, the field and the command
+        that rebuilds it (`gait_command`: `make gait` for the shipped one)."""
         path = Path(path) if path is not None else GAITS_DIR / NOMINAL_FILE
         check = RecordCheck(path, "gait file", gait_command(path), GaitFileError,
                             missing=MissingGaitFile,

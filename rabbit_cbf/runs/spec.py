@@ -72,7 +72,7 @@ class ControllerSpec:
     torque_limit: N m, the controller's symmetric torque limit, or None: the controller's own
         default. summary.json's u_max is read back from the built controller.
     gait: nominal gaits: a gait file's path (`gait_file`, `load_gait`), or None: the shipped
-        nominal gait. The other fields are documented where they are declared.
+        nominal gait.
     `resolve(scenario)` fills the scenario's defaults in.
     """
 
@@ -119,7 +119,7 @@ class ControllerSpec:
     gait: str | None = field(default=None, metadata=option(
         "--gait", "nominal gaits: the gait file of every step, designed by python -m "
         "gaitopt.design --step-length L --out PATH", shown="the shipped "
-        "rabbit_cbf/gaits/nominal.json (make gait)", metavar="PATH"))
+        "rabbit_cbf/gaits/nominal.json, built by make gait", metavar="PATH"))
     """Nominal gaits: the gait file every step walks (`Gait.load`; written by `python -m
     gaitopt.design --step-length L --out PATH`), kept as an absolute path (a rerun from
     another directory reads the same file); None: the shipped nominal gait (`make gait`). The
@@ -169,11 +169,11 @@ class ControllerSpec:
             object.__setattr__(self, "gait", str(Path(self.gait).expanduser().absolute()))
             if self.gaits in LIBRARY_GAITS:
                 # (resolve() comes here too, with a scenario's default gaits filled in.)
-                raise ValueError(f"a gait file (--gait {self.gait}) is the one gait of every "
-                                 f"step of the nominal gaits; the {self.gaits} gaits plan each "
-                                 f"step from the gait library (its own periodic gaits: choose "
-                                 f"it with --library; library is the default but for the "
-                                 f"nominal scenario); give --gaits nominal, or drop --gait")
+                raise ValueError(f"a gait file (--gait {self.gait}) is the gait of every step "
+                                 f"of the nominal gaits; the {self.gaits} gaits (every "
+                                 f"scenario's default but nominal's) plan each step from the "
+                                 f"gait library (--library); give --gaits nominal, or drop "
+                                 f"--gait")
         if self.library is not None:
             object.__setattr__(self, "library", str(self.library))
             if self.gaits is not None and self.gaits not in LIBRARY_GAITS:
