@@ -173,6 +173,8 @@ def test_walk_gait_copy_of_nominal_is_the_default_walk_bit_for_bit(tmp_path, mon
         "spec"]["controller"]["gait"] is None
     spec = WalkSpec.from_summary(tmp_path / "mine" / "summary.json")
     assert spec.controller.gait_file() == tmp_path / "copy.json"
+    assert ControllerSpec().gait_file() == SHIPPED
+    assert ControllerSpec().load_gait().sha256 == Gait.load().sha256
     assert main(["rerun", str(tmp_path / "mine" / "summary.json"), "--out", "again"]) == 0
     again = np.load(tmp_path / "again" / "trajectory.npz")
     for name in mine.files:

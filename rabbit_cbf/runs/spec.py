@@ -21,7 +21,7 @@ import numpy as np
 from rabbit_model import parameters as par
 from rabbit_model import state as st
 from rabbit_cbf.control import CONTROLLERS
-from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE, Gait
+from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.gaits.planner import GAIT_CHOICES, LIBRARY_GAITS
 from rabbit_cbf.control.qp import BACKENDS as QP_BACKENDS
 from rabbit_cbf.control.qp import DEFAULT_BACKEND as QP_DEFAULT_BACKEND
@@ -185,8 +185,13 @@ class ControllerSpec:
         self.gains()  # unknown names or bad values are refused now
 
     def gait_file(self) -> Path:
-        """The nominal gait's file: `gait`, or the shipped one (`GAITS_DIR / NOMINAL_FILE`)."""
-        return Path(self.gait) if self.gait is not None else GAITS_DIR / NOMINAL_FILE
+        """The nominal gait's file: `gait`, or the shipped one (`gait.GAITS_DIR /
+        gait.NOMINAL_FILE`)."""
+        if self.gait is not None:
+            return Path(self.gait)
+        from rabbit_cbf.gaits import gait as shipped  # (read now: tests move the gaits' folder)
+
+        return shipped.GAITS_DIR / shipped.NOMINAL_FILE
 
     def load_gait(self) -> Gait:
         """The nominal gait (`Gait.load(gait_file())`): a missing file raises
