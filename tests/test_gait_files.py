@@ -18,6 +18,8 @@ from pathlib import Path
 import pytest
 
 from rabbit_cbf.errors import GaitFileError, GaitLibraryError
+import rabbit_cbf.runs.campaign  # noqa: F401 (imported now: it binds NOMINAL_GAIT_FILE from
+#   GAITS_DIR at import, which would keep a test's moved GAITS_DIR for later tests otherwise)
 from rabbit_cbf.gaits.gait import GAITS_DIR, Gait
 from rabbit_cbf.gaits.library import GaitLibrary, LIBRARY_FILES
 from rabbit_cbf.gaits.crouch import CROUCH_FILE, CrouchLibrary
@@ -163,7 +165,7 @@ def test_make_gait_writes_the_gait_file_whole_or_not_at_all(tmp_path, monkeypatc
 
     record = json.loads(NOMINAL_FILE.read_text())
     record["made_by"]["note"] = "rewritten by the test"
-    monkeypatch.setattr(gait_design, "design_gait", lambda verbose=True: record)  # no IPOPT
+    monkeypatch.setattr(gait_design, "design_gait", lambda *a, **k: record)  # no IPOPT
     out = corrupted(tmp_path, NOMINAL_FILE, text=NOMINAL_FILE.read_text())
     assert gait_design.main(["--out", str(out), "--quiet"]) == 0
     assert Gait.load(out).record == record
