@@ -1,5 +1,5 @@
-"""The walking subcommands: walk, rerun, campaign, campaign-table, step-lengths and fig5
-(their options and what each runs and reports)."""
+"""The walking subcommands: walk, rerun, campaign, step-lengths and fig5 (their options and
+what each runs and reports); campaign-table and results: `rabbit_cbf.cli.campaigns`."""
 
 from __future__ import annotations
 
@@ -80,48 +80,28 @@ def _cmd_rerun(args) -> int:
     return _run_and_report("rerun", walk, args.out)
 
 
-def _cmd_campaign_table(args) -> int:
-    from rabbit_cbf.runs.campaign_record import TABLE_HEADER, read_campaign, table_row
-
-    rows = []
-    for item in args.campaigns:
-        path, _, label = item.partition("=")
-        try:
-            rows.append(table_row(read_campaign(path), label or Path(path).name))
-        except ValueError as exc:
-            return bad_input("campaign-table", exc)
-    say(TABLE_HEADER)
-    say("\n".join(rows))
-    return 0
-
-
 def _cmd_campaign(args) -> int:
-    from rabbit_cbf.runs.campaign import CampaignSpec, InputChanged, run_campaign
-    from rabbit_cbf.runs.campaign_record import resumed_runs
+    from rabbit_cbf.cli.campaigns import campaign_spec, existing_campaign
+    from rabbit_cbf.runs.campaign import InputChanged, run_campaign
+    from rabbit_cbf.runs.campaign_output import CampaignExists
     from rabbit_cbf.errors import GaitLibraryError
-    from rabbit_cbf.runs import WalkSpec
 
     try:
-        walk = WalkSpec(terrain_spec(args), controller_spec(args), simulator_spec(args),
-                        args.steps)
-        spec = CampaignSpec(walk, args.seeds)
-        if args.resume:  # refused now, not after the workers start
-            kept = len(resumed_runs(spec, Path(args.out)))
-            say(f"campaign: resuming: {kept} of {len(spec.seeds)} runs already done")
+        spec = campaign_spec(args)
+        existing = existing_campaign(args, spec)  # refused now, not after the workers start
     except (ValueError, GaitLibraryError) as exc:
         return bad_input("campaign", exc)
-    jobs = min(args.jobs, len(spec.seeds))
+    jobs, terrain = min(args.jobs, len(spec.seeds)), spec.walk.terrain
+    spacing = (f"{len(terrain.spacings)} explicit spacings" if terrain.spacings is not None
+               else f"spacing [{terrain.min_step}, {terrain.max_step}] m")
     say(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
-        f"{spec.controller.name} controller, {spec.controller.gaits} gaits, spacing "
-        f"[{walk.terrain.min_step}, {walk.terrain.max_step}] m, width {walk.terrain.width} m; "
-        f"{jobs} "
-        f"{'process' if jobs == 1 else 'worker processes'}")
+        f"{spec.controller.name} controller, {spec.controller.gaits} gaits, {spacing}, width "
+        f"{terrain.width} m; {jobs} {'process' if jobs == 1 else 'worker processes'}")
     try:
         record = run_campaign(spec, args.out, jobs=jobs, keep_runs=args.keep_runs,
-                              resume=args.resume,
-                              command=args.command_line,
-                              progress=say)
-    except InputChanged as exc:  # campaign.json says "error" and keeps the finished runs
+                              existing=existing, command=args.command_line, progress=say)
+    except (InputChanged, CampaignExists) as exc:
+        # (InputChanged: campaign.json says "error" and keeps the finished runs)
         return bad_input("campaign", exc)
     except KeyboardInterrupt:
         say(f"campaign: interrupted; {Path(args.out) / 'campaign.json'} keeps the finished "
@@ -214,29 +194,34 @@ def add_commands(sub) -> None:
     p = sub.add_parser("campaign", help="one foothold walk per seed, in worker processes")
     add_simulator_options(p)
     p.add_argument("--seeds", nargs="+", required=True, action=JoinSeeds,
-                   help="seeds: ranges and single seeds, e.g. 0-49, '0 1 2' or 0,3,7")
-    p.add_argument("--steps", type=positive_int, default=CAMPAIGN_STEPS,
-                   help=f"steps per walk (default {CAMPAIGN_STEPS})")
-    add_terrain_options(p, skip=("seed", "spacings"),
+                   help="seeds: ranges and single seeds, e.g. 0-49, '0 1 2' or 0,3,7 (over "
+                        "--spacings every seed walks the same footholds; the seed draws only "
+                        "the --noise)")
+    p.add_argument("--steps", type=positive_int, default=None,
+                   help=f"steps per walk (default {CAMPAIGN_STEPS}, or one per --spacings "
+                        f"entry)")
+    add_terrain_options(p, skip=("seed",),
                         scenario={"choices": CAMPAIGN_SCENARIOS, "default": "footholds"})
     add_controller_options(p)
     p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
                    help=f"worker processes (default: the CPU count, {os.cpu_count()})")
-    p.add_argument("--resume", action="store_true",
-                   help="keep the finished runs of the campaign.json already in --out (same "
-                        "options required) and run only the seeds it lacks")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="keep the finished runs of the campaign.json already in --out "
+                            "(same options required; more seeds may be listed) and run only "
+                            "the seeds it lacks")
+    again.add_argument("--force", action="store_true",
+                       help="replace the campaign already in --out (without it, a campaign "
+                            "there is refused)")
     p.add_argument("--keep-runs", action="store_true", dest="keep_runs",
                    help="also write each walk's summary.json and trajectory.npz into "
                         "OUT/runs/seed_<S>/")
     p.add_argument("--out", required=True, type=out_path,
                    help="output directory (campaign.json, campaign.png)")
     p.set_defaults(run=_cmd_campaign)
-    p = sub.add_parser("campaign-table",
-                       help="print finished campaigns as the README's markdown table")
-    p.add_argument("campaigns", nargs="+", metavar="DIR[=LABEL]",
-                   help="a campaign's --out directory (or its campaign.json), optionally "
-                        "with the row's label after '=' (default: the directory's name)")
-    p.set_defaults(run=_cmd_campaign_table)
+    from rabbit_cbf.cli.campaigns import add_commands as add_campaign_commands
+
+    add_campaign_commands(sub)  # campaign-table, results
     p = sub.add_parser("step-lengths", help="foothold walks for several seeds (paper Fig. 6)")
     p.add_argument("--seeds", type=non_negative_int, nargs="+", default=list(FIG6_SEEDS),
                    help=f"the walks' terrain seeds (default {' '.join(map(str, FIG6_SEEDS))})")

@@ -58,8 +58,10 @@ def plot_library(library, path) -> Path:
     return path
 
 
-def plot_campaign(campaign: dict, path) -> Path:
-    """campaign.png from a campaign.json record (`rabbit_cbf.runs.campaign`), two panels.
+def plot_campaign(campaign: dict, path, options=()) -> Path:
+    """campaign.png from a campaign.json record (`rabbit_cbf.runs.campaign`), two panels,
+    titled with `options`: the labels of the options that differ from the defaults
+    (`rabbit_cbf.runs.campaign_options.changed_options`, e.g. "mass x1.1").
 
     Top: steps landed per seed (bar; green: the run completed, red: it ended early), the
     campaign's steps per run dashed. Bottom: for every run that ended early, the length of the
@@ -84,10 +86,13 @@ def plot_campaign(campaign: dict, path) -> Path:
     ax_bar.set_ylabel("steps landed")
     t = campaign["totals"]
     rate = "-" if t["step_success_rate"] is None else f"{100 * t['step_success_rate']:.1f}%"
-    ax_bar.set_title(f"{spec['controller']} ({spec['gaits']} gaits), spacing "
-                     f"[{spec['min_step']}, {spec['max_step']}] m, width {spec['width']} m: "
-                     f"{t['steps_landed']}/{t['runs'] * steps} steps landed ({rate}), "
-                     f"{t['runs_completed']}/{t['runs']} runs completed", fontsize=9)
+    spacings = spec.get("spacings")
+    terrain = (f"{len(spacings)} explicit spacings" if spacings is not None
+               else f"spacing [{spec['min_step']}, {spec['max_step']}] m")
+    ax_bar.set_title(f"{spec['controller']} ({spec['gaits']} gaits), {terrain}, width "
+                     f"{spec['width']} m: {t['steps_landed']}/{t['runs'] * steps} steps landed "
+                     f"({rate}), {t['runs_completed']}/{t['runs']} runs completed\n"
+                     f"options: {', '.join(options) or 'the defaults'}", fontsize=9)
     failed = [r for r in runs if r["failing_step"] is not None
               and r["failing_step"]["target_spacing"] is not None]
     reasons = sorted({r["failure_reason"] for r in failed})
@@ -97,7 +102,8 @@ def plot_campaign(campaign: dict, path) -> Path:
         ax_fail.plot([f["previous_step_length"] for f in mine],
                      [f["target_spacing"] for f in mine], "o", color=colours(i % 10), ms=5,
                      alpha=0.8, label=f"{reason} ({len(mine)})")
-    lo, hi = spec["min_step"], spec["max_step"]
+    lo, hi = ((min(spacings), max(spacings)) if spacings is not None
+              else (spec["min_step"], spec["max_step"]))
     shown = [lo, hi] + [v for r in failed for v in (r["failing_step"]["previous_step_length"],
                                                     r["failing_step"]["target_spacing"])]
     limits = (min(shown) - 0.03, max(shown) + 0.03)
@@ -148,3 +154,32 @@ def plot_simulator_comparison(runs: dict, path, orbit=None) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def plot_option_sweep(points: list, option: str, path) -> Path:
+    """Steps landed (%) against one option across campaigns (`campaign-table --plot`).
+    points: [(the option's value, steps landed in %, the campaign's label), ...]. Numbers are
+    drawn on a numeric axis in order; other values (gaits, a noise pair) one tick each."""
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v, _, _ in points)
+    ordered = sorted(points, key=lambda p: p[0]) if numeric else list(points)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    if numeric:
+        x = [v for v, _, _ in ordered]
+    else:
+        x = list(range(len(ordered)))
+        ax.set_xticks(x, [" ".join(map(str, v)) if isinstance(v, (list, tuple)) else str(v)
+                          for v, _, _ in ordered])
+    y = [rate for _, rate, _ in ordered]
+    ax.plot(x, y, "o-", color="tab:blue")
+    for xi, (_, rate, label) in zip(x, ordered):
+        ax.annotate(label, (xi, rate), textcoords="offset points", xytext=(4, 6), fontsize=8)
+    ax.set_ylim(0, 108)
+    ax.set_xlabel(option)
+    ax.set_ylabel("steps landed (%)")
+    ax.set_title(f"steps landed against {option}")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -37,9 +37,9 @@ from rabbit_cbf.files.outputs import (CAMPAIGN_FORMAT, OutputError, publish_file
 from rabbit_cbf.gaits.planner import LIBRARY_GAITS
 from rabbit_cbf.runs import ControllerSpec, WalkSpec
 from rabbit_cbf.runs.spec import MAX_STEPS
-from rabbit_cbf.runs.campaign_output import (CAMPAIGN_NAME, FIGURE_NAME, RUNS_NAME,
+from rabbit_cbf.runs.campaign_output import (CAMPAIGN_NAME, EXISTING, FIGURE_NAME, RUNS_NAME,
                                              campaign_directory, clear_previous_runs,
-                                             previous_seeds)
+                                             previous_seeds, refuse_existing)
 from rabbit_cbf.runs.campaign_record import progress_line, resumed_record, run_record, totals
 from rabbit_cbf.runs.campaign_workers import exit_if_orphaned, init_worker
 from rabbit_cbf.runs.walk import Walk, check_walk
@@ -132,9 +132,10 @@ def _overhead_run(head_room) -> tuple:
 class CampaignSpec:
     """What a campaign runs: `walk` (a `WalkSpec` over random footholds) once per seed in
     `seeds`, the terrain drawn from the seed (`walk_of`; its ceiling_steps "random:N" too) and
-    the model error's noise drawn from it. Checked on construction, with the same checks as
-    `walk`: every seed's terrain, and the planner once per distinct head room
-    (`_overhead_run`). At most `MAX_SEEDS` seeds, each once, and at most `MAX_STEPS` steps
+    the model error's noise drawn from it; over explicit spacings (`TerrainSpec.spacings`)
+    every seed walks the same terrain and draws only the noise. Checked on construction,
+    with the same checks as `walk`: every seed's terrain, and the planner once per distinct
+    head room (`_overhead_run`). At most `MAX_SEEDS` seeds, each once, and at most `MAX_STEPS` steps
     (`check_campaign_steps`: a campaign's walks are held in memory)."""
 
     walk: WalkSpec
@@ -147,18 +148,11 @@ class CampaignSpec:
         if terrain.scenario not in CAMPAIGN_SCENARIOS:
             raise ValueError(f"a campaign counts landed footholds: scenario must be one of "
                              f"{list(CAMPAIGN_SCENARIOS)}, got {terrain.scenario!r}")
-        if terrain.spacings is not None:
-            raise ValueError("a campaign draws each seed's footholds at random; explicit "
-                             "spacings give one terrain: walk it with rabbit-cbf walk "
-                             "--spacings")
         if self.walk.start is not None:
             raise ValueError("a campaign's walks start from the planner's start state; drop "
                              "the walk spec's start")
         # The template's own seed and noise seed are not the runs': record them as 0.
-        error = dataclasses.replace(self.walk.simulator.model_error, noise_seed=0)
-        object.__setattr__(self, "walk", dataclasses.replace(
-            self.walk, terrain=dataclasses.replace(terrain, seed=0),
-            simulator=dataclasses.replace(self.walk.simulator, model_error=error)))
+        object.__setattr__(self, "walk", self._seeded(0))
         seeds = check_unique(self.seeds)
         if not seeds:
             raise ValueError("a campaign needs at least one seed")
@@ -180,11 +174,17 @@ class CampaignSpec:
 
     def walk_of(self, seed: int) -> WalkSpec:
         """The walk of seed `seed`: the one `walk --seed <seed>` with these options walks
-        (its terrain and its measurement noise drawn from the seed)."""
+        (its terrain and its measurement noise drawn from the seed). Over explicit spacings
+        every seed walks the same footholds (and ceiling): the seed draws only the noise."""
+        return self._seeded(seed)
+
+    def _seeded(self, seed: int) -> WalkSpec:
         walk = self.walk
         error = dataclasses.replace(walk.simulator.model_error, noise_seed=seed)
+        terrain = (walk.terrain if walk.terrain.spacings is not None
+                   else dataclasses.replace(walk.terrain, seed=seed))
         return dataclasses.replace(
-            walk, terrain=dataclasses.replace(walk.terrain, seed=seed),
+            walk, terrain=terrain,
             simulator=dataclasses.replace(walk.simulator, model_error=error))
 
     @property
@@ -250,6 +250,7 @@ class CampaignSpec:
         t, error = self.walk.terrain, self.walk.simulator.model_error
         return {"scenario": t.scenario, "seeds": list(self.seeds), "steps": self.steps,
                 "min_step": t.min_step, "max_step": t.max_step, "width": t.width,
+                "spacings": None if t.spacings is None else list(t.spacings),
                 "with_obstacle": t.with_obstacle, "ceiling_height": t.ceiling_height,
                 "ceiling_steps": (list(t.ceiling_steps) if isinstance(t.ceiling_steps, tuple)
                                   else t.ceiling_steps),
@@ -319,7 +320,7 @@ def run_seed(spec: CampaignSpec, seed: int, keep_dir: Path | None = None,
     # Before step 0 the trailing foot is on the ground behind the stance foot (the start is a
     # post-impact state): that distance is the length of the step before step 0.
     previous = -float(robot.points(gait.q_plus)["swing_foot"][0])
-    return run_record(summary, spec.steps, previous, wall)
+    return run_record(summary, spec.steps, previous, wall, seed=seed)
 
 
 def _run_task(task) -> dict:
@@ -331,7 +332,7 @@ def _run_task(task) -> dict:
 # --- the campaign ----------------------------------------------------------------------------
 def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None,
                  keep_runs: bool = False, command: str = "", progress=print,
-                 figure: bool = True, resume: bool = False) -> dict:
+                 figure: bool = True, existing: str = "refuse") -> dict:
     """Run every seed of `spec`, `jobs` at a time (default `os.cpu_count()`), and write
     out/campaign.json (after every finished run) and out/campaign.png. Returns the final
     campaign.json record.
@@ -344,22 +345,28 @@ def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None
     (its finished runs kept) and the interrupt re-raised.
 
     `out` is taken for the campaign (`campaign_directory`): a second campaign into it is
-    refused, and so is a campaign.json rabbit-cbf did not write. A new campaign clears the
-    previous one's outputs first (campaign.json, the campaign.png it lists,
-    `clear_previous_runs`; what it keeps is said on stderr). resume: keep the finished runs of
-    the campaign.json already in `out` (`resumed_record`: whole, same spec, same gait files)
-    and run only the other seeds.
+    refused, and so is a campaign.json rabbit-cbf did not write. existing: what to do with a
+    campaign already in `out` (`EXISTING`): "refuse" (`CampaignExists`, before anything
+    runs), "replace" (`--force`: clear the previous one's outputs first: campaign.json, the
+    campaign.png it lists, `clear_previous_runs`; what it keeps is said on stderr) or
+    "resume" (keep its finished runs, `resumed_record`: whole, the same spec but for more
+    seeds, the same gait files; run only the other seeds).
 
     Timing: each session (one call) is recorded in `sessions` ({"command", "started_utc":
-    ISO 8601, "wall_time_s", "runs": the runs it finished}); `wall_time_s` is their sum, the wall time of the whole
-    campaign over every session (a killed session's up to its last record), and
+    ISO 8601, "wall_time_s", "runs": the runs it finished}); `wall_time_s` is their sum, the wall
+    time of the whole campaign over every session (a killed session's up to its last record), and
     `real_time_factor` the simulated seconds of every run over it.
     """
     jobs = (os.cpu_count() or 1) if jobs is None else jobs
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
+    if existing not in EXISTING:
+        raise ValueError(f"existing must be one of {list(EXISTING)}, got {existing!r}")
     with campaign_directory(out) as run_dir:
-        return _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, resume)
+        if existing == "refuse":
+            refuse_existing(run_dir.path)
+        return _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure,
+                             existing == "resume")
 
 
 def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, resume) -> dict:
@@ -444,10 +451,12 @@ def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, res
     final = record("done")
     if figure:
         from rabbit_cbf.figures.studies import plot_campaign
+        from rabbit_cbf.runs.campaign_options import changed_options
 
+        options = changed_options(final["spec"])
         try:
             with _naming(out / FIGURE_NAME):
-                publish_file(out / FIGURE_NAME, lambda tmp: plot_campaign(final, tmp))
+                publish_file(out / FIGURE_NAME, lambda tmp: plot_campaign(final, tmp, options))
         except BaseException:
             write("done", final)  # every run is in
             raise

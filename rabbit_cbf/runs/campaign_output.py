@@ -13,10 +13,11 @@ overwritten), its one other output campaign.png. Writes into it:
                  it against the target spacing of the failing step
   runs/seed_<S>/ each walk's summary.json and trajectory.npz, only with keep_runs
 
-A new campaign (not --resume) first clears the previous campaign's outputs that rabbit-cbf
-provably wrote: campaign.json, the campaign.png it lists, and every runs/seed_<S>/ whose
-summary.json carries the walk format (`clear_previous_runs`); anything else is kept and said
-so.
+A new campaign refuses to replace a campaign already in OUT (`refuse_existing`) unless told
+to (--force); a campaign that replaces one (not --resume) first clears the previous
+campaign's outputs that rabbit-cbf provably wrote: campaign.json, the campaign.png it lists,
+and every runs/seed_<S>/ whose summary.json carries the walk format (`clear_previous_runs`);
+anything else is kept and said so.
 """
 
 from __future__ import annotations
@@ -41,6 +42,31 @@ def campaign_directory(out) -> RunDirectory:
     died are reclaimed)."""
     return RunDirectory(out, record=CAMPAIGN_NAME, record_format=CAMPAIGN_FORMAT,
                         outputs=(FIGURE_NAME,))
+
+
+EXISTING = ("refuse", "resume", "replace")
+"""What a campaign does with a campaign already in its --out (`campaign.run_campaign`'s
+`existing`): refuse it (the default: a finished study is never lost to a repeated command),
+resume it (`--resume`) or replace it (`--force`)."""
+
+
+class CampaignExists(ValueError):
+    """A new campaign would replace the campaign already in its --out (neither --resume nor
+    --force was given)."""
+
+
+def refuse_existing(out: Path) -> None:
+    """Raise `CampaignExists` if `out` holds a campaign.json rabbit-cbf wrote (finished,
+    interrupted, killed or failed), one line naming the directory and the three ways on."""
+    previous = read_record(Path(out) / CAMPAIGN_NAME, CAMPAIGN_FORMAT)
+    if previous is None:
+        return
+    status, runs = previous.get("status"), previous.get("runs")
+    state = f"'{status}'" if isinstance(status, str) else "of unknown status"
+    held = f"{len(runs)} finished runs" if isinstance(runs, list) else "its runs"
+    raise CampaignExists(f"{out} already holds a campaign ({state}, {held}); give --resume "
+                         f"to continue it (or add seeds), --force to replace it, or another "
+                         f"--out")
 
 
 def clear_previous_runs(runs_dir: Path, seeds) -> list[str]:

@@ -40,8 +40,10 @@ def failure_reason(summary: dict) -> str | None:
 
 
 def run_record(summary: dict, steps: int, start_step_length: float,
-               wall_time: float) -> dict:
-    """One run's record in campaign.json, from its summary.json record.
+               wall_time: float, seed: int | None = None) -> dict:
+    """One run's record in campaign.json, from its summary.json record. seed: the run's
+    campaign seed (default the summary's terrain seed; a walk over explicit spacings has
+    none).
 
     steps_landed: steps with in_range and valid true (a run ends at the first step that is
     not). steps_tried: `steps` for a completed run, else steps_landed + 1 (the step that
@@ -65,7 +67,7 @@ def run_record(summary: dict, steps: int, start_step_length: float,
                    "previous_step_length": lengths[landed - 1] if landed else start_step_length,
                    "target_spacing": spacings[landed] if landed < len(spacings) else None}
     contact = summary["contact"]
-    return {"seed": summary["seed"], "steps_landed": landed,
+    return {"seed": summary["seed"] if seed is None else seed, "steps_landed": landed,
             "steps_tried": steps if completed else min(steps, landed + 1),
             "completed": completed, "failure": summary["failure"],
             "failure_reason": failure_reason(summary),
@@ -284,8 +286,9 @@ def _without_sha(name: str, value):
 def resumed_record(spec: CampaignSpec, out: Path, now: dict | None = None) -> dict:
     """The earlier campaign.json in `out` that `--resume` continues: it must exist, be whole
     (`check_campaign_record`) and hold this very spec (`now`: `spec.record()`, computed if not
-    given), its gait files unchanged (the spec's `inputs`); else a ValueError naming what
-    differs and what to do."""
+    given) but for seeds added (`added_seeds`: every earlier seed still planned), its gait
+    files unchanged (the spec's `inputs`); else a ValueError naming what differs and what to
+    do."""
     path = Path(out) / CAMPAIGN_NAME
     if not path.is_file():
         raise ValueError(f"--resume: {path} does not exist; start the campaign without "
@@ -296,8 +299,13 @@ def resumed_record(spec: CampaignSpec, out: Path, now: dict | None = None) -> di
         raise ValueError(f"--resume: {exc}") from None
     earlier_spec = earlier["spec"]
     now = spec.record() if now is None else now
-    differ = sorted(k for k in (set(now) | set(earlier_spec)) - {"inputs"}
+    differ = sorted(k for k in (set(now) | set(earlier_spec)) - {"inputs", "seeds"}
                     if _without_sha(k, now.get(k)) != _without_sha(k, earlier_spec.get(k)))
+    dropped = [seed for seed in earlier_spec["seeds"] if seed not in set(now["seeds"])]
+    if dropped:
+        raise ValueError(f"--resume: {path} was run with seeds this campaign lacks "
+                         f"({_listed(dropped)}); --resume keeps every earlier seed and can "
+                         f"only add seeds: list them all, or use another --out")
     if differ:
         raise ValueError(f"--resume: {path} was run with other options ({', '.join(differ)} "
                          f"differ); resume with the same options, or use another --out")
@@ -313,6 +321,19 @@ def resumed_record(spec: CampaignSpec, out: Path, now: dict | None = None) -> di
     return earlier
 
 
+def _listed(seeds: list) -> str:
+    """'seed 3' or 'seeds 3, 4, 7, ...' (at most five shown)."""
+    shown = ", ".join(map(str, seeds[:5])) + (", ..." if len(seeds) > 5 else "")
+    return f"seed{'s' if len(seeds) > 1 else ''} {shown}"
+
+
+def added_seeds(spec: CampaignSpec, earlier: dict) -> list[int]:
+    """The seeds of `spec` that the `earlier` campaign record did not plan (what `--resume`
+    adds to it), in `spec`'s order."""
+    planned = set(earlier["spec"]["seeds"])
+    return [seed for seed in spec.seeds if seed not in planned]
+
+
 def resumed_runs(spec: CampaignSpec, out: Path) -> list[dict]:
     """The finished runs of an earlier campaign in `out` to keep (`--resume`;
     `resumed_record` refuses a missing, damaged or different campaign)."""
@@ -320,30 +341,57 @@ def resumed_runs(spec: CampaignSpec, out: Path) -> list[dict]:
     return [r for r in resumed_record(spec, out)["runs"] if r["seed"] in seeds]
 
 
-TABLE_HEADER = ("| campaign | steps landed | runs completed | max \\|u\\| (N m) | min F_n (N) | "
-                "max \\|t/n\\| | failed QP ticks | ended by | wall (s) |\n"
-                "|---|---|---|---|---|---|---|---|---|")
-"""The README's campaign table header (`table_row` writes its rows)."""
+TABLE_HEADER = ("| campaign | options | steps landed | runs completed | landing error median "
+                "/ max (mm) | max \\|u\\| (N m) | min F_n (N) | max \\|t/n\\| | failed QP ticks | "
+                "ended by | wall (s) |\n"
+                "|---|---|---|---|---|---|---|---|---|---|---|")
+"""The campaign table's header (`table_row` writes its rows)."""
+
+
+def landing_errors(record: dict) -> list[float]:
+    """|landing - centre| (m) of every landed step of every run: landing = step_lengths[i],
+    centre = the midpoint of targets[i] = [l_min, l_max] (both relative to the stance foot);
+    a run's landed steps are its first steps_landed (it ends at the first that is not)."""
+    return [abs(length - 0.5 * (target[0] + target[1]))
+            for run in record["runs"]
+            for length, target in zip(run["step_lengths"][:run["steps_landed"]],
+                                      run["targets"][:run["steps_landed"]])
+            if target[0] is not None and target[1] is not None]
+
+
+def landing_error_cell(record: dict) -> str:
+    """"median / max" of `landing_errors` in mm at 0.1 mm ("1.2 / 9.8"); "-" with no step
+    landed."""
+    errors = sorted(landing_errors(record))
+    if not errors:
+        return "-"
+    n = len(errors)
+    median = errors[n // 2] if n % 2 else 0.5 * (errors[n // 2 - 1] + errors[n // 2])
+    return f"{1000 * median:.1f} / {1000 * errors[-1]:.1f}"
 
 
 def table_row(record: dict, label: str) -> str:
-    """One markdown row of `TABLE_HEADER` from a campaign record: steps landed of runs x
-    steps, runs completed, the worst |u|, F_n and |t/n| over every tick of every run
-    (including the tick a failing run ended on), the failed QP ticks, the failures by reason
-    (most frequent first) and the campaign's wall time."""
+    """One markdown row of `TABLE_HEADER` from a campaign record: the options that differ from
+    the defaults (`campaign_options.changed_options`), steps landed of runs x steps, runs
+    completed, the landing error (`landing_error_cell`), the worst |u|, F_n and |t/n| over
+    every tick of every run (including the tick a failing run ended on), the failed QP
+    ticks, the failures by reason (most frequent first) and the campaign's wall time."""
+    from rabbit_cbf.runs.campaign_options import changed_options
+
     runs, t = record["runs"], record["totals"]
     planned = len(runs) * record["spec"]["steps"]
     ended = sorted(t["failures_by_reason"].items(), key=lambda kv: (-kv[1], kv[0]))
-    cells = [label,
+    cells = [label, ", ".join(changed_options(record["spec"])) or "defaults",
              f"{t['steps_landed']}/{planned} ({100.0 * t['steps_landed'] / planned:.1f}%)",
              f"{t['runs_completed']}/{len(runs)}",
+             landing_error_cell(record),
              f"{max(r['max_abs_torque'] for r in runs):.1f}",
              _extreme(min, runs, "min_normal_force_N", "{:.0f}"),
              _extreme(max, runs, "max_friction_ratio", "{:.2f}"),
              f"{sum(r['failed_qp_ticks'] for r in runs)}",
              ", ".join(f"{reason} {n}" for reason, n in ended) or "-",
              f"{record['wall_time_s']:.0f}"]
-    return "| " + " | ".join(cells) + " |"
+    return "| " + " | ".join(cell.replace("|", "\\|") for cell in cells) + " |"
 
 
 def _extreme(pick, runs: list[dict], name: str, form: str) -> str:
