@@ -49,7 +49,7 @@ def campaign(tmp_path_factory):
     out = tmp_path_factory.mktemp("campaign")
     records, codes = [], []
     for _ in range(2):
-        codes.append(main([*CAMPAIGN, "--jobs", "2", "--out", str(out)]))
+        codes.append(main([*CAMPAIGN, "--jobs", "2", "--force", "--out", str(out)]))
         records.append(json.loads((out / "campaign.json").read_text()))
     return records, codes, out
 
@@ -254,12 +254,12 @@ def test_campaign_is_deterministic(campaign):
 
 def test_campaign_record(campaign):
     (record, _), _, out = campaign
-    assert record["command"] == "rabbit-cbf " + " ".join(CAMPAIGN + ["--jobs", "2", "--out",
-                                                                    str(out)])
+    assert record["command"] == "rabbit-cbf " + " ".join(CAMPAIGN + ["--jobs", "2", "--force",
+                                                                    "--out", str(out)])
     assert record["status"] == "done" and record["runs_planned"] == 2
     assert record["spec"] == {"scenario": "footholds", "seeds": [0, 1], "steps": 3,
                               "min_step": 0.25, "max_step": 0.60, "width": 0.04,
-                              "with_obstacle": False, "ceiling_height": None,
+                              "spacings": None, "with_obstacle": False, "ceiling_height": None,
                               "ceiling_steps": None, "obstacle_center": None,
                               "obstacle_radius": None, "controller": "clf-cbf-qp",
                               "gaits": "nominal", "library": None, "torque_limit": None,
@@ -313,11 +313,12 @@ def test_campaign_table_prints_the_readme_row(campaign, tmp_path, capsys):
     runs, t = record["runs"], record["totals"]
     planned = len(runs) * record["spec"]["steps"]
     assert cells[0] == "my row" and len(cells) == header.count(" | ") + 1
-    assert cells[1] == f"{t['steps_landed']}/{planned} ({100 * t['steps_landed'] / planned:.1f}%)"
-    assert cells[2] == f"{t['runs_completed']}/{len(runs)}"
-    assert float(cells[3]) == pytest.approx(max(r["max_abs_torque"] for r in runs), abs=0.05)
-    assert int(cells[6]) == sum(r["failed_qp_ticks"] for r in runs)
-    assert cells[7] == ", ".join(f"{k} {n}" for k, n in t["failures_by_reason"].items())
+    assert cells[1] == "steps 3, gaits nominal"  # the options that are not the defaults
+    assert cells[2] == f"{t['steps_landed']}/{planned} ({100 * t['steps_landed'] / planned:.1f}%)"
+    assert cells[3] == f"{t['runs_completed']}/{len(runs)}"
+    assert float(cells[5]) == pytest.approx(max(r["max_abs_torque"] for r in runs), abs=0.05)
+    assert int(cells[8]) == sum(r["failed_qp_ticks"] for r in runs)
+    assert cells[9] == ", ".join(f"{k} {n}" for k, n in t["failures_by_reason"].items())
     unfinished = tmp_path / "unfinished"
     unfinished.mkdir()
     (unfinished / "campaign.json").write_text(json.dumps({**record, "status": "running"}))
@@ -370,7 +371,7 @@ def test_interrupted_campaign_keeps_its_finished_runs(tmp_path):
     assert [r["seed"] for r in record["runs"]] == [0] and record["totals"]["runs"] == 1
     # --resume runs only seeds 1 and 2 and gives the campaign a fresh one would give.
     lines = []
-    resumed = run_campaign(spec, tmp_path, jobs=1, progress=lines.append, resume=True)
+    resumed = run_campaign(spec, tmp_path, jobs=1, progress=lines.append, existing="resume")
     assert resumed["runs_resumed"] == 1 and len(lines) == 2
     assert [line.split(":")[0].split()[-1] for line in lines] == ["1", "2"]
     fresh = run_campaign(spec, tmp_path / "fresh", jobs=1, progress=None)

@@ -139,7 +139,7 @@ def test_the_untampered_record_passes_and_a_run_without_ticks_fits_the_table(fin
         run["min_normal_force_N"] = run["max_friction_ratio"] = None
     campaign_record.check_campaign_record(record, "x")
     cells = [c.strip() for c in table_row(record, "row").strip("|").split(" | ")]
-    assert cells[4] == cells[5] == "-"
+    assert cells[6] == cells[7] == "-"
 
 
 def test_a_foreign_campaign_json_is_refused_and_kept(finished, tmp_path, capsys):
@@ -156,7 +156,7 @@ def test_a_foreign_campaign_json_is_refused_and_kept(finished, tmp_path, capsys)
     assert _code(["campaign-table", str(out)]) == 2
     assert "not written by rabbit-cbf" in _one_error_line(capsys)
     assert (out / "campaign.json").read_bytes() == text
-    assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME, "campaign.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["campaign.json"]  # nothing written
 
 
 # --- provenance and timing -----------------------------------------------------------------
@@ -239,7 +239,8 @@ def test_an_interrupted_and_resumed_campaign_sums_its_sessions(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_campaign(spec, tmp_path, jobs=1, progress=interrupt, figure=False)
     first = json.loads((tmp_path / "campaign.json").read_text())
-    resumed = run_campaign(spec, tmp_path, jobs=1, progress=None, figure=False, resume=True)
+    resumed = run_campaign(spec, tmp_path, jobs=1, progress=None, figure=False,
+                           existing="resume")
     assert [s["runs"] for s in resumed["sessions"]] == [1, 1]
     assert resumed["sessions"][0] == first["sessions"][0]
     assert resumed["wall_time_s"] == pytest.approx(first["wall_time_s"]
@@ -250,7 +251,7 @@ def test_an_interrupted_and_resumed_campaign_sums_its_sessions(tmp_path):
 
 # --- the output directory ------------------------------------------------------------------
 def test_a_new_campaign_clears_the_old_campaigns_outputs(tmp_path, capsys):
-    """A new campaign (no --resume) removes the previous campaign.png and each kept walk of
+    """A campaign replacing another (--force) removes the previous campaign.png and each kept walk of
     the previous campaign's seeds it can prove rabbit-cbf wrote; foreign files and a walk that
     is not the previous campaign's (a user's own `walk --out OUT/runs/seed_7`) are kept, and
     what it keeps of the previous seeds is said."""
@@ -264,7 +265,7 @@ def test_a_new_campaign_clears_the_old_campaigns_outputs(tmp_path, capsys):
     (runs / "README").write_text("mine too")
     capsys.readouterr()
     record = run_campaign(CampaignSpec(nominal_walk(1), (3,)), out, jobs=1,
-                          figure=False, progress=None)
+                          figure=False, progress=None, existing="replace")
     assert not (out / "campaign.png").exists() and not (runs / "seed_0").exists()
     assert sorted(p.name for p in (runs / "seed_1").iterdir()) == [LOCK_NAME, "notes.txt"]
     assert (users / "summary.json").is_file() and (users / "trajectory.npz").is_file()
@@ -283,7 +284,7 @@ def test_a_foreign_walk_in_a_previous_seeds_directory_is_kept(tmp_path, capsys):
     foreign.write_text('{"not": "rabbit-cbf"}')
     capsys.readouterr()
     run_campaign(CampaignSpec(nominal_walk(1), (3,)), out, jobs=1, figure=False,
-                 progress=None)
+                 progress=None, existing="replace")
     assert foreign.read_text() == '{"not": "rabbit-cbf"}'
     assert "seed_0" in capsys.readouterr().err
 
@@ -329,7 +330,7 @@ def test_a_campaign_that_could_not_write_is_not_reported_running(tmp_path, monke
         assert "'running', not done" in line and "no rabbit-cbf process" not in line
     monkeypatch.setattr(campaign, "write_json_atomically", real)
     assert run_campaign(spec, out, jobs=1, figure=False, progress=None,
-                        resume=True)["status"] == "done"
+                        existing="resume")["status"] == "done"
 
 
 def _workers(parent: int) -> list[int]:

@@ -25,6 +25,12 @@ NOT_ON_THE_COMMAND_LINE = {
 }
 
 
+def option_strings(command: str) -> set[str]:
+    """Every option string of `rabbit-cbf <command>`."""
+    sub = next(a for a in build_parser()._actions if a.choices and command in a.choices)
+    return {o for action in sub.choices[command]._actions for o in action.option_strings}
+
+
 def command_help(command: str) -> str:
     """`rabbit-cbf <command> --help`, whitespace folded."""
     out = io.StringIO()
@@ -44,11 +50,11 @@ def test_every_spec_field_is_an_option_or_says_why_not():
 @pytest.mark.parametrize("command", ["walk", "campaign"])
 def test_the_help_is_the_spec_fields_own(command):
     text = command_help(command)
-    skipped = {"campaign": {"seed", "spacings"}}.get(command, set())
+    skipped = {"campaign": {"seed"}}.get(command, set())
     for spec in SPECS:
         for f in cli_fields(spec):
-            if f.name in skipped:
-                assert not re.search(re.escape(f.metadata["cli"]["flag"]) + r"(?![\w-])", text)
+            if f.name in skipped:  # (its flag may still be named in another's help)
+                assert f.metadata["cli"]["flag"] not in option_strings(command)
                 continue
             cli = f.metadata["cli"]
             assert cli["flag"] in text, cli["flag"]
