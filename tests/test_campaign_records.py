@@ -252,9 +252,9 @@ def test_an_interrupted_and_resumed_campaign_sums_its_sessions(tmp_path):
 # --- the output directory ------------------------------------------------------------------
 def test_a_new_campaign_clears_the_old_campaigns_outputs(tmp_path, capsys):
     """A campaign replacing another (--force) removes the previous campaign.png and each kept
-    walk of the previous campaign's seeds it can prove rabbit-cbf wrote; foreign files and a walk that
-    is not the previous campaign's (a user's own `walk --out OUT/runs/seed_7`) are kept, and
-    what it keeps of the previous seeds is said."""
+    walk of the previous campaign's seeds it can prove rabbit-cbf wrote; foreign files and a
+    walk that is not the previous campaign's (a user's own `walk --out OUT/runs/seed_7`) are
+    kept, and what it keeps of the previous seeds is said."""
     out = tmp_path / "c"
     assert main([*BASE, "--keep-runs", "--out", str(out)]) in (0, 1)
     runs = out / "runs"
