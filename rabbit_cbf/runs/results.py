@@ -47,18 +47,15 @@ SECTIONS = (
     Section("1. Footholds", "make campaigns",
             "Random footholds, 50 seeds x 30 steps per row, 4 cm wide and spacing [0.25, 0.60] m "
             "(the paper's) unless the options say otherwise.",
-            (("nominal", "paper's method: one 0.45 m gait bent by the barriers "
-                         "(`--gaits nominal`)"),
-             ("library-no-barriers", "library, no foothold barriers (`--no-foothold-barriers`)"),
+            (("nominal", "paper's method: one 0.45 m gait bent by the barriers"),
+             ("library-no-barriers", "library, no foothold barriers"),
              ("library", "**library with barriers** (the default)"),
-             ("library-no-reanchor", "ablation: no re-anchoring (`--no-reanchor`)"),
-             ("library-periodic", "ablation: periodic gaits only, by the next step "
-                                  "(`--gaits library-periodic`)"),
-             ("library-width-0.02", "library with barriers, 2 cm footholds (`--width 0.02`)"),
+             ("library-no-reanchor", "ablation: no re-anchoring"),
+             ("library-periodic", "ablation: periodic gaits only, by the next step"),
+             ("library-width-0.02", "library with barriers, 2 cm footholds"),
              ("nominal-0.15-0.75", "paper's method, spacing [0.15, 0.75] m"),
              ("library-0.15-0.75", "library with barriers, spacing [0.15, 0.75] m"),
-             ("library-wide", "wide library (`--library wide`, grid 0.15-0.75 m), the paper's "
-                              "[0.25, 0.60] m"),
+             ("library-wide", "wide library (grid 0.15-0.75 m), the paper's [0.25, 0.60] m"),
              ("library-wide-0.15-0.75", "**wide library, spacing [0.15, 0.75] m**"))),
     Section("2. Under a ceiling", "make ceiling-campaigns",
             "Random footholds under a 1.39 m ceiling (3.2 cm below the nominal head peak) over "
@@ -70,14 +67,16 @@ SECTIONS = (
             "The library with barriers over random footholds, the simulated robot differing "
             "from the controller's model, 20 seeds x 30 steps per row.",
             (("robust-nominal", "none"),
-             ("robust-mass+10", "masses and inertias +10% (`--mass-scale 1.1`)"),
-             ("robust-mass-10", "masses and inertias -10% (`--mass-scale 0.9`)"),
-             ("robust-friction+30", "joint friction +30% (`--friction-scale 1.3`)"),
-             ("robust-friction-30", "joint friction -30% (`--friction-scale 0.7`)"),
-             ("robust-noise", "noise 1 mrad, 10 mrad/s (`--noise 0.001 0.01`)"),
-             ("robust-delay", "one tick of delay (`--delay-ticks 1`)"),
-             ("mujoco-library", "none, in MuJoCo (`--simulator mujoco`)"))),
+             ("robust-mass+10", "masses and inertias +10%"),
+             ("robust-mass-10", "masses and inertias -10%"),
+             ("robust-friction+30", "joint friction +30%"),
+             ("robust-friction-30", "joint friction -30%"),
+             ("robust-noise", "noise 1 mrad, 10 mrad/s"),
+             ("robust-delay", "one tick of delay"),
+             ("mujoco-library", "none, in MuJoCo"))),
 )
+"""docs/results.md's tables: each row's campaign directory and label (the options that make
+it are in its `options` column, read from the campaign's record)."""
 HEADLINE_ROWS = (("nominal", "the paper's method: one 0.45 m gait bent by the barriers"),
                  ("library", "the gait library with barriers"),
                  ("nominal-0.15-0.75", "the paper's method"),
@@ -126,6 +125,17 @@ def _terrain(spec: dict) -> str:
     return f"[{spec['min_step']:.2f}, {spec['max_step']:.2f}] m, {100 * spec['width']:g} cm"
 
 
+def readme_block(records: dict) -> str:
+    """What the README shows between its markers: a line saying where the headline table
+    comes from, and the table (`headline_table`)."""
+    seeds = sorted({len(records[row]["runs"]) for row, _ in HEADLINE_ROWS})
+    steps = sorted({records[row]["spec"]["steps"] for row, _ in HEADLINE_ROWS})
+    return (f"Random footholds, {' / '.join(map(str, seeds))} seeds x "
+            f"{' / '.join(map(str, steps))} steps per row, from [docs/results.md]"
+            f"(docs/results.md) (`make results`), where each row's command and date are:\n\n"
+            + headline_table(records))
+
+
 def headline_table(records: dict) -> str:
     """The headline table (`HEADLINE_ROWS`) from {row: campaign record}."""
     lines = ["| method | footholds (spacing, width) | steps landed | runs completed | "
@@ -164,8 +174,8 @@ def _anchor(title: str) -> str:
 
 
 def results_text(campaigns: Path | str = CAMPAIGNS_DIR) -> tuple[str, str]:
-    """(docs/results.md, the headline table) from the campaigns under `campaigns`
-    (`read_row`: every row must be there, finished)."""
+    """(docs/results.md, the README's headline block `readme_block`) from the campaigns
+    under `campaigns` (`read_row`: every row must be there, finished)."""
     records = {row: read_row(Path(campaigns), row)
                for section in SECTIONS for row, _ in section.rows}
     headline = headline_table(records)
@@ -178,17 +188,17 @@ def results_text(campaigns: Path | str = CAMPAIGNS_DIR) -> tuple[str, str]:
     lines += [f"- [{title}](#{_anchor(title)})" for title in titles]
     lines += ["", "## Headline", "",
               "The paper's method (one gait, bent by the barriers) against the gait library, "
-              "over 50 seeds x 30 random footholds: on the paper's terrain and beyond it.", "",
-              headline, ""]
+              "on the paper's terrain and beyond it (rows of section 1).", "", headline, ""]
     for section in SECTIONS:
         lines += _section(section, records)
     lines += ["## Columns", "", COLUMNS, ""]
-    return "\n".join(lines), headline
+    return "\n".join(lines), readme_block(records)
 
 
 def readme_with_headline(readme: str, headline: str) -> str:
-    """`readme` with the text between `HEADLINE_START` and `HEADLINE_END` replaced by the
-    headline table; unchanged if the markers are not both there, in that order."""
+    """`readme` with the text between `HEADLINE_START` and `HEADLINE_END` replaced by
+    `headline` (`readme_block`); unchanged if the markers are not both there, in that
+    order."""
     start, end = readme.find(HEADLINE_START), readme.find(HEADLINE_END)
     if start < 0 or end < start:
         return readme
@@ -202,7 +212,7 @@ def _write_text(path: Path, text: str) -> None:
 
 def write_results(out: Path | str = RESULTS_FILE, campaigns: Path | str = CAMPAIGNS_DIR,
                   readme: Path | str | None = README_FILE) -> str:
-    """Write docs/results.md (`results_text`) to `out` and the headline table into `readme`
+    """Write docs/results.md (`results_text`) to `out` and the headline block into `readme`
     between its markers (`readme_with_headline`; None or a README without the markers: not
     touched). Returns the text written to `out`."""
     text, headline = results_text(campaigns)
