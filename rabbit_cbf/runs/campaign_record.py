@@ -1,8 +1,9 @@
 """campaign.json, a campaign's record (`campaign.run_campaign` writes it): one record per run
 (`run_record`, from the walk's summary.json), the totals over them (`totals`), the line said
 per finished run (`progress_line`), the record's check (`check_campaign_record`), reading it
-back (`read_campaign` for `campaign-table`, `resumed_record` and `resumed_runs` for
-`--resume`) and the README's campaign table (`TABLE_HEADER`, `table_row`).
+back (`read_campaign` for `campaign-table`, `resumed_record` and `added_seeds` for
+`--resume`) and the campaign table of `campaign-table` and docs/results.md (`TABLE_HEADER`,
+`table_row`, `landing_error_cell`).
 
 A campaign.json read back (`--resume`, `campaign-table`) is checked whole
 (`check_campaign_record`): a record that was edited or damaged is refused, naming the file,
@@ -332,13 +333,6 @@ def added_seeds(spec: CampaignSpec, earlier: dict) -> list[int]:
     adds to it), in `spec`'s order."""
     planned = set(earlier["spec"]["seeds"])
     return [seed for seed in spec.seeds if seed not in planned]
-
-
-def resumed_runs(spec: CampaignSpec, out: Path) -> list[dict]:
-    """The finished runs of an earlier campaign in `out` to keep (`--resume`;
-    `resumed_record` refuses a missing, damaged or different campaign)."""
-    seeds = set(spec.seeds)
-    return [r for r in resumed_record(spec, out)["runs"] if r["seed"] in seeds]
 
 
 TABLE_HEADER = ("| campaign | options | steps landed | runs completed | landing error median "
