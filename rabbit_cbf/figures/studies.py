@@ -170,7 +170,8 @@ def plot_option_sweep(points: list, option: str, path) -> Path:
         ax.set_xticks(x, [" ".join(map(str, v)) if isinstance(v, (list, tuple)) else str(v)
                           for v, _, _ in ordered])
     y = [rate for _, rate, _ in ordered]
-    ax.plot(x, y, "o-", color="tab:blue")
+    ax.plot(x, y, "o-" if numeric else "o", color="tab:blue")  # (categories: no line)
+    ax.margins(x=0.15)
     for xi, (_, rate, label) in zip(x, ordered):
         ax.annotate(label, (xi, rate), textcoords="offset points", xytext=(4, 6), fontsize=8)
     ax.set_ylim(0, 108)
