@@ -201,7 +201,8 @@ def add_commands(sub) -> None:
                    help=f"steps per walk (default {CAMPAIGN_STEPS}, or one per --spacings "
                         f"entry)")
     add_terrain_options(p, skip=("seed",),
-                        scenario={"choices": CAMPAIGN_SCENARIOS, "default": "footholds"})
+                        scenario={"choices": CAMPAIGN_SCENARIOS, "default": "footholds",
+                                  "shown": CAMPAIGN_SCENARIOS[0]})
     add_controller_options(p)
     p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
                    help=f"worker processes (default: the CPU count, {os.cpu_count()})")
