@@ -222,8 +222,14 @@ class CampaignSpec:
             from rabbit_cbf.gaits.library import library_file
 
             library = library_file(self.controller.library)[0]
-        return {"nominal_gait": NOMINAL_GAIT_FILE, "library": library,
+        return {"nominal_gait": self.nominal_gait_file(), "library": library,
                 "crouch_library": CROUCH_LIBRARY_FILE if self.reads_crouch_library else None}
+
+    def nominal_gait_file(self) -> Path:
+        """The nominal gait's file: the controller's own (`ControllerSpec.gait`, --gait) or
+        the shipped `NOMINAL_GAIT_FILE`."""
+        gait = self.controller.gait
+        return NOMINAL_GAIT_FILE if gait is None else Path(gait)
 
     def input_hashes(self) -> dict:
         """{input name: the sha256 of that file now, or None for a file the runs do not
@@ -258,7 +264,7 @@ class CampaignSpec:
                                     else list(t.obstacle_center)),
                 "obstacle_radius": t.obstacle_radius, "controller": self.controller.name,
                 "gaits": self.controller.gaits, "torque_limit": self.controller.torque_limit,
-                "library": library,
+                "library": library, "gait": self.controller.gait,
                 "reanchor": self.controller.reanchor,
                 "barrier_gains": (dataclasses.asdict(self.controller.gains())
                                   if self.controller.name == "clf-cbf-qp" else None),
@@ -277,15 +283,17 @@ def _short(sha) -> str:
 
 # --- one run ---------------------------------------------------------------------------------
 _MODELS: dict = {}
-"""Per process: the Rabbit model and the nominal gait, built once and reused by every run."""
+"""Per process: the Rabbit model and the nominal gait (of the campaign's gait file), built
+once and reused by every run."""
 
 
-def _models():
-    if not _MODELS:
+def _models(gait_file: Path):
+    if _MODELS.get("gait_file") != gait_file:
         from rabbit_cbf.gaits.gait import Gait
         from rabbit_cbf.model.robot import Rabbit
 
-        _MODELS["robot"], _MODELS["gait"] = Rabbit(), Gait.load(NOMINAL_GAIT_FILE)
+        robot = _MODELS.get("robot") or Rabbit()
+        _MODELS.update(robot=robot, gait=Gait.load(gait_file), gait_file=gait_file)
     return _MODELS["robot"], _MODELS["gait"]
 
 
@@ -306,10 +314,10 @@ def run_seed(spec: CampaignSpec, seed: int, keep_dir: Path | None = None,
                            f"({'; '.join(changed.values())}); "
                            f"the finished runs are kept: restore the file and --resume, or "
                            f"start afresh in another --out")
-    robot, gait = _models()
+    robot, gait = _models(spec.nominal_gait_file())
     if inputs is not None and gait.sha256 != inputs["nominal_gait"]:
         # (this worker loaded the nominal gait before the campaign started, from another file)
-        raise InputChanged(f"{NOMINAL_GAIT_FILE}: this process's nominal gait (sha256 "
+        raise InputChanged(f"{spec.nominal_gait_file()}: this process's nominal gait (sha256 "
                            f"{_short(gait.sha256)}) is not the campaign's "
                            f"({_short(inputs['nominal_gait'])}); start the campaign afresh")
     start = time.perf_counter()
