@@ -1,4 +1,10 @@
-"""Progress and messages on the console that never end a run.
+"""Progress and messages on the console that never end a run, and how they name a step.
+
+One step numbering everywhere: a step is named by its index, from 0. summary.json's
+steps[].index, failure_record.step and planner[].step, the failure messages ("... (step 3,
+t = ... s)"), `--ceiling-steps`, the figures (step_lengths.png's axis, the stick figure's
+labels, the GIF's title) and the console all give step 3 for the fourth step; the console
+adds the count for a reader counting from 1: "step 3 (4 of 30)" (`step_label`).
 
 A reader that goes away (`rabbit-cbf walk ... | head -1`: EPIPE) stops the printing, not the
 walk or the campaign: the stream's file descriptor is pointed at /dev/null, so later lines
@@ -21,3 +27,11 @@ def say(*values, file=None) -> None:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, stream.fileno())
         os.close(devnull)
+
+
+def step_label(index: int, steps: int, aligned: bool = False) -> str:
+    """The console's name of step `index` (from 0) of a walk of `steps`: "step 3 (4 of 30)"
+    (module docstring). aligned: pad both numbers to the width of `steps` (a column of
+    steps)."""
+    w = len(str(steps)) if aligned else 0
+    return f"step {index:>{w}} ({index + 1:>{w}} of {steps})"

@@ -6,11 +6,13 @@ import json
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from rabbit_model import parameters as par
 from rabbit_model import state as st
 from rabbit_cbf.control import ClfCbfQp
 from rabbit_cbf.control.barriers import BarrierGains, BarrierParams
+from rabbit_cbf.figures.animation import GIF_FRAME_S, frame_ticks
 from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.sim.hybrid import HybridSimulator
@@ -197,8 +199,10 @@ def test_scenario_params_record_the_footholds(robot, gait, tmp_path):
     for png in ("stick_figure.png", "step_lengths.png", "footholds_5_steps.png",
                 "barriers.png", "joints_torques.png", "phase_portrait.png"):
         assert (tmp_path / png).stat().st_size > 10_000, png
-    assert (tmp_path / "walk.gif").stat().st_size > 50_000
     traj = np.load(tmp_path / "trajectory.npz")
+    with Image.open(tmp_path / "walk.gif") as gif:  # a frame every GIF_SPEED * GIF_FRAME_S s
+        assert gif.n_frames == len(frame_ticks(traj["t"])) > 10
+        assert gif.size[0] > 300 and gif.info["duration"] == round(1000 * GIF_FRAME_S)
     assert traj["barrier_h"].shape == (traj["t"].shape[0], len(st.BARRIERS))
 
 

@@ -124,12 +124,11 @@ def test_a_killed_walks_staging_is_reclaimed_by_the_next_run(robot, tmp_path):
     same --out reclaims it (and a dead writer's temporary files of the walk's own names),
     and keeps a user's file that only looks like one."""
     proc = cli_walk("--scenario", "footholds", "--steps", "10", "--out", str(tmp_path))
-    read_until(proc, "step  10/10")
+    read_until(proc, "walk: drawing ")  # (printed as the figures start, into the staging)
     deadline = time.monotonic() + 60
     while not [p for p in tmp_path.iterdir() if p.name.startswith(STAGING_PREFIX)]:
         assert time.monotonic() < deadline and proc.poll() is None, "no staging folder"
         time.sleep(0.05)
-    time.sleep(0.5)  # into the figures
     proc.kill()
     proc.wait()
     assert [p for p in tmp_path.iterdir() if p.name.startswith(STAGING_PREFIX)]
@@ -205,12 +204,10 @@ def test_a_closed_pipe_does_not_end_a_campaign(tmp_path):
 
 @pytest.mark.slow
 def test_an_interrupt_stops_the_figures_too(tmp_path):
-    """A SIGINT while the figures are drawn (10 steps: about 12 s of figures on an idle
-    machine, mostly the GIF) ends the command within a figure, exit 130, with the run
-    written."""
+    """A SIGINT while the figures are drawn (10 steps: 7 figures, the GIF last) ends the
+    command within a figure, exit 130, with the run written."""
     proc = cli_walk("--scenario", "footholds", "--steps", "10", "--out", str(tmp_path))
-    read_until(proc, "step  10/10")
-    time.sleep(1.0)  # into the figures
+    read_until(proc, "walk: drawing 7 figures")  # (printed as the first one starts)
     start = time.perf_counter()
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=60) == 130

@@ -12,7 +12,7 @@ from rabbit_cbf.cli.arguments import JoinSeeds, bad_input, out_path, positive_in
 from rabbit_cbf.cli.specs import (add_controller_options, add_simulator_options,
                                   add_terrain_options, controller_spec, simulator_spec,
                                   terrain_spec)
-from rabbit_cbf.console import say
+from rabbit_cbf.console import say, step_label
 from rabbit_cbf.options import non_negative_int
 
 
@@ -33,28 +33,43 @@ def _cmd_walk(args) -> int:
         walk = Walk(spec)
     except (ValueError, GaitLibraryError) as exc:
         return bad_input("walk", exc)
-    return _run_and_report("walk", walk, args.out)
+    return _run_and_report("walk", walk, args.out, _figures(args))
 
 
-def _run_and_report(command: str, walk, out: Path) -> int:
-    """Run `walk` into `out`, a line per step, and its outcome; the exit status."""
+def _figures(args):
+    """The `Figures` of --no-figures / --no-gif."""
+    from rabbit_cbf.runs.walk import Figures
+
+    return (Figures.NONE if args.no_figures else Figures.NO_GIF if args.no_gif
+            else Figures.ALL)
+
+
+def _run_and_report(command: str, walk, out: Path, figures) -> int:
+    """Run `walk` into `out` drawing `figures` (`runs.walk.Figures`): a line per step (named
+    as everywhere: `console.step_label`), the planner's warnings and the figures as they
+    are drawn, its outcome and the figure to open first; the exit status."""
     from rabbit_cbf.runs.summary import describe_violations
+    from rabbit_cbf.runs.walk import first_figure
 
     spec = walk.spec
     steps, controller = spec.steps, spec.controller
 
     def progress(step):
+        # Lengths and footholds alike in mm (3 decimals of a metre).
         foothold = ("" if step.l_min is None else
                     f", foothold [{step.l_min:.3f}, {step.l_max:.3f}] m "
                     f"{'hit' if step.in_range else 'MISSED'}")
         impulse = ("" if step.impulse is None else
                    f", impulse (t, n) = ({step.impulse[0]:+.2f}, {step.impulse[1]:+.2f}) N s")
-        say(f"  step {step.index + 1:3d}/{steps}: length {step.step_length:.4f} m"
-            f"{foothold}, duration {step.duration:.3f} s{impulse}")
+        say(f"  {step_label(step.index, steps, aligned=True)}: length "
+            f"{step.step_length:.3f} m{foothold}, duration {step.duration:.3f} s{impulse}")
+
+    def note(line: str):
+        say(f"{command}: {line}" if line.startswith(("warning", "drawing")) else line)
 
     say(f"{command}: {spec.terrain.scenario} scenario, {controller.name} controller, "
         f"{controller.gaits} gaits, {steps} steps, {spec.simulator.name} simulator")
-    summary = walk.run(out, progress).summary
+    summary = walk.run(out, progress, figures, notes=note).summary
     if summary["interrupted"]:
         say(f"{command}: {summary['failure'] or 'interrupted while drawing the figures'}; "
             f"wrote the partial run to {out}",
@@ -66,6 +81,10 @@ def _run_and_report(command: str, walk, out: Path) -> int:
         status += f"; CONSTRAINT VIOLATED: {describe_violations(violated)}"
     say(f"{command}: {status}; max |u| = {summary['max_abs_torque']:.1f} N m; real-time "
         f"factor {summary['real_time_factor']:.1f}; wrote {out}")
+    first = first_figure(summary["files"])
+    if first is not None:
+        gif = "; walk.gif animates the walk" if "walk.gif" in summary["files"] else ""
+        say(f"{command}: open first {Path(out) / first[0]} ({first[1]}){gif}")
     return EXIT_OK if summary["completed"] and not violated else EXIT_FAILED
 
 
@@ -77,7 +96,7 @@ def _cmd_rerun(args) -> int:
         walk = Walk(WalkSpec.from_summary(args.summary))
     except (ValueError, GaitLibraryError) as exc:
         return bad_input("rerun", exc)
-    return _run_and_report("rerun", walk, args.out)
+    return _run_and_report("rerun", walk, args.out, _figures(args))
 
 
 def _cmd_campaign_table(args) -> int:
@@ -189,6 +208,15 @@ def _cmd_step_lengths(args) -> int:
     return EXIT_OK if all(s["completed"] for s in summaries) else EXIT_FAILED
 
 
+def add_figure_options(parser) -> None:
+    """--no-figures and --no-gif (one or the other) of a command that writes a walk."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--no-figures", action="store_true", dest="no_figures",
+                       help="write summary.json and trajectory.npz only (no PNGs, no GIF)")
+    group.add_argument("--no-gif", action="store_true", dest="no_gif",
+                       help="draw the PNGs but not walk.gif (the slowest figure)")
+
+
 def add_commands(sub) -> None:
     """Add walk, rerun, campaign, campaign-table, step-lengths and fig5 to the subparsers
     `sub`."""
@@ -204,12 +232,14 @@ def add_commands(sub) -> None:
                    help=f"number of steps (default {DEFAULT_STEPS}, or one per --spacings "
                         f"entry)")
     p.add_argument("--out", required=True, type=out_path, help="output directory (created)")
+    add_figure_options(p)
     p.set_defaults(run=_cmd_walk)
     p = sub.add_parser("rerun", help="rerun a recorded walk from its summary.json (the same "
                                      "trajectory, bit for bit)")
     p.add_argument("summary", type=Path, metavar="SUMMARY_JSON",
                    help="a walk's summary.json (its `spec` gives everything the walk was)")
     p.add_argument("--out", required=True, type=out_path, help="output directory (created)")
+    add_figure_options(p)
     p.set_defaults(run=_cmd_rerun)
     p = sub.add_parser("campaign", help="one foothold walk per seed, in worker processes")
     add_simulator_options(p)

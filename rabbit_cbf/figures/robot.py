@@ -23,6 +23,16 @@ SAMPLE_Q = np.array([0.2, -0.8, 0.25, 1.0, 0.12])
 STANCE_COLOR, SWING_COLOR, TORSO_COLOR = "tab:blue", "tab:red", "black"
 
 
+def set_margins(fig, left: float = 0.8, right: float = 0.2, top: float = 0.4,
+                bottom: float = 0.55, **spacing) -> None:
+    """Fixed figure margins, inches (room for the tick labels, axis labels and title), and
+    `spacing` (hspace, wspace) between subplots: `tight_layout` measured every text of the
+    figure first, about a third of a walk figure's drawing time."""
+    width, height = fig.get_size_inches()
+    fig.subplots_adjust(left=left / width, right=1 - right / width, top=1 - top / height,
+                        bottom=bottom / height, **spacing)
+
+
 def _direction(angle: float) -> np.ndarray:
     """Unit vector at `angle` from the upward vertical, forward pitch positive, (2,)."""
     return np.array([np.sin(angle), np.cos(angle)])
@@ -46,16 +56,31 @@ def _reference(ax, origin, angle, length=0.22):
     ax.plot([origin[0], end[0]], [origin[1], end[1]], ls="--", color="0.5", lw=0.9)
 
 
+ROBOT_CHAINS = ((("stance_foot", "stance_knee", "hip"), STANCE_COLOR),
+                (("hip", "swing_knee", "swing_foot"), SWING_COLOR),
+                (("hip", "torso_top"), TORSO_COLOR))
+"""The stick figure's polylines (named points of `Rabbit.points`) and their colours."""
+
+
 def draw_robot(ax, points: dict, *, alpha: float = 1.0, lw: float = 2.5) -> None:
     """Stick figure from `Rabbit.points` output: stance leg blue, swing leg red, torso black."""
-    chains = [(("stance_foot", "stance_knee", "hip"), STANCE_COLOR),
-              (("hip", "swing_knee", "swing_foot"), SWING_COLOR),
-              (("hip", "torso_top"), TORSO_COLOR)]
-    for names, color in chains:
-        xy = np.array([points[n] for n in names])
-        ax.plot(xy[:, 0], xy[:, 1], color=color, lw=lw, alpha=alpha, solid_capstyle="round")
-    xy = np.array(list(points.values()))
-    ax.plot(xy[:, 0], xy[:, 1], "o", color="0.2", ms=3, alpha=alpha)
+    draw_robots(ax, [points], alpha=alpha, lw=lw)
+
+
+def draw_robots(ax, poses: list[dict], *, alpha: float = 1.0, lw: float = 2.5) -> None:
+    """Many stick figures (each a `Rabbit.points` dict, world coordinates) at once: one
+    collection per colour and one marker line for every joint (one Line2D per limb cost
+    seconds for a walk's hundreds of figures). Updates the axes' data limits."""
+    from matplotlib.collections import LineCollection
+
+    if not poses:
+        return
+    for names, color in ROBOT_CHAINS:
+        segments = [np.array([pose[n] for n in names]) for pose in poses]
+        ax.add_collection(LineCollection(segments, colors=color, linewidths=lw, alpha=alpha,
+                                         capstyle="round", joinstyle="round"))
+    joints = np.concatenate([np.array(list(pose.values())) for pose in poses])
+    ax.plot(joints[:, 0], joints[:, 1], "o", color="0.2", ms=3, alpha=alpha)
 
 
 def plot_angle_convention(robot, path: Path | str, q=SAMPLE_Q) -> Path:
@@ -159,6 +184,23 @@ def _draw_head_constraints(ax, robot, result, ceiling=None, obstacle=None) -> No
                                 zorder=0))
 
 
+def world_poses(robot, result, ticks) -> list[dict]:
+    """The robot's named points (`Rabbit.points`) at each tick index in `ticks`, in world
+    coordinates (the stance foot at its `stance_x`), m."""
+    return [{name: p + np.array([result.stance_x[k], 0.0])
+             for name, p in robot.points(result.q[k]).items()} for k in ticks]
+
+
+def ticks_every(t: np.ndarray, every: float, t0: float, t1: float) -> list[int]:
+    """Indices of the first tick at or after t0, t0 + every, ... up to t1 (s)."""
+    ticks, next_t = [], t0
+    for k in np.flatnonzero((t >= t0) & (t <= t1)):
+        if t[k] >= next_t:
+            ticks.append(int(k))
+            next_t += every
+    return ticks
+
+
 def plot_stick_walk(robot, result, path, every: float = 0.08, scenario=None, t_range=None,
                     title=None, show_head_constraints: bool = False) -> Path:
     """Stick figures every `every` s along the walk (or within t_range (t0, t1) s), in world
@@ -170,14 +212,9 @@ def plot_stick_walk(robot, result, path, every: float = 0.08, scenario=None, t_r
     if show_head_constraints and scenario is not None:
         _draw_head_constraints(ax, robot, result, scenario.ceiling, scenario.obstacle)
     t0, t1 = t_range if t_range is not None else (result.t[0], result.t[-1])
-    next_t = t0
-    for t, q, x in zip(result.t, result.q, result.stance_x):
-        if t > t1:
-            break
-        if t >= next_t:
-            pts = {k: v + np.array([x, 0.0]) for k, v in robot.points(q).items()}
-            draw_robot(ax, pts, alpha=0.55, lw=1.4)
-            next_t += every
+    draw_robots(ax, world_poses(robot, result, ticks_every(result.t, every, t0, t1)),
+                alpha=0.55, lw=1.4)
+    ax.autoscale_view()
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
@@ -186,7 +223,80 @@ def plot_stick_walk(robot, result, path, every: float = 0.08, scenario=None, t_r
         in_view = (result.t >= t0) & (result.t <= t1)
         xs = result.stance_x[in_view]
         ax.set_xlim(xs.min() - 0.7, xs.max() + 1.0)
-    fig.tight_layout()
+    set_margins(fig)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+STEPS_PER_PANEL = 5
+"""Steps in each panel of the walk's stick figure (`plot_stick_steps`)."""
+MAX_PANELS = 6
+"""Panels of the walk's stick figure at most: a longer walk shows its last
+MAX_PANELS * STEPS_PER_PANEL steps (where it ended)."""
+POSES_PER_STEP = 4
+"""Stick figures per step: at its start and at a quarter, half and three quarters of it."""
+
+
+def step_ticks(result) -> dict[int, np.ndarray]:
+    """{step index (from 0, as summary.json): the indices of its ticks} for every step of
+    `result` with a tick (the last may be unfinished: the walk ended in it)."""
+    step = result.step_of_tick()
+    return {int(k): np.flatnonzero(step == k) for k in np.unique(step)}
+
+
+def plot_stick_steps(robot, result, path, scenario=None) -> Path:
+    """The walk as stick figures, `POSES_PER_STEP` a step, in panels of `STEPS_PER_PANEL`
+    steps at one scale (two columns; at most `MAX_PANELS`, the last steps of a longer
+    walk), over the scenario's footholds; under each landing its step's index."""
+    ticks = step_ticks(result)
+    steps = sorted(ticks)
+    first = steps[0] + max(0, -(-len(steps) // STEPS_PER_PANEL) - MAX_PANELS) * STEPS_PER_PANEL
+    groups = [steps[i:i + STEPS_PER_PANEL]
+              for i in range(steps.index(first), len(steps), STEPS_PER_PANEL)]
+    landed = {s.index: s for s in result.steps}
+    panels = []
+    for group in groups:
+        chosen = []
+        for k in group:
+            picks = ticks[k][(np.arange(POSES_PER_STEP) * len(ticks[k])) // POSES_PER_STEP]
+            chosen += sorted(set(picks.tolist()))
+        last = ticks[group[-1]][-1]  # the group's last pose: its end
+        poses = world_poses(robot, result, chosen + [int(last)])
+        xs = np.array([p[0] for pose in poses for p in pose.values()])
+        panels.append((group, poses, xs.min(), xs.max()))
+    width = max(x1 - x0 for _, _, x0, x1 in panels) + 0.3  # m, every panel's
+    columns = 1 if len(panels) == 1 else 2
+    rows = -(-len(panels) // columns)
+    panel_in = 12.0 / columns
+    fig, axes = plt.subplots(rows, columns, squeeze=False,
+                             figsize=(12, rows * (panel_in * 1.85 / width + 0.45) + 0.5))
+    footholds = foothold_intervals(scenario)
+    for ax, (group, poses, x0, _) in zip(axes.flat, panels):
+        draw_ground(ax, footholds)
+        draw_robots(ax, poses, alpha=0.7, lw=1.4)
+        for k in group:
+            if k in landed:  # the stance foot of step k + 1: where step k landed
+                s = landed[k]
+                x = result.stance_x[ticks[k][0]] + s.step_length
+                ax.text(x, -0.13, str(k), ha="center", va="top", fontsize=7,
+                        color="tab:green" if s.in_range in (True, None) else "tab:red")
+        ax.set_xlim(x0 - 0.15, x0 - 0.15 + width)
+        ax.set_ylim(-0.25, 1.6)
+        ax.set_aspect("equal")
+        ax.set_title(f"steps {group[0]}-{group[-1]}" if len(group) > 1 else
+                     f"step {group[0]}", fontsize=9)
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    shown = sum(len(group) for group, *_ in panels)
+    fig.suptitle(f"RABBIT walking: {POSES_PER_STEP} figures a step (stance leg blue, swing leg "
+                 f"red); under each landing its step (red: off its foothold)"
+                 + ("" if shown == len(steps) else f"; the last {shown} of {len(steps)} steps"),
+                 fontsize=10)
+    fig.supxlabel("x (m)", fontsize=9)
+    fig.supylabel("z (m)", fontsize=9)
+    set_margins(fig, left=0.75, right=0.15, top=0.65, bottom=0.6, hspace=0.3, wspace=0.12)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
@@ -222,12 +332,8 @@ def plot_fig5(robot, panels, path, every: float = 0.07) -> Path:
         t0, t1 = step_window(result, panel["steps"])
         ax.axhline(0.0, color="saddlebrown", lw=1.2)
         _draw_head_constraints(ax, robot, result, scenario.ceiling, scenario.obstacle)
-        next_t = t0
-        for t, q, x in zip(result.t, result.q, result.stance_x):
-            if t0 <= t <= t1 and t >= next_t:
-                pts = {k: v + np.array([x, 0.0]) for k, v in robot.points(q).items()}
-                draw_robot(ax, pts, alpha=0.45, lw=1.2)
-                next_t += every
+        draw_robots(ax, world_poses(robot, result, ticks_every(result.t, every, t0, t1)),
+                    alpha=0.45, lw=1.2)
         head = _head_track(robot, result, t0, t1)
         ax.plot(head[:, 0], head[:, 1], color="tab:blue", lw=1.8,
                 label=f"head, clearance {100 * panel['clearance_m']:+.1f} cm")

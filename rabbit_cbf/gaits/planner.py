@@ -13,14 +13,18 @@ longer owns one gait for its life.
 
 from __future__ import annotations
 
+import functools
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from rabbit_model import state as st
 from rabbit_cbf.gaits.crouch import CrouchLibrary
 from rabbit_cbf.gaits.gait import Gait, reanchored
-from rabbit_cbf.gaits.library import DEFAULT_START_STEP, GaitLibrary, bracket
+from rabbit_cbf.gaits.library import (DEFAULT_START_STEP, LIBRARY_FILES, GaitLibrary,
+                                      bracket)
 
 GAIT_CHOICES = ("library", "nominal", "library-periodic")
 """library: transitions T(L_prev, c_in, L_next) with one-step preview; nominal: the paper's
@@ -53,6 +57,8 @@ class NominalPlanner:
     name = "nominal"
     library = None
     """No gait library (summary.json's `library` is null)."""
+    on_clamp = None
+    """(Nothing to clamp: the one gait is planned as it is.)"""
 
     def __init__(self, gait: Gait):
         self.gait = gait
@@ -108,9 +114,12 @@ class LibraryPlanner:
         planned from `crouch` (a `CrouchLibrary`, default the shipped one) by
         `CrouchLibrary.families`; a head room no family passes is refused (ValueError) here,
         before any simulation.
+    on_clamp: callable(str) or None (the default): given `clamp_warning`'s line for every
+        step planned with an index clamped to the grid (`Walk.run(notes=...)` sets it).
     """
 
     name = "library"
+    on_clamp = None
 
     def __init__(self, library: GaitLibrary, mode: str = "transitions", reanchor: bool = True,
                  default_step: float = DEFAULT_START_STEP, crouch: CrouchLibrary | None = None,
@@ -176,6 +185,8 @@ class LibraryPlanner:
                 alpha, tb = anchored
                 plan["reanchored"] = True
         self.plans.append(plan)
+        if plan["clamped"] and self.on_clamp is not None:
+            self.on_clamp(clamp_warning(plan, lib, self.library))
         return Gait(alpha=alpha, theta_bounds=np.asarray(tb, dtype=float),
                     q_minus=np.full(st.N_Q, np.nan), dq_minus=np.full(st.N_Q, np.nan),
                     q_plus=np.asarray(context.q, float), dq_plus=np.asarray(context.dq, float),
@@ -190,3 +201,68 @@ class LibraryPlanner:
         part; the plans carry no state between steps)."""
         plans, self.plans = self.plans, []
         return plans
+
+
+@functools.lru_cache(maxsize=None)
+def _shipped_grid(path: Path) -> tuple[float, float] | None:
+    """(first, last) m of the step grid of the shipped library file `path`; None if it is
+    missing or unreadable (it is then no suggestion)."""
+    try:
+        grid = json.loads(Path(path).read_text())["step_grid"]
+        return float(grid[0]), float(grid[-1])
+    except (OSError, ValueError, KeyError, IndexError, TypeError):
+        return None
+
+
+def shipped_grids() -> dict[str, tuple[float, float]]:
+    """{name: (first, last) m} of the step grids of the shipped gait libraries
+    (`library.LIBRARY_FILES`: standard 0.20-0.65 m, wide 0.15-0.75 m)."""
+    grids = {name: _shipped_grid(path) for name, (path, _) in LIBRARY_FILES.items()}
+    return {name: grid for name, grid in grids.items() if grid is not None}
+
+
+def library_label(library: GaitLibrary) -> str:
+    """How a warning names `library`: "the standard library" / "the wide library" for a
+    shipped one, else "the library <path>"."""
+    path = None if library.path is None else Path(library.path).resolve()
+    for name, (shipped, _) in LIBRARY_FILES.items():
+        if path is not None and path == Path(shipped).resolve():
+            return f"the {name} library"
+    return f"the library {library.path}" if library.path is not None else "the gait library"
+
+
+def clamp_warning(plan: dict, table: GaitLibrary, library: GaitLibrary) -> str:
+    """One line: step `plan["step"]` (numbered from 0, as summary.json's planner[].step) was
+    planned with `plan["clamped"]` indices outside the grid of `table` (the transition table
+    used: `library` itself, or one of its crouched families'). For a step length (L_next,
+    the foothold's centre; L_prev, the step just taken) it names the length asked, the grid,
+    the length planned instead, and the shipped library whose grid covers it (`--library
+    NAME`) or that none does (and how to build one); for the speed factor c_in its grid at
+    L_prev."""
+    grid = (float(table.step_grid[0]), float(table.step_grid[-1]))
+    label = library_label(library)
+    if table is not library:
+        label += "'s crouched family"
+    parts = []
+    for name in plan["clamped"]:
+        if name in ("L_next", "L_prev"):
+            asked = plan[name]
+            what = ("planned length" if name == "L_next" else
+                    "the previous step's length")
+            edge = min(max(asked, grid[0]), grid[1])
+            covering = [n for n, (lo, hi) in shipped_grids().items() if lo <= asked <= hi]
+            advice = (f"--library {covering[0]} covers it" if covering else
+                      "no shipped library covers it ("
+                      + ", ".join(f"{n} {lo:.3f}-{hi:.3f} m"
+                                  for n, (lo, hi) in shipped_grids().items())
+                      + "): build one with python -m gaitopt.library --grid A:B --out PATH "
+                        "and give --library PATH")
+            parts.append(f"{what} {asked:.3f} m ({name}) is outside {label}'s step grid "
+                         f"{grid[0]:.3f}-{grid[1]:.3f} m, planned as {edge:.3f} m; {advice}")
+        elif name == "c_in":
+            i = int(np.argmin(np.abs(table.step_grid - plan["L_prev"])))
+            speeds = table.speed_grid[i]
+            parts.append(f"speed factor c_in {plan['c_in']:.3f} is outside {label}'s speed "
+                         f"grid {speeds[0]:.3f}-{speeds[-1]:.3f} at L_prev "
+                         f"{plan['L_prev']:.3f} m, planned from its edge")
+    return f"warning: step {plan['step']}: " + "; ".join(parts)

@@ -1,6 +1,7 @@
-"""Run a walk: `run(spec, out=None, progress=None, figures=True) -> WalkRecord`, and write what
-`rabbit-cbf walk` writes (docs/formats.md): summary.json (the spec whole, so the walk reruns
-itself: `WalkSpec.from_summary`), trajectory.npz and the scenario's PNG figures.
+"""Run a walk: `run(spec, out=None, progress=None, figures=Figures.ALL, notes=None) ->
+WalkRecord`, and write what `rabbit-cbf walk` writes (docs/formats.md): summary.json (the spec
+whole, so the walk reruns itself: `WalkSpec.from_summary`), trajectory.npz and the scenario's
+figures (`Figures`: all, all but the GIF, or none).
 
 `Walk(spec)` builds the walk once: the terrain (`scenario`), handed to the controller (its
 barriers), the planner (the head room per step) and the simulator's foothold judge; then
@@ -10,6 +11,7 @@ barriers), the planner (the head room per step) and the simulator's foothold jud
 from __future__ import annotations
 
 import contextlib
+import enum
 import os
 import signal
 import threading
@@ -32,6 +34,35 @@ from rabbit_cbf.runs.streaming import STREAM_STEPS, SummaryMerger, TrajectoryStr
 from rabbit_cbf.terrain import Scenario
 
 _SHARED_MODELS: dict = {}
+
+
+class Figures(enum.Enum):
+    """Which figures a walk written to a directory draws there, besides summary.json and
+    trajectory.npz (`run(..., figures=...)`, `walk --no-figures` / `--no-gif`):
+
+        Figures.ALL     the PNGs and, with footholds, walk.gif (the default)
+        Figures.NO_GIF  the PNGs only (the GIF is the slowest figure)
+        Figures.NONE    no figures (a campaign's walks)
+
+    `Figures.of` also takes True (ALL) and False (NONE)."""
+
+    ALL = "all"
+    NO_GIF = "no-gif"
+    NONE = "none"
+
+    @classmethod
+    def of(cls, value) -> Figures:
+        """`value` as a `Figures`: one already, True (ALL), False (NONE) or its value
+        ("all", "no-gif", "none"); anything else is a ValueError."""
+        if isinstance(value, cls):
+            return value
+        if value is True or value is False:
+            return cls.ALL if value else cls.NONE
+        try:
+            return cls(value)
+        except ValueError:
+            raise ValueError(f"figures must be one of {[f.name for f in cls]} (Figures.ALL, "
+                             f"...) or True / False, got {value!r}") from None
 
 
 def _model_files_now() -> tuple | None:
@@ -124,14 +155,38 @@ class Walk:
         (`terrain.Footholds.limits`), or None without footholds."""
         return None if self.scenario.footholds is None else self.scenario.footholds.limits
 
-    def run(self, out: Path | str | None = None, progress=None, figures: bool = True, *,
-            stop_on_interrupt: bool = True) -> WalkRecord:
+    def run(self, out: Path | str | None = None, progress=None,
+            figures: Figures | bool = Figures.ALL, *, stop_on_interrupt: bool = True,
+            notes=None) -> WalkRecord:
         """Simulate the walk; write its files into `out` (if given). progress:
-        callable(StepRecord) after each impact. figures: draw the PNGs into `out`.
+        callable(StepRecord) after each impact. figures: which figures to draw into `out`
+        (`Figures`, or True / False). notes: callable(str), given one line of text for each
+        step the planner clamped to its gait library's grid (a warning: see
+        `planner.clamp_warning`) and for each figure as it is drawn ("drawing 8 figures
+        ...", then "  1/8 stick_figure.png", ...); None: silent.
         stop_on_interrupt: Ctrl-C / SIGTERM end the walk at its next tick and the partial run
         is returned and written (`stop_on_signals`); False leaves the signals alone (a
         campaign handles them itself). A walk written to `out` in the hybrid simulator
         streams its records to disk in parts (`MAX_STEPS` bounds the others)."""
+        figures = Figures.of(figures)
+        with self._clamp_notes(notes):
+            return self._run(out, progress, figures, stop_on_interrupt, notes)
+
+    @contextlib.contextmanager
+    def _clamp_notes(self, notes):
+        """While inside: the planner's clamp warnings go to `notes` (a planner without
+        `on_clamp`, e.g. one replaced in Python, stays silent)."""
+        if notes is None or not hasattr(self.planner, "on_clamp"):
+            yield
+            return
+        before, self.planner.on_clamp = self.planner.on_clamp, notes
+        try:
+            yield
+        finally:
+            self.planner.on_clamp = before
+
+    def _run(self, out, progress, figures: Figures, stop_on_interrupt: bool,
+             notes) -> WalkRecord:
         spec, sim = self.spec, self.simulator
         # Only the hybrid simulator streams: a part starts from the last one's post-impact
         # state, which is the whole state of the hybrid model but not of MuJoCo's contact.
@@ -149,27 +204,41 @@ class Walk:
                 if (run_dir is not None and spec.steps > STREAM_STEPS
                         and spec.simulator.name == "hybrid"):
                     return WalkRecord(spec, self._run_streamed(run_dir, q0, dq0, progress,
-                                                               figures, stopped), None)
+                                                               (figures, notes), stopped),
+                                      None)
                 start = time.perf_counter()
                 result = sim.run(self.controller, q0, dq0, spec.steps, footholds=self.footholds,
                                  progress=progress, planner=self.planner)
                 summary = self.summary(result, time.perf_counter() - start)
                 if run_dir is not None:  # an interrupt now waits until the files are whole
-                    draw = ((lambda staging: self.draw_figures(result, staging, stopped))
-                            if figures else None)
+                    draw = ((lambda staging: self.draw_figures(result, staging, stopped,
+                                                               figures, notes))
+                            if figures is not Figures.NONE else None)
                     write_outputs(result, summary, run_dir, draw, stopped)
         finally:
             if run_dir is not None:
                 run_dir.release()
         return WalkRecord(spec, summary, result)
 
-    def draw_figures(self, result: WalkResult, directory: Path, stop=None) -> list[Path]:
-        """The walk's figures (`figures.walk.walk_figures`) drawn into `directory`; stop:
-        callable() -> bool, asked between figures."""
-        from rabbit_cbf.figures.walk import walk_figures
+    def draw_figures(self, result: WalkResult, directory: Path, stop=None,
+                     figures: Figures | bool = Figures.ALL, notes=None) -> list[Path]:
+        """The walk's figures (`figures.walk.walk_figures`, all or all but the GIF: `figures`)
+        drawn into `directory`; stop: callable() -> bool, asked between figures; notes:
+        callable(str), a line as the drawing starts and one per figure."""
+        figures = Figures.of(figures)
+        if figures is Figures.NONE:
+            return []
+        from rabbit_cbf.figures.walk import walk_figure_set, walk_figures
 
-        return walk_figures(self.robot, self.gait, result, directory, self.scenario,
-                            u_max=float(self.controller.torque_limit), stop=stop)
+        def progress(name: str, number: int, total: int) -> None:
+            if number == 1:
+                notes(f"drawing {total} figure{'s' if total > 1 else ''} ...")
+            notes(f"  {number}/{total} {name}")
+
+        drawn = walk_figure_set(self.robot, self.gait, result, self.scenario,
+                                u_max=float(self.controller.torque_limit),
+                                gif=figures is Figures.ALL, stop=stop)
+        return walk_figures(drawn, directory, stop, None if notes is None else progress)
 
     def summary(self, result: WalkResult, wall: float, planner_record=None) -> dict:
         """summary.json of a finished (or stopped) walk, or of one part of a streamed one."""
@@ -197,12 +266,14 @@ class Walk:
             summary["spec"]["controller_replaced"] = True
         return summary
 
-    def _run_streamed(self, run_dir: RunDirectory, q, dq, progress, figures, stopped) -> dict:
+    def _run_streamed(self, run_dir: RunDirectory, q, dq, progress, drawing, stopped) -> dict:
         """A walk of more than `STREAM_STEPS` steps in parts of that many
         (`rabbit_cbf.runs.streaming`): every part's records go to disk as soon as it ends; the
-        figures show the first part. Returns the summary; its `steps` and `planner` lists
-        only for at most `MAX_STEPS` steps (longer ones are in summary.json only)."""
+        figures show the first part. drawing: (`Figures`, notes) of `run`. Returns the
+        summary; its `steps` and `planner` lists only for at most `MAX_STEPS` steps (longer
+        ones are in summary.json only)."""
         sim, ctrl, steps = self.simulator, self.controller, self.spec.steps
+        figures, notes = drawing
         scratch = run_dir.scratch("stream")
         stream, merger = TrajectoryStream(scratch / "arrays"), SummaryMerger(scratch)
         figure_files: list[Path] = []
@@ -221,8 +292,8 @@ class Walk:
                               in part.extra.get("per_tick", {}).items()}})
             stream.append({"impact_t": part.impact_t, "impact_q": part.impact_q,
                            "impact_dq": part.impact_dq})
-            if k == 0 and figures and part.t.size:
-                figure_files = self.draw_figures(part, scratch, stopped)
+            if k == 0 and figures is not Figures.NONE and part.t.size:
+                figure_files = self.draw_figures(part, scratch, stopped, figures, notes)
             qp_ticks = ctrl.log.outcome != NO_QP  # (io-pd's ticks solve no QP: no QP timing)
             merger.add(summary, ctrl.log.tick_s[qp_ticks], ctrl.log.solve_s[qp_ticks],
                        t_first=float(part.t[0]) if part.t.size else None,
@@ -258,10 +329,11 @@ class Walk:
 
 
 def run(spec: WalkSpec, out: Path | str | None = None, progress=None,
-        figures: bool = True) -> WalkRecord:
-    """Build the walk of `spec` and run it (`Walk(spec).run(out, progress, figures)`):
-    simulate it and, with `out`, write its files there. Returns its `WalkRecord`."""
-    return Walk(spec).run(out, progress, figures)
+        figures: Figures | bool = Figures.ALL, notes=None) -> WalkRecord:
+    """Build the walk of `spec` and run it (`Walk(spec).run(out, progress, figures,
+    notes=notes)`): simulate it and, with `out`, write its files there (figures: `Figures`:
+    ALL, NO_GIF or NONE; True / False for ALL / NONE). Returns its `WalkRecord`."""
+    return Walk(spec).run(out, progress, figures, notes=notes)
 
 
 @contextlib.contextmanager
@@ -294,6 +366,20 @@ WALK_FILES = ("trajectory.npz", "stick_figure.png", "joints_torques.png", "phase
               "walk.gif")
 """Every file besides summary.json a walk can write (`figures.walk.walk_figures` names the
 figures): an older run's are cleared from a reused directory."""
+
+
+OPEN_FIRST = (("head_constraint.png", "the head under the ceiling / around the obstacle"),
+              ("step_lengths.png", "each step's length against its foothold"),
+              ("stick_figure.png", "the walk as stick figures, step by step"))
+"""The figure a walk's reader opens first, in order of preference (the first one written),
+with what it shows."""
+
+
+def first_figure(files) -> tuple[str, str] | None:
+    """(file name, what it shows) of the figure among `files` (summary.json's `files`) to
+    open first (`OPEN_FIRST`), or None (no figures)."""
+    names = {Path(f).name for f in files}
+    return next(((name, what) for name, what in OPEN_FIRST if name in names), None)
 
 
 def write_outputs(result: WalkResult, summary: dict, out, draw=None, stop=None) -> list[Path]:
