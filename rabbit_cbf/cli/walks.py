@@ -75,7 +75,10 @@ def _run_and_report(command: str, walk, out: Path, figures) -> int:
             f"wrote the partial run to {out}",
             file=sys.stderr)
         return EXIT_INTERRUPTED
-    status = "completed" if summary["completed"] else f"ended early: {summary['failure']}"
+    failed_in = (summary.get("failure_record") or {}).get("step")
+    status = ("completed" if summary["completed"] else
+              f"ended early{'' if failed_in is None else ' in ' + step_label(failed_in, steps)}"
+              f": {summary['failure']}")
     violated = summary["constraint_violated"]
     if violated:
         status += f"; CONSTRAINT VIOLATED: {describe_violations(violated)}"
