@@ -83,11 +83,12 @@ def _font(size: int):
 
 
 class FrameDrawer:
-    """Draws one frame of the walk at a time (`frame(k)`, an image of the world around the
-    hip at tick k). robot: `Rabbit` (its `points`); result: the `WalkResult`; footholds:
-    [(x_start, x_end)] m or None."""
+    """Draws the frames of the walk (`frame(k)`: the world around the hip at tick k).
+    robot: `Rabbit` (its `points`); result: the `WalkResult`; footholds: [(x_start, x_end)]
+    m or None; ticks: the ticks that will be drawn (the background is drawn once, as one
+    strip over the x they span, and each frame is cut from it)."""
 
-    def __init__(self, robot, result, footholds=None):
+    def __init__(self, robot, result, footholds=None, ticks=None):
         self.robot, self.result, self.footholds = robot, result, footholds
         s = SUPERSAMPLE
         self.scale = PX_PER_M * s
@@ -96,31 +97,54 @@ class FrameDrawer:
         self.height = self.scene_height + (TITLE_PX + AXIS_PX) * s
         self.font = _font(11 * s)
         self.step_of_tick = result.step_of_tick()
+        ticks = np.arange(len(result.t)) if ticks is None else np.asarray(ticks)
+        hips = np.array([self._hip_x(k) for k in ticks])
+        self.strip_left = float(hips.min() + VIEW_X[0]) - 0.05
+        span = float(hips.max() - hips.min()) + (VIEW_X[1] - VIEW_X[0]) + 0.1
+        self.strip = self._background(int(np.ceil(span * self.scale)))
+
+    def _hip_x(self, k: int) -> float:
+        return float(self.robot.points(self.result.q[k])["hip"][0] + self.result.stance_x[k])
 
     def _px(self, x, z, left: float) -> tuple[float, float]:
-        """Pixel of world point (x, z) m in a frame whose left edge is at x = left."""
+        """Pixel of world point (x, z) m in an image whose left edge is at x = left."""
         return ((x - left) * self.scale,
                 TITLE_PX * SUPERSAMPLE + (VIEW_Z[1] - z) * self.scale)
+
+    def _background(self, width: int) -> Image.Image:
+        """The strip behind every frame, `width` px from x = strip_left: the ground (dotted
+        with the footholds as pillars 0.08 m deep, or solid), the x axis every 0.5 m."""
+        s, left = SUPERSAMPLE, self.strip_left
+        image = Image.new("RGB", (width, self.height), WHITE)
+        draw = ImageDraw.Draw(image)
+        ground = self._px(left, 0.0, left)[1]
+        if self.footholds:
+            for x in range(0, width, 6 * s):
+                draw.line([(x, ground), (x + 2 * s, ground)], fill=COLOURS["dots"], width=s)
+            for x0, x1 in self.footholds:
+                (a, top), (b, bottom) = self._px(x0, 0.0, left), self._px(x1, -0.08, left)
+                draw.rectangle([a, top, b, bottom], fill=COLOURS["foothold"])
+        else:
+            draw.line([(0, ground), (width, ground)], fill=COLOURS["ground"],
+                      width=int(1.5 * s))
+        axis = self.scene_height + TITLE_PX * s
+        draw.line([(0, axis), (width, axis)], fill=COLOURS["text"], width=s)
+        for x in np.arange(np.ceil(left / 0.5) * 0.5, left + width / self.scale, 0.5):
+            px = self._px(x, 0.0, left)[0]
+            draw.line([(px, axis), (px, axis + 3 * s)], fill=COLOURS["text"], width=s)
+            draw.text((px, axis + 4 * s), f"{x:.1f}", fill=COLOURS["text"], font=self.font,
+                      anchor="mt")
+        return image
 
     def frame(self, k: int) -> Image.Image:
         """Tick k's frame, mapped onto `PALETTE` ("P" image)."""
         s, result = SUPERSAMPLE, self.result
         offset = np.array([result.stance_x[k], 0.0])
         points = {name: p + offset for name, p in self.robot.points(result.q[k]).items()}
-        left = points["hip"][0] + VIEW_X[0]
-        image = Image.new("RGB", (self.width, self.height), WHITE)
+        shift = int(round((points["hip"][0] + VIEW_X[0] - self.strip_left) * self.scale))
+        left = self.strip_left + shift / self.scale  # (the camera moves by whole pixels)
+        image = self.strip.crop((shift, 0, shift + self.width, self.height))
         draw = ImageDraw.Draw(image)
-        ground = self._px(left, 0.0, left)[1]
-        if self.footholds:
-            for x in np.arange(0, self.width, 6 * s):  # a dotted ground line
-                draw.line([(x, ground), (x + 2 * s, ground)], fill=COLOURS["dots"], width=s)
-            for x0, x1 in self.footholds:  # pillars below the ground, 0.08 m deep
-                if x1 >= left and x0 <= left + self.width / self.scale:
-                    (a, top), (b, bottom) = self._px(x0, 0.0, left), self._px(x1, -0.08, left)
-                    draw.rectangle([a, top, b, bottom], fill=COLOURS["foothold"])
-        else:
-            draw.line([(0, ground), (self.width, ground)], fill=COLOURS["ground"],
-                      width=int(1.5 * s))
         for names, part in CHAINS:
             xy = [self._px(*points[n], left) for n in names]
             draw.line(xy, fill=COLOURS[part], width=int(2.5 * s), joint="curve")
@@ -131,12 +155,8 @@ class FrameDrawer:
             r = 2.0 * s
             draw.ellipse([x - r, z - r, x + r, z + r], fill=COLOURS["joint"])
         axis = self.scene_height + TITLE_PX * s
-        draw.line([(0, axis), (self.width, axis)], fill=COLOURS["text"], width=s)
-        for x in np.arange(np.ceil(left / 0.5) * 0.5, left + self.width / self.scale, 0.5):
-            px = self._px(x, 0.0, left)[0]
-            draw.line([(px, axis), (px, axis + 3 * s)], fill=COLOURS["text"], width=s)
-            draw.text((px, axis + 4 * s), f"{x:.1f}", fill=COLOURS["text"], font=self.font,
-                      anchor="mt")
+        draw.rectangle([self.width - 40 * s, axis + 2 * s, self.width, self.height],
+                       fill=WHITE)  # (room for the unit over the tick labels)
         draw.text((self.width - 3 * s, axis + 4 * s), "x (m)", fill=COLOURS["text"],
                   font=self.font, anchor="rt")
         draw.text((self.width / 2, 3 * s),
@@ -159,9 +179,10 @@ def animate_walk(robot, result, path, footholds=None, stop=None) -> Path:
     time, a frame every `GIF_FRAME_S` s (about 0.5 MB for 30 steps). stop: callable() ->
     bool, asked before every frame: True abandons the GIF (`FiguresStopped`; nothing is
     written)."""
-    drawer = FrameDrawer(robot, result, footholds)
+    ticks = frame_ticks(result.t)
+    drawer = FrameDrawer(robot, result, footholds, ticks)
     frames = []
-    for k in frame_ticks(result.t):
+    for k in ticks:
         if stop is not None and stop():
             raise FiguresStopped
         frames.append(drawer.frame(int(k)))

@@ -146,9 +146,10 @@ def nominal_orbit(robot, gait, n: int = 200):
 
 
 def _draw_footholds(ax, footholds, depth: float = 0.08) -> None:
-    """Footholds [(x_start, x_end)] as black pillars below the ground line (paper Fig. 7)."""
-    for x0, x1 in footholds:
-        ax.add_patch(plt.Rectangle((x0, -depth), x1 - x0, depth, color="k", zorder=3))
+    """Footholds [(x_start, x_end)] as black pillars below the ground line (paper Fig. 7),
+    one collection (a patch each cost a tenth of a second a panel)."""
+    ax.broken_barh([(x0, x1 - x0) for x0, x1 in footholds], (-depth, depth), color="k",
+                   zorder=3)
 
 
 def foothold_intervals(scenario) -> list | None:
