@@ -292,7 +292,8 @@ def plot_stick_steps(robot, result, path, scenario=None) -> Path:
         ax.set_visible(False)
     shown = sum(len(group) for group, *_ in panels)
     fig.suptitle(f"RABBIT walking: {POSES_PER_STEP} figures a step (stance leg blue, swing leg "
-                 f"red); under each landing its step (red: off its foothold)"
+                 f"red); under each landing its step"
+                 + (" (red: off its foothold)" if footholds else "")
                  + ("" if shown == len(steps) else f"; the last {shown} of {len(steps)} steps"),
                  fontsize=10)
     fig.supxlabel("x (m)", fontsize=9)
