@@ -55,10 +55,11 @@ library-check: codegen
 	$(VENV)/bin/rabbit-cbf library-check --pairs 200 --out $(OUT)/library-check
 
 ## Campaigns: every results table in docs/results.md comes from a campaign.json shipped in
-## docs/results/campaigns/<row>/, written by these targets; each target ends by rebuilding
-## docs/results.md from the shipped files (rabbit-cbf results), never by hand.
+## docs/results/campaigns/<row>/, written by these targets (--force: each replaces the row it
+## rebuilds); each target ends by rebuilding docs/results.md from the shipped files
+## (rabbit-cbf results), never by hand.
 RESULTS := docs/results/campaigns
-RUN_CAMPAIGN := $(VENV)/bin/rabbit-cbf campaign --scenario footholds --jobs 2
+RUN_CAMPAIGN := $(VENV)/bin/rabbit-cbf campaign --scenario footholds --jobs 2 --force
 
 ## campaigns: the foothold tables: 50 seeds x 30 steps per row, 2 worker processes (about
 ##       1-3 min per row, 25 min in all).

@@ -335,11 +335,23 @@ def added_seeds(spec: CampaignSpec, earlier: dict) -> list[int]:
     return [seed for seed in spec.seeds if seed not in planned]
 
 
-TABLE_HEADER = ("| campaign | options | steps landed | runs completed | landing error median "
-                "/ max (mm) | max \\|u\\| (N m) | min F_n (N) | max \\|t/n\\| | failed QP ticks | "
-                "ended by | wall (s) |\n"
-                "|---|---|---|---|---|---|---|---|---|---|---|")
-"""The campaign table's header (`table_row` writes its rows)."""
+TABLE_COLUMNS = ("campaign", "options", "steps landed", "runs completed",
+                 "landing error median / max (mm)", "max \\|u\\| (N m)", "min F_n (N)",
+                 "max \\|t/n\\|", "failed QP ticks", "ended by", "wall (s)")
+"""The campaign table's columns (`table_row` writes its rows); the last, the wall time, is
+left out where the table is a shipped result (docs/results.md): it measures the machine's
+load as much as the campaign."""
+
+
+def table_header(wall: bool = True, first: str = "campaign") -> str:
+    """The campaign table's markdown header: `TABLE_COLUMNS` (without the wall time unless
+    `wall`), the first column named `first`."""
+    columns = [first, *TABLE_COLUMNS[1:len(TABLE_COLUMNS) - (0 if wall else 1)]]
+    return "| " + " | ".join(columns) + " |\n" + "|" + "---|" * len(columns)
+
+
+TABLE_HEADER = table_header()
+"""The header of `campaign-table`'s table."""
 
 
 def landing_errors(record: dict) -> list[float]:
@@ -364,12 +376,13 @@ def landing_error_cell(record: dict) -> str:
     return f"{1000 * median:.1f} / {1000 * errors[-1]:.1f}"
 
 
-def table_row(record: dict, label: str) -> str:
+def table_row(record: dict, label: str, wall: bool = True) -> str:
     """One markdown row of `TABLE_HEADER` from a campaign record: the options that differ from
     the defaults (`campaign_options.changed_options`), steps landed of runs x steps, runs
     completed, the landing error (`landing_error_cell`), the worst |u|, F_n and |t/n| over
     every tick of every run (including the tick a failing run ended on), the failed QP
-    ticks, the failures by reason (most frequent first) and the campaign's wall time."""
+    ticks, the failures by reason (most frequent first) and (`wall`) the campaign's wall
+    time."""
     from rabbit_cbf.runs.campaign_options import changed_options
 
     runs, t = record["runs"], record["totals"]
@@ -384,7 +397,7 @@ def table_row(record: dict, label: str) -> str:
              _extreme(max, runs, "max_friction_ratio", "{:.2f}"),
              f"{sum(r['failed_qp_ticks'] for r in runs)}",
              ", ".join(f"{reason} {n}" for reason, n in ended) or "-",
-             f"{record['wall_time_s']:.0f}"]
+             *([f"{record['wall_time_s']:.0f}"] if wall else [])]
     return "| " + " | ".join(cell.replace("|", "\\|") for cell in cells) + " |"
 
 

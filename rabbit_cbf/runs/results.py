@@ -18,7 +18,7 @@ from pathlib import Path
 from rabbit_model.contract import REPO_ROOT
 from rabbit_cbf.files.outputs import publish_file
 from rabbit_cbf.runs.campaign_output import CAMPAIGN_NAME
-from rabbit_cbf.runs.campaign_record import (TABLE_HEADER, landing_error_cell, read_campaign,
+from rabbit_cbf.runs.campaign_record import (landing_error_cell, read_campaign, table_header,
                                              table_row)
 
 CAMPAIGNS_DIR = REPO_ROOT / "docs" / "results" / "campaigns"
@@ -90,8 +90,9 @@ COLUMNS = (
     "the landed steps; **max \\|u\\|**, **min F_n**, **max \\|t/n\\|**: the largest torque, "
     "the smallest normal ground force and the largest friction ratio over every tick of "
     "every run; **failed QP ticks**: ticks whose QP failed (a fallback torque was applied); "
-    "**ended by**: why the runs that ended early ended; **wall**: the campaign's wall time "
-    "on 2 worker processes.")
+    "**ended by**: why the runs that ended early ended. Wall times are left out: they "
+    "measure the machine's load as much as the campaign (each campaign.json records its "
+    "own).")
 
 
 def _target(row: str) -> str:
@@ -152,8 +153,8 @@ def headline_table(records: dict) -> str:
 
 def _section(section: Section, records: dict) -> list[str]:
     lines = [f"## {section.title}", "", f"{section.about} Written by `{section.target}`.", "",
-             TABLE_HEADER.replace("| campaign |", "| row |", 1)]
-    lines += [table_row(records[row], label) for row, label in section.rows]
+             table_header(wall=False, first="row")]
+    lines += [table_row(records[row], label, wall=False) for row, label in section.rows]
     if section.target == "make ceiling-campaigns":
         lines += ["", "| row | smallest head clearance (cm) | runs with the head through the "
                   "ceiling |", "|---|---|---|"]
