@@ -67,9 +67,10 @@ class Figures(enum.Enum):
 
 def _model_files_now(gait_file: Path | str | None = None) -> tuple | None:
     """What the shared models were loaded from, as it is now: the generated directory, the
-    gait file (`gait_file`, default the shipped nominal gait) and the (inode, size, mtime) of
-    the manifest and of the gait file; None if one is missing (loading then raises the error
-    that says so)."""
+    gait file (`gait_file`, default the shipped nominal gait), the (inode, size, mtime) of
+    the manifest and of the gait file, and the model hash (a gait checked against one model
+    is checked again under another: your own robot's parameters edited in a live session);
+    None if one is missing (loading then raises the error that says so)."""
     from rabbit_cbf.model import generated
     from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE
 
@@ -80,7 +81,7 @@ def _model_files_now(gait_file: Path | str | None = None) -> tuple | None:
         stats = [os.stat(path) for path in (directory / generated.MANIFEST_NAME, gait_path)]
     except OSError:
         return None
-    return (str(directory), str(gait_path.absolute()),
+    return (str(directory), str(gait_path.absolute()), generated.hash_model_inputs(),
             *((s.st_ino, s.st_size, s.st_mtime_ns) for s in stats))
 
 
@@ -88,7 +89,7 @@ def shared_models(gait_file: Path | str | None = None) -> tuple[Rabbit, Gait]:
     """This process's robot model and nominal gait (of `gait_file`, default the shipped one),
     loaded once and reused by every walk (loading the compiled model and the gait file each
     walk would cost more than a short walk), and loaded again (with its checks) when the
-    generated code or the gait file has changed or gone since."""
+    generated code, the gait file or the model has changed or gone since."""
     key = _model_files_now(gait_file)
     if key is None or key not in _SHARED_MODELS:
         _SHARED_MODELS.clear()
