@@ -15,7 +15,9 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[codegen,test,mujoco]'
+	@# (setuptools' editable install warns, as a UserWarning, that folders named like the
+	@#  packages take precedence: they are the packages; errors still print)
+	PYTHONWARNINGS=ignore::UserWarning $(PY) -m pip install --quiet -e '.[codegen,test,mujoco]'
 	touch $@
 
 ## codegen: derive the model with CasADi, write C into generated/, compile, write the manifest.
