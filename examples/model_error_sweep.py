@@ -22,9 +22,9 @@ for mass_scale in (0.9, 1.0, 1.1):
     campaign_dir = out / f"mass-{mass_scale}"
     # Run again into the same directory, the example resumes its finished campaigns: the
     # seeds they hold are not walked again (a new campaign would refuse to replace them).
+    again = (campaign_dir / "campaign.json").exists()
     record = run_campaign(CampaignSpec(walk, seeds=(0, 1)), campaign_dir, jobs=1,
-                          progress=None, figure=False,
-                          resume=(campaign_dir / "campaign.json").exists())
+                          progress=None, figure=False, existing="resume" if again else "refuse")
     print(f"mass x{mass_scale}: {record['totals']['steps_landed']}/"
           f"{record['totals']['steps_tried']} steps landed")
     rows.append(table_row(read_campaign(campaign_dir), f"mass x{mass_scale}"))

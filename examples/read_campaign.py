@@ -18,8 +18,9 @@ if len(sys.argv) > 2:
 else:
     campaign_dir = out / "tiny-campaign"
     spec = CampaignSpec(WalkSpec(TerrainSpec("footholds"), ControllerSpec(), steps=2), (0, 1))
+    again = (campaign_dir / "campaign.json").exists()                # run again: kept
     run_campaign(spec, campaign_dir, jobs=1, progress=None, figure=False,
-                 resume=(campaign_dir / "campaign.json").exists())   # run again: kept
+                 existing="resume" if again else "refuse")
 
 record = read_campaign(campaign_dir)     # checked field by field; refused if not finished
 columns = ("seed", "steps_landed", "steps_tried", "completed", "failure_reason",
