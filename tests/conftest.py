@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import pytest
 
 import rabbit_cbf as rc
 from rabbit_cbf.model import generated
+
+
+def pytest_configure(config):
+    """The tests interrupt walks with SIGINT, as Ctrl-C does, and check what is written. A
+    suite started as a background job of a script (`cmd &` without job control) inherits
+    SIGINT ignored, and so would every walk it starts (in this process or a child): the
+    interrupt tests would fail for the launcher's reason. Python's own handler is restored
+    (in each xdist worker too: each runs this)."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import re
 import shlex
-import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -105,27 +106,52 @@ def test_documented_command_parses(line):
 
 
 GAIT_DESIGN_COMMANDS = shell_commands(README.read_text(), "python -m gaitopt.design")
-"""Not run here (an IPOPT design at the full grid takes 30-160 s): the design command's own
-test runs it; the README's walk of the designed gait runs on a copy of the shipped one."""
+"""The README's gait design: run verbatim by `test_readme_commands_run_verbatim` (an IPOPT
+design at the full grid: about 30 s on a quiet machine)."""
 
 
 @pytest.mark.slow
 def test_readme_commands_run_verbatim(tmp_path, monkeypatch):
-    """Every `rabbit-cbf` line of the README, in order, from a directory of its own: each
-    exits 0. The designed gait a walk reads (`--gait out/...json`) is the shipped nominal
-    gait, which is what `python -m gaitopt.design` writes."""
-    from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE
-
+    """Every command line of the README but `make`'s, in order, from a directory of its own:
+    the gait design (`python` is this interpreter) and every `rabbit-cbf` line, each exits
+    0; the walk of the designed gait reads the file the design wrote."""
+    monkeypatch.chdir(tmp_path)
     assert [shlex.split(c)[:3] for c in GAIT_DESIGN_COMMANDS] == [
         ["python", "-m", "gaitopt.design"]]
-    monkeypatch.chdir(tmp_path)
     for design in GAIT_DESIGN_COMMANDS:
-        words = shlex.split(design)
-        gait_file = Path(words[words.index("--out") + 1])
-        gait_file.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(GAITS_DIR / NOMINAL_FILE, gait_file)
+        done = subprocess.run([sys.executable, *shlex.split(design)[1:]], capture_output=True,
+                              text=True, timeout=600)
+        assert done.returncode == 0, f"{design}\n{done.stdout}\n{done.stderr}"
     for line in README_COMMANDS:
         assert main(shlex.split(line)[1:]) == 0, line
+
+
+README_MAKE_TARGETS = sorted({line.split()[1] for line in shell_commands(README.read_text(),
+                                                                          "make")})
+
+
+def test_the_readmes_make_targets_are_run_by_a_test():
+    """`make test` is what CI runs; `make demo` is run by the next test."""
+    assert README_MAKE_TARGETS == ["demo", "test"], README_MAKE_TARGETS
+
+
+@pytest.mark.slow
+def test_make_demo_runs_and_says_what_it_showed(tmp_path):
+    """`make demo` into a directory of its own (OUT=): it exits 0 (the paper's method ending
+    early is said, not an error), writes the outputs the README describes, and its last line
+    says what it showed and where to look. The venv is taken as it is (-o: not rebuilt)."""
+    done = subprocess.run(["make", "-s", "-o", ".venv/.installed", "demo", f"OUT={tmp_path}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    last = done.stdout.strip().splitlines()[-1]
+    assert last.startswith("demo: done.") and "ended early" in last, last
+    assert f"Open {tmp_path}/demo/footholds/walk.gif first" in last, last
+    for path in ("footholds/walk.gif", "footholds/step_lengths.png", "footholds/summary.json",
+                 "seeds/step_lengths_seeds.png", "nominal/summary.json"):
+        assert (tmp_path / "demo" / path).is_file(), path
+    described = README.read_text()
+    for name in ("walk.gif", "step_lengths.png", "stick_figure.png", "step_lengths_seeds.png"):
+        assert f"`{name}`" in described, name
 
 
 def test_cli_reference_is_current():
