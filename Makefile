@@ -115,7 +115,7 @@ demo: codegen
 	if [ $$status -eq 1 ]; then nominal="the paper's one-gait method ended early on the same footholds, as it should"; \
 	elif [ $$status -eq 0 ]; then nominal="the paper's one-gait method walked them too"; \
 	else exit $$status; fi; \
-	echo "demo: done. The gait library walked 30 random 4 cm footholds (seed 0) and seeds 0-2; $$nominal. Open $(OUT)/demo/footholds/walk.gif first; README.md says what each output shows."
+	echo "demo: done. The gait library walked 30 random 4 cm footholds (seed 0) and seeds 0-2; $$nominal. Open $(OUT)/demo/footholds/step_lengths.png first, then walk.gif; README.md says what each output shows."
 
 ## results: rebuild docs/results.md (and the README's headline table) from the campaign files
 ##       shipped in docs/results/campaigns/ (a second; the campaign targets call it).

@@ -145,7 +145,7 @@ def test_make_demo_runs_and_says_what_it_showed(tmp_path):
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     last = done.stdout.strip().splitlines()[-1]
     assert last.startswith("demo: done.") and "ended early" in last, last
-    assert f"Open {tmp_path}/demo/footholds/walk.gif first" in last, last
+    assert f"Open {tmp_path}/demo/footholds/step_lengths.png first" in last, last
     for path in ("footholds/walk.gif", "footholds/step_lengths.png", "footholds/summary.json",
                  "seeds/step_lengths_seeds.png", "nominal/summary.json"):
         assert (tmp_path / "demo" / path).is_file(), path
