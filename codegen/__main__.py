@@ -10,7 +10,7 @@ from pathlib import Path
 
 from codegen import emit, modules
 from codegen.mjcf import rabbit_mjcf
-from rabbit_model.contract import DEFAULT_GENERATED_DIR
+from rabbit_model.contract import DEFAULT_GENERATED_DIR, FIX
 
 LIBRARY_NAME = "librabbit_model.so"
 MJCF_NAME = "rabbit.xml"
@@ -20,7 +20,8 @@ MJCF_NAME = "rabbit.xml"
 def stale_reason(generated_dir: Path) -> str | None:
     """Why the runtime would refuse `generated_dir` (its loader's own message), or None. Runs
     in a child process: a library that loads but is broken must not take this one down, and a
-    process can load a given library path only once."""
+    process can load a given library path only once. The loader's advice to run make codegen
+    is left out: this is make codegen."""
     check = ("import sys; from rabbit_cbf.model import generated\n"
              "try:\n    generated.load(sys.argv[1])\n"
              "except generated.GeneratedCodeError as exc:\n    print(exc); sys.exit(1)\n")
@@ -29,7 +30,10 @@ def stale_reason(generated_dir: Path) -> str | None:
     if result.returncode == 0:
         return None
     lines = (result.stdout + result.stderr).strip().splitlines()
-    return lines[-1] if lines else f"the check exited with status {result.returncode}"
+    if not lines:
+        return f"the check exited with status {result.returncode}"
+    # The loader's message ends with its fix, "run: make codegen": what is running now.
+    return lines[-1].removesuffix(f"; {FIX}").removesuffix(f" {FIX}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,6 +15,9 @@ CASADI_VERSION = "3.7.2"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_GENERATED_DIR = REPO_ROOT / "generated"
 MANIFEST_NAME = "manifest.json"
+FIX = "run: make codegen"
+"""The fix every refusal of the generated code ends with (the loader's messages; codegen,
+which is that fix, leaves it out of its own)."""
 
 MODEL_DATA_FILES = ("rabbit_model/parameters.py", "rabbit_model/state.py")
 """The hand-written data compiled into the generated C: RABBIT's numbers and the state

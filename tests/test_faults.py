@@ -290,6 +290,7 @@ def test_make_codegen_recovers_from_every_broken_state(tmp_path, state):
                           cwd=root, env=env, capture_output=True, text=True, timeout=300)
     assert made.returncode == 0, made.stdout + made.stderr
     assert "rebuilding" in made.stdout, made.stdout
+    assert "run: make codegen" not in made.stdout, made.stdout  # (this is make codegen)
     assert _loads(root, env).returncode == 0
 
 

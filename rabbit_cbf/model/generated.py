@@ -26,6 +26,7 @@ from rabbit_cbf.errors import (GeneratedCallFailed, GeneratedCodeError, MissingG
 from rabbit_model.contract import (  # noqa: F401 (the contract, re-exported)
     CASADI_VERSION,
     DEFAULT_GENERATED_DIR,
+    FIX,
     MANIFEST_NAME,
     MODEL_INPUTS,
     REPO_ROOT,
@@ -37,7 +38,6 @@ from rabbit_model.contract import (  # noqa: F401 (the contract, re-exported)
 
 DEFAULT_CODEGEN_DIR = REPO_ROOT / "codegen"
 GENERATED_DIR_ENV = "RABBIT_CBF_GENERATED_DIR"
-FIX = "run: make codegen"
 
 
 class CompiledFunction:
