@@ -1,7 +1,7 @@
 """The step-to-step gait library (`make gait-library`): IPOPT on the zero dynamics, offline.
 
 Why: one periodic gait bent by barriers cannot walk random footholds of 0.25-0.60 m (the
-unactuated zero dynamics of one slow gait: see the README's "Where it stands"). The library
+unactuated zero dynamics of one slow gait: docs/method.md, and docs/results.md). The library
 plans every step instead, as the paper's follow-ups did (gait library + CBF, one-step preview).
 
 What it holds (all steps designed by `gaitopt.design.StepNlp` with `LIBRARY_BOUNDS`):

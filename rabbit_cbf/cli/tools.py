@@ -183,7 +183,7 @@ def _cmd_bench(args) -> int:
     from rabbit_cbf.bench.tick import MIN_TICKS, bench_control_tick
 
     if args.ticks < MIN_TICKS:
-        say(f"bench: note: {args.ticks} ticks is a quick check; the README's figures use "
+        say(f"bench: note: {args.ticks} ticks is a quick check; a benchmark uses "
             f">= {MIN_TICKS}")
     out = Path(args.out)
     with RunDirectory(out, outputs=("bench.json",)):  # checked and locked before the timing
