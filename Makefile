@@ -118,9 +118,10 @@ demo: codegen
 	echo "demo: done. The gait library walked 30 random 4 cm footholds (seed 0) and seeds 0-2; $$nominal. Open $(OUT)/demo/footholds/step_lengths.png first, then walk.gif; README.md says what each output shows."
 
 ## results: rebuild docs/results.md (and the README's headline table) from the campaign files
-##       shipped in docs/results/campaigns/ (a second; the campaign targets call it).
+##       shipped in docs/results/campaigns/, and draw their campaign.png again (about 10 s;
+##       the campaign targets call it).
 results: $(STAMP)
-	$(VENV)/bin/rabbit-cbf results --out docs/results.md
+	$(VENV)/bin/rabbit-cbf results --figures --out docs/results.md
 
 ## figures: regenerate the figures shown in the README (docs/).
 figures: codegen

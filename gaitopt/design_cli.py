@@ -88,9 +88,17 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"gait: error: {exc}", file=sys.stderr)
         return 2
+    given = _given_arguments(argv)
+    if args.out.resolve() == Path(design.DEFAULT_OUT).resolve() and given:
+        # The shipped nominal.json is make gait's 0.45 m gait (its errors say: run make gait);
+        # a gait of other options goes to a file of its own.
+        print(f"gait: error: {shlex.join(given)} designs another gait than the shipped "
+              f"{design.DEFAULT_OUT}; give --out PATH (then: rabbit-cbf walk --gaits nominal "
+              f"--gait PATH)", file=sys.stderr)
+        return 2
     print(f"gait: solving the HZD gait NLP for a {args.step_length} m step with IPOPT ...",
           flush=True)
-    arguments = _given_arguments(argv)
+    arguments = given
     record = design.design_gait(args.step_length, verbose=not args.quiet, speed=args.speed,
                                 bounds=bounds, n_grid=args.grid, arguments=arguments)
     if record["made_by"]["ipopt_status"] != "Solve_Succeeded":

@@ -107,6 +107,7 @@ def test_a_campaign_over_explicit_spacings(tmp_path, capsys):
     assert seed0["step_lengths"] == [s["step_length"] for s in walked["steps"]]
     assert seed1["step_lengths"] != seed0["step_lengths"]
     assert "spacings 0.3 0.52 0.41" in changed_options(record["spec"])
+    assert not any(label.startswith("steps") for label in changed_options(record["spec"]))
     assert main(["campaign", "--seeds", "0-1", "--spacings", spacings, "--jobs", "1",
                  "--out", str(tmp_path / "same")]) == 0
     assert "without --noise the same walk" in capsys.readouterr().err

@@ -13,9 +13,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
-TIMEOUT_S = 120
-"""Each example takes well under a minute alone (measured: 4-12 s, own_gait.py 31 s on a
-loaded 2-core machine); the margin is for a suite running beside other jobs."""
+TIMEOUT_S = 600
+"""A hang guard, not a speed check: each example takes well under a minute alone (measured:
+1-9 s in a fresh clone on a quiet machine, own_gait.py 31 s on a loaded one)."""
 
 
 def test_there_are_examples():

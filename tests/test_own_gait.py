@@ -276,3 +276,16 @@ def test_under_another_model_a_walk_with_its_own_gait_never_reads_the_shipped_on
     assert "run: make gait" in stderr_line(capsys)
     assert main(["walk", "--steps", "1", "--gait", str(mine), "--out",
                  str(tmp_path / "mine")]) == 0
+
+
+def test_a_design_of_other_options_is_not_written_over_the_shipped_gait(capsys):
+    """`python -m gaitopt.design --step-length 0.35` without --out would replace the shipped
+    0.45 m gait (whose errors say: run make gait): refused before IPOPT runs, the file kept."""
+    from gaitopt import design
+    from gaitopt.design_cli import main as design_main
+
+    before = Path(design.DEFAULT_OUT).read_bytes()
+    assert design_main(["--step-length", "0.35", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "give --out PATH" in err and "--step-length 0.35" in err, err
+    assert Path(design.DEFAULT_OUT).read_bytes() == before

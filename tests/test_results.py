@@ -92,3 +92,13 @@ def test_a_missing_row_names_the_make_target_that_writes_it(campaigns, tmp_path,
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and str(partial / row / "campaign.json") in lines[0]
     assert f"`{target}` writes it" in lines[0] and not out.exists()
+
+
+def test_results_of_other_campaigns_leave_the_repositorys_readme_alone(campaigns, tmp_path):
+    """--readme defaults to the repository's README only for the shipped campaigns: a page
+    built from a directory of one's own never rewrites the committed headline."""
+    before = README_FILE.read_bytes()
+    assert main(["results", "--out", str(tmp_path / "results.md"), "--campaigns",
+                 str(campaigns)]) == 0
+    assert (tmp_path / "results.md").is_file()
+    assert README_FILE.read_bytes() == before

@@ -107,6 +107,18 @@ def test_the_warning_names_the_shipped_library_that_covers_the_length(standard):
                                                                       "planned from its edge")
 
 
+def test_a_crouched_familys_clamp_gives_no_library_advice(tmp_path, capsys):
+    """Under a ceiling the crouched family's grid (0.40-0.50 m) is the limit, which no
+    --library changes: the warning says so, and names no library (the issue's review found
+    "--library standard covers it" said by a standard-library walk)."""
+    status, lines = walk_lines(capsys, "--scenario", "footholds", "--spacings",
+                               "0.45,0.3,0.45,0.45", "--ceiling-height", "1.36",
+                               "--ceiling-steps", "1", "--no-figures", "--out", str(tmp_path))
+    warnings = [line for line in lines if "crouched family" in line]
+    assert warnings and all("--library does not change them" in line
+                            and "covers it" not in line for line in warnings), lines
+
+
 def test_the_planner_warns_only_for_a_clamped_plan(standard):
     """`LibraryPlanner.on_clamp` (set by `Walk.run(notes=...)`) hears of every clamped plan
     and of no other."""

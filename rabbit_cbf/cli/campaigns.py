@@ -105,10 +105,15 @@ def _plot_sweep(records: list, name: str, path: Path) -> None:
 
 
 def _cmd_results(args) -> int:
-    from rabbit_cbf.runs.results import write_results
+    from rabbit_cbf.runs.results import CAMPAIGNS_DIR, README_FILE, redraw_figures, write_results
 
+    if args.readme is None and Path(args.campaigns).resolve() == CAMPAIGNS_DIR.resolve():
+        args.readme = README_FILE  # (the shipped campaigns' headline: the repository's README)
     try:
         write_results(args.out, args.campaigns, args.readme)
+        if args.figures:
+            redrawn = redraw_figures(args.campaigns)
+            say(f"results: drew {len(redrawn)} campaign.png files again from their records")
     except ValueError as exc:
         return bad_input("results", exc)
     say(f"results: wrote {args.out}"
@@ -119,7 +124,7 @@ def _cmd_results(args) -> int:
 
 def add_commands(sub) -> None:
     """Add campaign-table and results to the subparsers `sub`."""
-    from rabbit_cbf.runs.results import CAMPAIGNS_DIR, README_FILE, RESULTS_FILE
+    from rabbit_cbf.runs.results import CAMPAIGNS_DIR, RESULTS_FILE
 
     p = sub.add_parser("campaign-table",
                        help="print finished campaigns as a markdown table (and, --plot, steps "
@@ -141,8 +146,11 @@ def add_commands(sub) -> None:
     p.add_argument("--campaigns", type=Path, default=CAMPAIGNS_DIR, metavar="DIR",
                    help="the campaigns, DIR/<row>/campaign.json (default the repository's "
                         "docs/results/campaigns)")
-    p.add_argument("--readme", type=Path, default=README_FILE,
+    p.add_argument("--readme", type=Path, default=None,
                    help="the README whose headline table (between <!-- results:headline:start "
-                        "--> and <!-- results:headline:end -->) is rewritten (default the "
-                        "repository's README.md)")
+                        "--> and <!-- results:headline:end -->) is rewritten (default: the "
+                        "repository's README.md for the shipped --campaigns, none for others)")
+    p.add_argument("--figures", action="store_true",
+                   help="also draw each row's campaign.png again from its campaign.json "
+                        "(make results does)")
     p.set_defaults(run=_cmd_results)

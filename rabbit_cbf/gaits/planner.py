@@ -236,9 +236,10 @@ def clamp_warning(plan: dict, table: GaitLibrary, library: GaitLibrary) -> str:
     planned with `plan["clamped"]` indices outside the grid of `table` (the transition table
     used: `library` itself, or one of its crouched families'). For a step length (L_next,
     the foothold's centre; L_prev, the step just taken) it names the length asked, the grid,
-    the length planned instead, and the shipped library whose grid covers it (`--library
-    NAME`) or that none does (and how to build one); for the speed factor c_in its grid at
-    L_prev."""
+    the length planned instead, and the shipped library (not the one in use) whose grid covers
+    it (`--library NAME`) or that none does (and how to build one); for a crouched family,
+    that the crouched gaits cover only their own grid (`--library` does not change them); for
+    the speed factor c_in its grid at L_prev."""
     grid = (float(table.step_grid[0]), float(table.step_grid[-1]))
     label = library_label(library)
     if table is not library:
@@ -250,13 +251,20 @@ def clamp_warning(plan: dict, table: GaitLibrary, library: GaitLibrary) -> str:
             what = ("planned length" if name == "L_next" else
                     "the previous step's length")
             edge = min(max(asked, grid[0]), grid[1])
-            covering = [n for n, (lo, hi) in shipped_grids().items() if lo <= asked <= hi]
-            advice = (f"--library {covering[0]} covers it" if covering else
-                      "no shipped library covers it ("
-                      + ", ".join(f"{n} {lo:.3f}-{hi:.3f} m"
-                                  for n, (lo, hi) in shipped_grids().items())
-                      + "): build one with python -m gaitopt.library --grid A:B --out PATH "
-                        "and give --library PATH")
+            in_use = library_label(library)
+            covering = [n for n, (lo, hi) in shipped_grids().items()
+                        if lo <= asked <= hi and in_use != f"the {n} library"]
+            if table is not library:  # (the crouched families are make crouch-library's)
+                advice = ("the crouched gaits under a ceiling or an obstacle are designed for "
+                          "that grid only (make crouch-library builds them; --library does "
+                          "not change them)")
+            else:
+                advice = (f"--library {covering[0]} covers it" if covering else
+                          "no shipped library covers it ("
+                          + ", ".join(f"{n} {lo:.3f}-{hi:.3f} m"
+                                      for n, (lo, hi) in shipped_grids().items())
+                          + "): build one with python -m gaitopt.library --grid A:B --out "
+                            "PATH and give --library PATH")
             parts.append(f"{what} {asked:.3f} m ({name}) is outside {label}'s step grid "
                          f"{grid[0]:.3f}-{grid[1]:.3f} m, planned as {edge:.3f} m; {advice}")
         elif name == "c_in":

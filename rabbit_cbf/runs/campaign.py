@@ -42,7 +42,7 @@ from rabbit_cbf.runs.campaign_output import (CAMPAIGN_NAME, EXISTING, FIGURE_NAM
                                              previous_seeds, refuse_existing)
 from rabbit_cbf.runs.campaign_record import progress_line, resumed_record, run_record, totals
 from rabbit_cbf.runs.campaign_workers import exit_if_orphaned, init_worker
-from rabbit_cbf.runs.walk import Walk, check_walk
+from rabbit_cbf.runs.walk import Walk, check_walk, shared_models
 
 CAMPAIGN_SCENARIOS = ("footholds",)
 """A campaign counts the steps that land on their footholds, so it needs footholds."""
@@ -282,21 +282,6 @@ def _short(sha) -> str:
 
 
 # --- one run ---------------------------------------------------------------------------------
-_MODELS: dict = {}
-"""Per process: the Rabbit model and the nominal gait (of the campaign's gait file), built
-once and reused by every run."""
-
-
-def _models(gait_file: Path):
-    if _MODELS.get("gait_file") != gait_file:
-        from rabbit_cbf.gaits.gait import Gait
-        from rabbit_cbf.model.robot import Rabbit
-
-        robot = _MODELS.get("robot") or Rabbit()
-        _MODELS.update(robot=robot, gait=Gait.load(gait_file), gait_file=gait_file)
-    return _MODELS["robot"], _MODELS["gait"]
-
-
 class InputChanged(ValueError):
     """A gait file a campaign reads changed while the campaign ran."""
 
@@ -314,7 +299,9 @@ def run_seed(spec: CampaignSpec, seed: int, keep_dir: Path | None = None,
                            f"({'; '.join(changed.values())}); "
                            f"the finished runs are kept: restore the file and --resume, or "
                            f"start afresh in another --out")
-    robot, gait = _models(spec.nominal_gait_file())
+    # This process's robot and gait, loaded once and again when the gait file, the generated
+    # code or the model changed (a gait redesigned between two campaigns in one session).
+    robot, gait = shared_models(spec.nominal_gait_file())
     if inputs is not None and gait.sha256 != inputs["nominal_gait"]:
         # (this worker loaded the nominal gait before the campaign started, from another file)
         raise InputChanged(f"{spec.nominal_gait_file()}: this process's nominal gait (sha256 "

@@ -125,7 +125,9 @@ def campaign_options(spec: dict) -> list[CampaignOption]:
     terrain = TerrainSpec(CAMPAIGN_SCENARIOS[0])
     controller = ControllerSpec().resolve(CAMPAIGN_SCENARIOS[0])
     found = _field_options(TerrainSpec, terrain, spec, skip=NOT_OPTIONS)
-    found.append(CampaignOption("steps", spec.get("steps"), CAMPAIGN_STEPS))
+    spacings = spec.get("spacings")  # (--spacings: the steps default to one per spacing)
+    found.append(CampaignOption("steps", spec.get("steps"),
+                                CAMPAIGN_STEPS if not spacings else len(spacings)))
     for option in _field_options(ControllerSpec, controller, spec,
                                  skip=("library", "barrier_gains")):
         if option.name == "qp-backend":  # the record fills the default backend in

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from rabbit_model.contract import REPO_ROOT
 from rabbit_cbf.files.outputs import publish_file
-from rabbit_cbf.runs.campaign_output import CAMPAIGN_NAME
+from rabbit_cbf.runs.campaign_output import CAMPAIGN_NAME, FIGURE_NAME
 from rabbit_cbf.runs.campaign_record import (landing_error_cell, read_campaign, table_header,
                                              table_row)
 
@@ -209,6 +209,24 @@ def readme_with_headline(readme: str, headline: str) -> str:
 
 def _write_text(path: Path, text: str) -> None:
     publish_file(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def redraw_figures(campaigns: Path | str = CAMPAIGNS_DIR) -> list[Path]:
+    """Draw every row's campaign.png again from its campaign.json (`plot_campaign`, titled
+    with the options that differ from the defaults), so the shipped figures are those of the
+    shipped records drawn by this code (`make results`). Returns the files written."""
+    from rabbit_cbf.figures.studies import plot_campaign
+    from rabbit_cbf.runs.campaign_options import changed_options
+
+    written = []
+    for section in SECTIONS:
+        for row, _ in section.rows:
+            record = read_row(Path(campaigns), row)
+            path = Path(campaigns) / row / FIGURE_NAME
+            publish_file(path, lambda tmp, r=record: plot_campaign(
+                r, tmp, changed_options(r["spec"])))
+            written.append(path)
+    return written
 
 
 def write_results(out: Path | str = RESULTS_FILE, campaigns: Path | str = CAMPAIGNS_DIR,

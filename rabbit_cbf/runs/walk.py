@@ -79,9 +79,12 @@ def _model_files_now(gait_file: Path | str | None = None) -> tuple | None:
     gait_path = Path(gait_file) if gait_file is not None else GAITS_DIR / NOMINAL_FILE
     try:
         stats = [os.stat(path) for path in (directory / generated.MANIFEST_NAME, gait_path)]
+        # (an installed package has no model sources to hash: the generated code is the model)
+        model = (generated.hash_model_inputs() if (generated.REPO_ROOT / "codegen").is_dir()
+                 else None)
     except OSError:
         return None
-    return (str(directory), str(gait_path.absolute()), generated.hash_model_inputs(),
+    return (str(directory), str(gait_path.absolute()), model,
             *((s.st_ino, s.st_size, s.st_mtime_ns) for s in stats))
 
 
