@@ -18,7 +18,7 @@ from rabbit_cbf.cli import EXIT_BAD_ARGS, main
 import rabbit_cbf.runs.campaign  # noqa: F401 (imported now: it binds NOMINAL_GAIT_FILE from
 #   GAITS_DIR at import, which would keep a test's moved GAITS_DIR for later tests otherwise)
 from rabbit_cbf.errors import GaitFileError
-from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE, Gait
+from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE, Gait, file_sha256
 from rabbit_cbf.model.generated import hash_model_inputs
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec
 
@@ -289,3 +289,25 @@ def test_a_design_of_other_options_is_not_written_over_the_shipped_gait(capsys):
     err = capsys.readouterr().err
     assert "give --out PATH" in err and "--step-length 0.35" in err, err
     assert Path(design.DEFAULT_OUT).read_bytes() == before
+
+
+def test_a_rerun_refuses_a_gait_file_changed_since_the_walk(tmp_path, capsys):
+    """summary.json records the sha256 of the gait file it walked (`nominal_gait`): after the
+    file is redesigned, `rerun` would walk another gait, so it exits 2 naming the file and
+    nothing is written; restored, it reruns."""
+    mine = copy_of_nominal(tmp_path / "mine.json")
+    assert main(["walk", "--steps", "1", "--gait", str(mine), "--no-figures", "--out",
+                 str(tmp_path / "walk")]) == 0
+    summary = json.loads((tmp_path / "walk" / "summary.json").read_text())
+    assert summary["nominal_gait"] == {"file": str(mine), "sha256": file_sha256(mine)}
+    original = mine.read_bytes()
+    copy_of_nominal(mine, lambda r: r.__setitem__("description", "redesigned"))
+    capsys.readouterr()
+    assert main(["rerun", str(tmp_path / "walk" / "summary.json"), "--out",
+                 str(tmp_path / "again")]) == EXIT_BAD_ARGS
+    err = capsys.readouterr().err
+    assert str(mine) in err and "a rerun would walk other gaits" in err, err
+    assert not (tmp_path / "again").exists()
+    mine.write_bytes(original)
+    assert main(["rerun", str(tmp_path / "walk" / "summary.json"), "--out",
+                 str(tmp_path / "again"), "--no-figures"]) == 0

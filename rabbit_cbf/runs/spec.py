@@ -21,7 +21,7 @@ import numpy as np
 from rabbit_model import parameters as par
 from rabbit_model import state as st
 from rabbit_cbf.control import CONTROLLERS
-from rabbit_cbf.gaits.gait import Gait
+from rabbit_cbf.gaits.gait import Gait, file_sha256
 from rabbit_cbf.gaits.planner import GAIT_CHOICES, LIBRARY_GAITS
 from rabbit_cbf.control.qp import BACKENDS as QP_BACKENDS
 from rabbit_cbf.control.qp import DEFAULT_BACKEND as QP_DEFAULT_BACKEND
@@ -426,6 +426,30 @@ class WalkSpec:
                              f"rabbit-cbf walk or run(); older runs did not record it): "
                              f"rerun it from its command line instead")
         try:
-            return cls.from_record(summary["spec"])
+            spec = cls.from_record(summary["spec"])
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
+        spec.check_inputs_unchanged(summary, path)
+        return spec
+
+    def check_inputs_unchanged(self, summary: dict, path: Path) -> None:
+        """Refuse (ValueError) to rerun the walk of `summary` (read from `path`) if a gait
+        file it walked has changed since (its recorded sha256 against the file's now: the
+        nominal gait, `summary["nominal_gait"]`, and the gait library, `summary["library"]`),
+        naming the file and both hashes: the rerun would walk other gaits. Summaries written
+        before these were recorded are not checked."""
+        recorded = []
+        if isinstance(summary.get("nominal_gait"), dict):
+            recorded.append((self.controller.gait_file(), summary["nominal_gait"].get("sha256")))
+        if isinstance(summary.get("library"), dict) and self.controller.gaits in LIBRARY_GAITS:
+            from rabbit_cbf.gaits.library import library_file
+
+            recorded.append((library_file(self.controller.library)[0],
+                             summary["library"].get("sha256")))
+        for file, sha in recorded:
+            now = file_sha256(file) if Path(file).is_file() else None
+            if sha is not None and now != sha:
+                raise ValueError(
+                    f"{path}: the walk read {file} with sha256 {sha[:12]}..., the file is "
+                    f"{'gone' if now is None else f'now {now[:12]}...'}: a rerun would walk "
+                    f"other gaits; restore that file, or walk afresh from the spec's options")

@@ -272,7 +272,8 @@ SUMMARY_FIELDS = {
                  "soft_fallbacks": _sum},
     "scenario_params": _first,
     "simulated_time_s": DERIVED, "wall_time_s": _sum, "real_time_factor": DERIVED,
-    "simulator": _first, "model_error": _first, "gaits": _first, "library": _first,
+    "simulator": _first, "model_error": _first, "gaits": _first, "nominal_gait": _first,
+    "library": _first,
     "contact": {"min_normal_force_N": _min, "max_friction_ratio": _max},
     "clearance": DERIVED, "constraint_violated": DERIVED, "spec": _first,
 }

@@ -270,6 +270,9 @@ class Walk:
         error = spec.simulator.model_error
         summary["model_error"] = None if error.is_nominal else error.record()
         summary["gaits"] = spec.controller.gaits
+        # The gait file walked (the library's sha256 is in `library`): a rerun checks both.
+        summary["nominal_gait"] = {"file": str(spec.controller.gait_file()),
+                                   "sha256": self.gait.sha256}
         library = self.planner.library
         summary["library"] = None if library is None else library.describe()
         summary["planner"] = self.planner.record() if planner_record is None else planner_record
