@@ -180,7 +180,7 @@ def test_resume_refuses_a_changed_nominal_gait(tmp_path, monkeypatch, capsys):
     gait = tmp_path / "nominal.json"
     shipped = (GAITS_DIR / "nominal.json").read_bytes()
     gait.write_bytes(shipped)
-    monkeypatch.setattr(campaign, "NOMINAL_GAIT_FILE", gait)
+    monkeypatch.setattr("rabbit_cbf.gaits.gait.GAITS_DIR", tmp_path)  # its nominal.json
     out = tmp_path / "c"
     argv = ["campaign", "--seeds", "0", "--steps", "1", "--gaits", "nominal", "--jobs", "1",
             "--out", str(out)]
@@ -202,7 +202,7 @@ def test_a_gait_file_changed_mid_campaign_stops_it(tmp_path, monkeypatch):
     (InputChanged, naming the file), so one campaign.json never mixes two gaits."""
     gait = tmp_path / "nominal.json"
     gait.write_bytes((GAITS_DIR / "nominal.json").read_bytes())
-    monkeypatch.setattr(campaign, "NOMINAL_GAIT_FILE", gait)
+    monkeypatch.setattr("rabbit_cbf.gaits.gait.GAITS_DIR", tmp_path)  # its nominal.json
     spec = CampaignSpec(WalkSpec(TerrainSpec("footholds"), ControllerSpec(gaits="nominal"),
                                  steps=1), seeds=(0,))
     inputs = spec.record()["inputs"]

@@ -18,8 +18,6 @@ from pathlib import Path
 import pytest
 
 from rabbit_cbf.errors import GaitFileError, GaitLibraryError
-import rabbit_cbf.runs.campaign  # noqa: F401 (imported now: it binds NOMINAL_GAIT_FILE from
-#   GAITS_DIR at import, which would keep a test's moved GAITS_DIR for later tests otherwise)
 from rabbit_cbf.gaits.gait import GAITS_DIR, Gait
 from rabbit_cbf.gaits.library import GaitLibrary, LIBRARY_FILES
 from rabbit_cbf.gaits.crouch import CROUCH_FILE, CrouchLibrary

@@ -15,8 +15,6 @@ import numpy as np
 import pytest
 
 from rabbit_cbf.cli import EXIT_BAD_ARGS, main
-import rabbit_cbf.runs.campaign  # noqa: F401 (imported now: it binds NOMINAL_GAIT_FILE from
-#   GAITS_DIR at import, which would keep a test's moved GAITS_DIR for later tests otherwise)
 from rabbit_cbf.errors import GaitFileError
 from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE, Gait, file_sha256
 from rabbit_cbf.model.generated import hash_model_inputs

@@ -30,7 +30,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from rabbit_cbf.console import say
-from rabbit_cbf.gaits.gait import GAITS_DIR, file_sha256
+from rabbit_cbf.gaits.gait import file_sha256
 from rabbit_cbf.gaits.crouch import CROUCH_FILE
 from rabbit_cbf.files.outputs import (CAMPAIGN_FORMAT, OutputError, publish_file,
                                       write_json_atomically)
@@ -51,8 +51,6 @@ CAMPAIGN_STEPS = 30
 MAX_SEEDS = 10_000
 """Seeds of one campaign at most: its record holds every run and is rewritten after each one
 (10^4 runs of 30 steps take about 8 h on two cores). Split a bigger study into campaigns."""
-NOMINAL_GAIT_FILE = GAITS_DIR / "nominal.json"
-"""The nominal gait every run loads (`gait.Gait.load`); its sha256 is in the spec's `inputs`."""
 CROUCH_LIBRARY_FILE = CROUCH_FILE
 """The crouch library the library planners read under a ceiling or an obstacle."""
 _SEED_ITEM = re.compile(r"^(\d+)(?:-(\d+))?$")
@@ -226,10 +224,10 @@ class CampaignSpec:
                 "crouch_library": CROUCH_LIBRARY_FILE if self.reads_crouch_library else None}
 
     def nominal_gait_file(self) -> Path:
-        """The nominal gait's file: the controller's own (`ControllerSpec.gait`, --gait) or
-        the shipped `NOMINAL_GAIT_FILE`."""
-        gait = self.controller.gait
-        return NOMINAL_GAIT_FILE if gait is None else Path(gait)
+        """The nominal gait's file every run loads, its sha256 in the spec's `inputs`: the
+        controller's own (`ControllerSpec.gait`, --gait) or the shipped one
+        (`ControllerSpec.gait_file`, read when called)."""
+        return self.controller.gait_file()
 
     def input_hashes(self) -> dict:
         """{input name: the sha256 of that file now, or None for a file the runs do not
