@@ -88,15 +88,14 @@ def _plot_sweep(records: list, name: str, path: Path) -> None:
     to `path`; ValueError if `name` is no option, or if it does not vary."""
     from rabbit_cbf.figures.studies import plot_option_sweep
     from rabbit_cbf.runs.campaign_options import option_value
+    from rabbit_cbf.runs.campaign_record import steps_landed
 
     if path.suffix != ".png":
         raise ValueError(f"--plot-file {path}: give a .png path")
     name = name.lstrip("-")
     points = []
     for label, record in records:
-        t, steps = record["totals"], record["spec"]["steps"]
-        points.append((option_value(record["spec"], name),
-                       100.0 * t["steps_landed"] / (t["runs"] * steps), label))
+        points.append((option_value(record["spec"], name), steps_landed(record)[2], label))
     values = {repr(value) for value, _, _ in points}
     if len(values) < 2:
         raise ValueError(f"--plot {name}: the option does not vary across the campaigns given "

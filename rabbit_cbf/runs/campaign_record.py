@@ -376,6 +376,20 @@ def landing_error_cell(record: dict) -> str:
     return f"{1000 * median:.1f} / {1000 * errors[-1]:.1f}"
 
 
+def steps_landed(record: dict) -> tuple[int, int, float]:
+    """(steps landed, steps planned: runs x the spec's steps, their ratio in %) of a campaign
+    record: what every table and plot of campaigns counts."""
+    landed = record["totals"]["steps_landed"]
+    planned = len(record["runs"]) * record["spec"]["steps"]
+    return landed, planned, 100.0 * landed / planned
+
+
+def steps_landed_cell(record: dict) -> str:
+    """"landed/planned (x.x%)" (`steps_landed`)."""
+    landed, planned, percent = steps_landed(record)
+    return f"{landed}/{planned} ({percent:.1f}%)"
+
+
 def table_row(record: dict, label: str, wall: bool = True) -> str:
     """One markdown row of `TABLE_HEADER` from a campaign record: the options that differ from
     the defaults (`campaign_options.changed_options`), steps landed of runs x steps, runs
@@ -386,10 +400,9 @@ def table_row(record: dict, label: str, wall: bool = True) -> str:
     from rabbit_cbf.runs.campaign_options import changed_options
 
     runs, t = record["runs"], record["totals"]
-    planned = len(runs) * record["spec"]["steps"]
     ended = sorted(t["failures_by_reason"].items(), key=lambda kv: (-kv[1], kv[0]))
     cells = [label, ", ".join(changed_options(record["spec"])) or "defaults",
-             f"{t['steps_landed']}/{planned} ({100.0 * t['steps_landed'] / planned:.1f}%)",
+             steps_landed_cell(record),
              f"{t['runs_completed']}/{len(runs)}",
              landing_error_cell(record),
              f"{max(r['max_abs_torque'] for r in runs):.1f}",

@@ -18,8 +18,8 @@ from pathlib import Path
 from rabbit_model.contract import REPO_ROOT
 from rabbit_cbf.files.outputs import publish_file
 from rabbit_cbf.runs.campaign_output import CAMPAIGN_NAME, FIGURE_NAME
-from rabbit_cbf.runs.campaign_record import (landing_error_cell, read_campaign, table_header,
-                                             table_row)
+from rabbit_cbf.runs.campaign_record import (landing_error_cell, read_campaign,
+                                             steps_landed_cell, table_header, table_row)
 
 CAMPAIGNS_DIR = REPO_ROOT / "docs" / "results" / "campaigns"
 """Where the shipped campaigns are: <row>/campaign.json."""
@@ -143,11 +143,9 @@ def headline_table(records: dict) -> str:
              "landing error median / max (mm) |", "|---|---|---|---|---|"]
     for row, label in HEADLINE_ROWS:
         record = records[row]
-        t, steps = record["totals"], record["spec"]["steps"]
-        planned = t["runs"] * steps
-        lines.append(f"| {label} | {_terrain(record['spec'])} | {t['steps_landed']}/{planned} "
-                     f"({100 * t['steps_landed'] / planned:.1f}%) | {t['runs_completed']}/"
-                     f"{t['runs']} | {landing_error_cell(record)} |")
+        t = record["totals"]
+        lines.append(f"| {label} | {_terrain(record['spec'])} | {steps_landed_cell(record)} | "
+                     f"{t['runs_completed']}/{t['runs']} | {landing_error_cell(record)} |")
     return "\n".join(lines)
 
 
