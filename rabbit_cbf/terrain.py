@@ -180,6 +180,14 @@ def check_spacings(spacings, width: float) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 
+def spacing_label(spacings, min_step, max_step) -> str:
+    """How a terrain's spacing is named in lines and titles: "3 explicit spacings" (a
+    `spacings` sequence) or "spacing [0.25, 0.6] m" (the random range, m)."""
+    if spacings is not None:
+        return f"{len(spacings)} explicit spacings"
+    return f"spacing [{min_step}, {max_step}] m"
+
+
 @dataclass(frozen=True)
 class Ceiling:
     """A low ceiling (paper eq. 35-36): the head stays below `height` m during the steps in

@@ -107,6 +107,7 @@ def _cmd_campaign(args) -> int:
     from rabbit_cbf.runs.campaign import InputChanged, run_campaign
     from rabbit_cbf.runs.campaign_output import CampaignExists
     from rabbit_cbf.errors import GaitLibraryError
+    from rabbit_cbf.terrain import spacing_label
 
     try:
         spec = campaign_spec(args)
@@ -114,8 +115,7 @@ def _cmd_campaign(args) -> int:
     except (ValueError, GaitLibraryError) as exc:
         return bad_input("campaign", exc)
     jobs, terrain = min(args.jobs, len(spec.seeds)), spec.walk.terrain
-    spacing = (f"{len(terrain.spacings)} explicit spacings" if terrain.spacings is not None
-               else f"spacing [{terrain.min_step}, {terrain.max_step}] m")
+    spacing = spacing_label(terrain.spacings, terrain.min_step, terrain.max_step)
     say(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
         f"{spec.controller.name} controller, {spec.controller.gaits} gaits, {spacing}, width "
         f"{terrain.width} m; {jobs} {'process' if jobs == 1 else 'worker processes'}")

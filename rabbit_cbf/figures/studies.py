@@ -14,6 +14,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rabbit_model import state as st  # noqa: E402
+from rabbit_cbf.terrain import spacing_label  # noqa: E402
 
 
 def plot_library(library, path) -> Path:
@@ -87,8 +88,7 @@ def plot_campaign(campaign: dict, path, options=()) -> Path:
     t = campaign["totals"]
     rate = "-" if t["step_success_rate"] is None else f"{100 * t['step_success_rate']:.1f}%"
     spacings = spec.get("spacings")
-    terrain = (f"{len(spacings)} explicit spacings" if spacings is not None
-               else f"spacing [{spec['min_step']}, {spec['max_step']}] m")
+    terrain = spacing_label(spacings, spec["min_step"], spec["max_step"])
     ax_bar.set_title(f"{spec['controller']} ({spec['gaits']} gaits), {terrain}, width "
                      f"{spec['width']} m: {t['steps_landed']}/{t['runs'] * steps} steps landed "
                      f"({rate}), {t['runs_completed']}/{t['runs']} runs completed\n"
