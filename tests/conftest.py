@@ -64,6 +64,22 @@ def walking_pre_impact_state(step_length: float = 0.45, knee: float = 0.25,
 
 
 
+@pytest.fixture
+def full_disk(monkeypatch):
+    """A callable that, once called, makes every `Path.write_text` write half its data and
+    raise ENOSPC (a full disk, a kill mid-write), through the test's own `monkeypatch`
+    (its `undo()` ends it)."""
+    from pathlib import Path
+
+    real_write_text = Path.write_text
+
+    def half_then_fail(self, data, *args, **kwargs):
+        real_write_text(self, data[: len(data) // 2], *args, **kwargs)
+        raise OSError(28, "No space left on device")
+
+    return lambda: monkeypatch.setattr(Path, "write_text", half_then_fail)
+
+
 LONG_WALK_FIXTURES = {"compared", "walk50", "clf_walk50", "regular_walk", "campaign"}
 """Module fixtures that walk or campaign for seconds before their first test: every test that
 uses one is `slow` (`make test-quick` leaves them out, so it never builds them)."""

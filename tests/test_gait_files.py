@@ -156,7 +156,7 @@ def test_the_cli_refuses_a_broken_nominal_gait_with_one_line(tmp_path, monkeypat
     assert not (out / "summary.json").exists()
 
 
-def test_make_gait_writes_the_gait_file_whole_or_not_at_all(tmp_path, monkeypatch):
+def test_make_gait_writes_the_gait_file_whole_or_not_at_all(tmp_path, monkeypatch, full_disk):
     """gaitopt.design writes through `outputs.write_json_atomically`: a write that fails
     half-way leaves the previous gait file whole (today it is left truncated)."""
     import gaitopt.design as gait_design
@@ -169,13 +169,7 @@ def test_make_gait_writes_the_gait_file_whole_or_not_at_all(tmp_path, monkeypatc
     assert Gait.load(out).record == record
     previous = out.read_bytes()
 
-    real_write_text = Path.write_text
-
-    def half_then_fail(self, data, *args, **kwargs):  # a full disk, a kill mid-write
-        real_write_text(self, data[: len(data) // 2], *args, **kwargs)
-        raise OSError(28, "No space left on device")
-
-    monkeypatch.setattr(Path, "write_text", half_then_fail)
+    full_disk()  # every write_text from here on: half its data, then ENOSPC
     record["made_by"]["note"] = "a second rewrite that fails"
     with pytest.raises(OSError, match="No space left on device"):
         gait_design.main(["--out", str(out), "--quiet"])

@@ -237,7 +237,7 @@ def test_a_gait_file_is_refused_with_library_gaits(tmp_path, capsys):
     assert spec.controller.gait == str(path)
 
 
-def test_the_library_builds_write_their_files_whole_or_not_at_all(tmp_path, monkeypatch):
+def test_the_library_builds_write_their_files_whole_or_not_at_all(tmp_path, monkeypatch, full_disk):
     """gaitopt.library.write_library (the gait libraries' and the crouch library's writer)
     goes through `outputs.publish_file`: a write that fails half-way leaves the previous
     file whole and no temporary file behind."""
@@ -246,13 +246,7 @@ def test_the_library_builds_write_their_files_whole_or_not_at_all(tmp_path, monk
     out = tmp_path / "library.json"
     write_library({"name": "first"}, out)
     previous = out.read_bytes()
-    real_write_text = Path.write_text
-
-    def half_then_fail(self, data, *args, **kwargs):  # a full disk, a kill mid-write
-        real_write_text(self, data[: len(data) // 2], *args, **kwargs)
-        raise OSError(28, "No space left on device")
-
-    monkeypatch.setattr(Path, "write_text", half_then_fail)
+    full_disk()  # every write_text from here on: half its data, then ENOSPC
     with pytest.raises(OSError, match="No space left on device"):
         write_library({"name": "second, never whole"}, out)
     monkeypatch.undo()
