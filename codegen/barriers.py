@@ -110,8 +110,9 @@ def barrier_rows(terms, u_star, LgLf_inv):
     return rows_mu, b
 
 
-def contact_rows(q, dq, drift, Minv_B, u_star, LgLf_inv, barrier_params, stance_force):
-    """Contact rows (mu part (4,), rhs) in `state.CONTACT_ROWS` order.
+def contact_rows(q, dq, terms, LgLf_inv, barrier_params, model_params, stance_force):
+    """Contact rows (mu part (4,), rhs) in `state.CONTACT_ROWS` order. terms: the virtual
+    constraints' drift, Minv_B and u_star (`codegen.outputs.virtual_constraint_terms`).
 
     The ground reaction F = (F_t, F_n) on the stance foot is affine in ddq (`stance_force`),
     and ddq = drift + Minv_B (u* + LgLf_y^-1 mu), so F = F0 + F_mu mu with F0 (2,), F_mu
@@ -119,8 +120,9 @@ def contact_rows(q, dq, drift, Minv_B, u_star, LgLf_inv, barrier_params, stance_
     (contact_on = 0) they read 0 mu <= 1.
     """
     p = lambda name: _param(barrier_params, name)  # noqa: E731
+    drift, Minv_B, u_star = terms["drift"], terms["Minv_B"], terms["u_star"]
     ddq = ca.SX.sym("ddq", st.N_Q)
-    force = stance_force(q, dq, ddq)
+    force = stance_force(q, dq, ddq, model_params)
     J_F = ca.jacobian(force, ddq)
     F0 = ca.substitute(force, ddq, drift + Minv_B @ u_star)
     F_mu = J_F @ Minv_B @ LgLf_inv

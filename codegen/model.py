@@ -2,6 +2,9 @@
 
 Everything here is derived from the link geometry in `rabbit_model/parameters.py` and the angle
 convention of `rabbit_model/state.py` (forward pitch positive, all angles zero standing straight).
+The link lengths and gravity are compiled in; each link's mass, COM offset and inertia, the
+rotor inertia and the friction are symbols of the runtime input `model_params`
+(`state.MODEL_PARAM_NAMES`), so the same C simulates a robot unlike the controller's model.
 The functions returned by `model_functions()` are what `codegen/emit.py` writes to C.
 
 Derivation
@@ -66,10 +69,21 @@ class Kinematics:
     links: tuple
 
 
-def kinematics(q: ca.SX) -> Kinematics:
-    """Forward kinematics of the stance-phase coordinates q (5,) (see `rabbit_model.state`)."""
+def link_parameters(model_params) -> dict[str, par.Link]:
+    """{`state.BODY_LINKS` name: Link} with the length compiled in and the mass, COM offset
+    and inertia taken from `model_params` (symbols or numbers, `state.MODEL_PARAM_NAMES`)."""
+    return {name: par.Link(length=link.length, **{
+        field: model_params[st.MODEL_PARAM[f"{name}_{field}"]] for field in st.LINK_PARAM_FIELDS})
+        for name, link in par.LINKS.items()}
+
+
+def kinematics(q: ca.SX, links: dict | None = None) -> Kinematics:
+    """Forward kinematics of the stance-phase coordinates q (5,) (see `rabbit_model.state`).
+    links: `link_parameters(model_params)` (default: the nominal numbers; the points depend
+    only on the compiled lengths, the COM positions also on the COM offsets)."""
     q1, q2, q3, q4, q5 = (q[i] for i in range(st.N_Q))
-    torso, femur, tibia = par.TORSO, par.FEMUR, par.TIBIA
+    links = links or par.LINKS
+    torso, femur, tibia = (links[name] for name in st.BODY_LINKS)
     a_torso = q5
     a_stance_femur = q5 + q1
     a_stance_tibia = q5 + q1 + q3
@@ -128,9 +142,10 @@ def friction(dq: ca.SX, model_params: ca.SX) -> ca.SX:
     """Joint friction torques F(dq) = Fv dq + Fs (2/pi) atan(k dq), (5,), N m.
 
     Hips act on q1, q2, knees on q3, q4; the torso angle q5 is not a joint (zero).
-    model_params: (6,) in `state.MODEL_PARAM_NAMES` order.
+    model_params: (15,) in `state.MODEL_PARAM_NAMES` order.
     """
-    _, hip_fv, hip_fs, knee_fv, knee_fs, k = (model_params[i] for i in range(6))
+    hip_fv, hip_fs, knee_fv, knee_fs, k = (model_params[st.MODEL_PARAM[name]] for name in (
+        "hip_viscous", "hip_coulomb", "knee_viscous", "knee_coulomb", "friction_smoothing"))
     fv = ca.vertcat(hip_fv, hip_fv, knee_fv, knee_fv, 0)
     fs = ca.vertcat(hip_fs, hip_fs, knee_fs, knee_fs, 0)
     return fv * dq + fs * (2 / ca.pi) * ca.atan(k * dq)
@@ -151,9 +166,9 @@ def model_functions() -> list[ca.Function]:
     dq = ca.SX.sym("dq", st.N_Q)
     u = ca.SX.sym("u", st.N_U)
     model_params = ca.SX.sym("model_params", len(st.MODEL_PARAM_NAMES))
-    rotor_inertia = model_params[0]
+    rotor_inertia = model_params[st.MODEL_PARAM["reflected_rotor_inertia"]]
 
-    kin = kinematics(q)
+    kin = kinematics(q, link_parameters(model_params))
     M = _simplify_symmetric(_inertia_matrix(q, kin.com, kin.link_angles, kin.links, rotor_inertia))
     # Rotor inertia is constant, so it cannot enter C(q, dq) dq: derive the bias without it.
     M_links = _inertia_matrix(q, kin.com, kin.link_angles, kin.links, 0)
@@ -168,6 +183,10 @@ def model_functions() -> list[ca.Function]:
     joint_friction = friction(dq, model_params)
     ddq = ca.solve(M, B @ u - bias - joint_friction)
     kinetic = 0.5 * ca.dot(dq, M @ dq)
+    # Generalised momentum p = M dq and its rate without the torque and the unmodelled force:
+    # dp/dt = dM/dt dq + M ddq = B u + (dM/dt dq - bias - F) + tau_ext (the momentum observer).
+    momentum = M @ dq
+    momentum_rate = ca.jtimes(M_links @ dq, q, dq) - bias - joint_friction
 
     p_swing_foot = kin.points[:, 5]
     J_swing_foot = ca.jacobian(p_swing_foot, q)
@@ -218,8 +237,10 @@ def model_functions() -> list[ca.Function]:
     dense = ca.densify
     return [
         ca.Function("mass_matrix", [q, model_params], [dense(M)], ["q", "model_params"], ["M"]),
-        ca.Function("bias", [q, dq], [dense(bias)], ["q", "dq"], ["bias"]),
-        ca.Function("gravity", [q], [dense(gravity)], ["q"], ["G"]),
+        ca.Function("bias", [q, dq, model_params], [dense(bias)], ["q", "dq", "model_params"],
+                    ["bias"]),
+        ca.Function("gravity", [q, model_params], [dense(gravity)], ["q", "model_params"],
+                    ["G"]),
         ca.Function("friction", [dq, model_params], [dense(joint_friction)],
                     ["dq", "model_params"], ["F"]),
         ca.Function("input_matrix", [], [dense(ca.SX(B))], [], ["B"]),
@@ -228,8 +249,11 @@ def model_functions() -> list[ca.Function]:
         ca.Function("energy", [q, dq, model_params], [dense(kinetic), dense(potential)],
                     ["q", "dq", "model_params"], ["kinetic", "potential"]),
         ca.Function("points", [q], [dense(kin.points)], ["q"], ["points"]),
-        ca.Function("com_kinematics", [q, dq], [dense(kin.com), dense(v_com), dense(omega)],
-                    ["q", "dq"], ["p_com", "v_com", "omega"]),
+        ca.Function("com_kinematics", [q, dq, model_params],
+                    [dense(kin.com), dense(v_com), dense(omega)],
+                    ["q", "dq", "model_params"], ["p_com", "v_com", "omega"]),
+        ca.Function("momentum", [q, dq, model_params], [dense(momentum), dense(momentum_rate)],
+                    ["q", "dq", "model_params"], ["p", "p_rate"]),
         ca.Function("swing_foot", [q, dq],
                     [dense(p_swing_foot), dense(v_swing_foot), dense(J_swing_foot)],
                     ["q", "dq"], ["p_swing_foot", "v_swing_foot", "J_swing_foot"]),
@@ -240,8 +264,8 @@ def model_functions() -> list[ca.Function]:
                     ["q_minus", "dq_minus", "model_params"],
                     ["q_plus", "dq_plus", "impulse", "dqe_plus"]),
         ca.Function("relabel", [q, dq], [dense(q_r), dense(dq_r)], ["q", "dq"], ["q_r", "dq_r"]),
-        ca.Function("stance_force", [q, dq, ddq_in], [dense(stance_force)], ["q", "dq", "ddq"],
-                    ["force"]),
+        ca.Function("stance_force", [q, dq, ddq_in, model_params], [dense(stance_force)],
+                    ["q", "dq", "ddq", "model_params"], ["force"]),
         ca.Function("rk4_step", [q, dq, u, h, model_params],
                     [dense(x_next[: st.N_Q]), dense(x_next[st.N_Q:])],
                     ["q", "dq", "u", "h", "model_params"], ["q_next", "dq_next"]),

@@ -55,10 +55,18 @@ def outputs(q, alpha, theta_bounds):
     return q[list(st.ACTUATED)] - desired_outputs(q, alpha, theta_bounds)
 
 
-def virtual_constraint_terms(q, dq, alpha, theta_bounds, model_params, mass_matrix: ca.Function,
-                             bias: ca.Function, friction: ca.Function) -> dict:
+def virtual_constraint_terms(sym: dict, mass_matrix: ca.Function, bias: ca.Function,
+                             friction: ca.Function) -> dict:
     """Symbolic y, dy, Lf2_y, LgLf_y, u*, theta, dtheta, s, plus the stance dynamics' split
-    ddq = drift + Minv_B u (drift (5,), Minv_B (5, 4)), which the barrier rows reuse."""
+    ddq = drift + Minv_B u (drift (5,), Minv_B (5, 4)), which the barrier rows reuse.
+    sym: the inputs q, dq, alpha, theta_bounds, model_params, disturbance
+    (`virtual_constraint_symbols`).
+
+    disturbance (5,), N m: a generalised force the model lacks, as an estimator measured it
+    (`rabbit_cbf.control.estimators`), in the stance dynamics M ddq + bias + F = B u +
+    disturbance; zeros give the model's own dynamics (adding 0.0 changes no bit)."""
+    q, dq, alpha, theta_bounds, model_params, disturbance = (sym[name] for name in (
+        "q", "dq", "alpha", "theta_bounds", "model_params", "disturbance"))
     y = outputs(q, alpha, theta_bounds)
     J_y = ca.jacobian(y, q)
     dy = J_y @ dq
@@ -66,7 +74,7 @@ def virtual_constraint_terms(q, dq, alpha, theta_bounds, model_params, mass_matr
     B = ca.SX.zeros(st.N_Q, st.N_U)
     for col, row in enumerate(st.ACTUATED):
         B[row, col] = 1.0
-    drift = ca.solve(M, -bias(q, dq) - friction(dq, model_params))
+    drift = ca.solve(M, -bias(q, dq, model_params) - friction(dq, model_params) + disturbance)
     Minv_B = ca.solve(M, B)
     Lf2_y = ca.jtimes(dy, q, dq) + J_y @ drift
     LgLf_y = J_y @ Minv_B
@@ -77,12 +85,13 @@ def virtual_constraint_terms(q, dq, alpha, theta_bounds, model_params, mass_matr
 
 
 def virtual_constraint_symbols():
-    """The shared input symbols (q, dq, alpha, theta_bounds, model_params) of the control
-    functions, with their generated-input names."""
+    """The shared input symbols (q, dq, alpha, theta_bounds, model_params, disturbance) of
+    the control functions, with their generated-input names."""
     return {"q": ca.SX.sym("q", st.N_Q), "dq": ca.SX.sym("dq", st.N_Q),
             "alpha": ca.SX.sym("alpha", st.N_U, st.N_ALPHA),
             "theta_bounds": ca.SX.sym("theta_bounds", 2),
-            "model_params": ca.SX.sym("model_params", len(st.MODEL_PARAM_NAMES))}
+            "model_params": ca.SX.sym("model_params", len(st.MODEL_PARAM_NAMES)),
+            "disturbance": ca.SX.sym("disturbance", st.N_Q)}
 
 
 VC_OUTPUTS = ("y", "dy", "Lf2_y", "LgLf_y", "u_star", "theta", "dtheta", "s")
@@ -92,7 +101,7 @@ def virtual_constraint_functions(mass_matrix: ca.Function, bias: ca.Function,
                                  friction: ca.Function) -> list[ca.Function]:
     """Generated functions of the virtual constraints, built on the model's functions."""
     sym = virtual_constraint_symbols()
-    terms = virtual_constraint_terms(*sym.values(), mass_matrix, bias, friction)
+    terms = virtual_constraint_terms(sym, mass_matrix, bias, friction)
     return [
         ca.Function("virtual_constraints", list(sym.values()),
                     [ca.densify(terms[name]) for name in VC_OUTPUTS], list(sym), list(VC_OUTPUTS)),

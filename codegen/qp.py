@@ -152,12 +152,13 @@ def qp_functions(mass_matrix: ca.Function, bias: ca.Function, friction: ca.Funct
     `barriers` (g, dg, h and dh/dt of every barrier for a given torque: the independent check
     of the CBF condition)."""
     sym = virtual_constraint_symbols()
-    q, dq, model_params = sym["q"], sym["dq"], sym["model_params"]
+    q, dq, model_params, disturbance = (sym[name] for name in
+                                        ("q", "dq", "model_params", "disturbance"))
     P_eps = ca.SX.sym("P_eps", st.ETA_DIM, st.ETA_DIM)
     qp_params = ca.SX.sym("qp_params", len(st.CLF_QP_PARAM_NAMES))
     barrier_params = ca.SX.sym("barrier_params", len(st.BARRIER_PARAM_NAMES))
     u = ca.SX.sym("u", st.N_U)
-    terms = virtual_constraint_terms(*sym.values(), mass_matrix, bias, friction)
+    terms = virtual_constraint_terms(sym, mass_matrix, bias, friction)
     clf, torque, V, eta, LgLf_inv = _clf_and_torque_rows(terms, P_eps, qp_params)
     u_star = terms["u_star"]
     common = [u_star, LgLf_inv, eta, V]
@@ -167,8 +168,8 @@ def qp_functions(mass_matrix: ca.Function, bias: ca.Function, friction: ca.Funct
     bterms = barrier_terms(q, dq, terms["drift"], terms["Minv_B"], barrier_params)
     cbf_mu, cbf_b = barrier_rows(bterms, u_star, LgLf_inv)
     cbf = [(mu, 0, rhs) for mu, rhs in zip(cbf_mu, cbf_b)]
-    contact_mu, contact_b = contact_rows(q, dq, terms["drift"], terms["Minv_B"], u_star,
-                                         LgLf_inv, barrier_params, stance_force)
+    contact_mu, contact_b = contact_rows(q, dq, terms, LgLf_inv, barrier_params, model_params,
+                                         stance_force)
     contact = [(mu, 0, rhs) for mu, rhs in zip(contact_mu, contact_b)]
     clf_cbf_qp = _qp_outputs(clf + cbf + contact + torque)
     # h of a barrier that is switched off is reported as +inf ("infinitely safe").
@@ -188,8 +189,8 @@ def qp_functions(mass_matrix: ca.Function, bias: ca.Function, friction: ca.Funct
         answer_function("clf_cbf_qp_answer", len(st.CLF_CBF_QP_ROWS)),
         far_rows_function("clf_qp_far_rows", len(st.CLF_QP_ROWS)),
         far_rows_function("clf_cbf_qp_far_rows", len(st.CLF_CBF_QP_ROWS)),
-        ca.Function("barriers", [q, dq, u, barrier_params, model_params],
+        ca.Function("barriers", [q, dq, u, barrier_params, model_params, disturbance],
                     [stack("g"), stack("dg"), stack("h"), d(dh)],
-                    ["q", "dq", "u", "barrier_params", "model_params"],
+                    ["q", "dq", "u", "barrier_params", "model_params", "disturbance"],
                     ["g", "dg", "h", "dh"]),
     ]

@@ -55,7 +55,7 @@ def simulation_functions(model: dict[str, ca.Function]) -> list[ca.Function]:
 
     pts = points(q)
     heights = [pts[1, st.POINT_NAMES.index(name)] for name in CHECK_POINTS]
-    force = force_fn(q, dq, ddq_fn(q, dq, u, model_params))
+    force = force_fn(q, dq, ddq_fn(q, dq, u, model_params), model_params)
     stance_check = ca.Function("stance_check", [q, dq, u, model_params],
                                [ca.vertcat(*heights, force[0], force[1])],
                                ["q", "dq", "u", "model_params"], ["check"])

@@ -12,7 +12,7 @@ from pathlib import Path
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, WalkSpec
 from rabbit_cbf.runs.campaign import CampaignSpec, run_campaign
 from rabbit_cbf.runs.campaign_record import TABLE_HEADER, read_campaign, table_row
-from rabbit_cbf.sim.loop import ModelError
+from rabbit_cbf.sim.model_error import ModelError
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "out/examples")   # the output directory
 rows = []

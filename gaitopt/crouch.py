@@ -42,7 +42,7 @@ import numpy as np
 
 from gaitopt import library as gl
 from gaitopt import sweep as sw
-from rabbit_model.contract import REPO_ROOT, hash_model_inputs
+from rabbit_model.contract import REPO_ROOT, model_hash
 
 DEFAULT_OUT = REPO_ROOT / "rabbit_cbf" / "gaits" / "crouch.json"
 DEFAULT_CACHE = REPO_ROOT / "out" / "crouch-library-cache"
@@ -177,7 +177,7 @@ def _assemble(levels: list, normal: dict, wall: float, jobs: int) -> dict:
             "command": "make crouch-library (python -m gaitopt.crouch)",
             "method": "gaitopt.design.StepNlp with a head-height bound at every grid "
                       "point; the normal library's bounds, grid resolution and speed band",
-            "model_hash": hash_model_inputs(),
+            "model_hash": model_hash(),
             "normal_library_date": normal["made_by"]["date"],
             "normal_library_cache_keys": normal["made_by"]["cache_keys"],
             "casadi_version": ca.__version__,

@@ -45,7 +45,7 @@ from codegen.model import model_functions
 from codegen.outputs import bezier, bezier_derivative_coeffs
 from rabbit_model import parameters as par
 from rabbit_model import state as st
-from rabbit_model.contract import hash_model_inputs
+from rabbit_model.contract import model_hash
 
 STEP_LENGTH = 0.45
 """m, the paper's nominal step."""
@@ -90,8 +90,8 @@ def _zero_dynamics_pieces(fns: dict):
     ddphi = ca.vertcat(ddqa, -ddqa[0] - ddqa[2] / 2)
     params = ca.DM(par.model_params())
     M = fns["mass_matrix"](phi, params)
-    G = fns["gravity"](phi)
-    b1 = fns["bias"](phi, dphi)  # bias at w = 1: Coriolis is quadratic in w
+    G = fns["gravity"](phi, params)
+    b1 = fns["bias"](phi, dphi, params)  # bias at w = 1: Coriolis is quadratic in w
     D = ca.dot(M[4, :].T, dphi)
     A = ca.dot(M[4, :].T, ddphi) + b1[4] - G[4]
     return ca.Function("zero_dynamics", [theta, alpha, tb], [phi, dphi, ddphi, D, A, G[4]])
@@ -210,11 +210,11 @@ class StepNlp:
             q, dq = phi, dphi * w
             ddq = ddphi * w**2 + dphi * dw
             M = fns["mass_matrix"](q, params)
-            tau = M @ ddq + fns["bias"](q, dq) + fns["friction"](dq, params)
+            tau = M @ ddq + fns["bias"](q, dq, params) + fns["friction"](dq, params)
             u = tau[:4]
             torques.append(u)
             opti.subject_to(opti.bounded(-bounds.torque, u, bounds.torque))
-            force = fns["stance_force"](q, dq, ddq)
+            force = fns["stance_force"](q, dq, ddq, params)
             opti.subject_to(force[1] >= bounds.min_normal_force)
             opti.subject_to(opti.bounded(-mu_s * force[1], force[0], mu_s * force[1]))
             s = k / n_grid
@@ -354,7 +354,8 @@ class StepNlp:
             zv = float(val(z))
             w = np.sqrt(2 * max(zv, 0.0))
             dw = -(2 * zv * float(A) + float(G5)) / float(D)
-            forces.append(np.ravel(fns["stance_force"](phi, dphi * w, ddphi * w**2 + dphi * dw)))
+            forces.append(np.ravel(fns["stance_force"](phi, dphi * w, ddphi * w**2 + dphi * dw,
+                                                          par.model_params())))
         forces = np.array(forces)
         imp = np.ravel(val(bd["impulse"]))
         length = float(np.ravel(val(bd["p_sw"]))[0])
@@ -479,7 +480,7 @@ def design_gait(step_length: float = STEP_LENGTH, verbose: bool = True, *,
             "ipopt_tol": IPOPT_OPTIONS["ipopt.tol"],
             "wall_time_s": step["wall_time_s"],
             "date": _dt.date.today().isoformat(),
-            "model_hash": hash_model_inputs(),
+            "model_hash": model_hash(),
             "options": options,
             "arguments": list(arguments or []),
         },

@@ -46,7 +46,7 @@ from gaitopt.sweep import (CHAIN_SPLIT, LIBRARY_BOUNDS, MAX_ITER, N_GRID, N_SPEE
                            cache_key, converged, periodic_chain, periodic_name, repair,
                            run_tasks, transition_name, transition_row)
 from rabbit_cbf.files.outputs import publish_file
-from rabbit_model.contract import REPO_ROOT, hash_model_inputs
+from rabbit_model.contract import REPO_ROOT, model_hash
 
 DEFAULT_OUT = REPO_ROOT / "rabbit_cbf" / "gaits" / "library.json"
 DEFAULT_CACHE = REPO_ROOT / "out" / "gait-library-cache"
@@ -176,7 +176,7 @@ def assemble(periodic: dict, speeds: dict, transitions: dict, wall: float, jobs:
             "method": "gaitopt.design.StepNlp: zero-dynamics RK4 in theta, IPOPT "
                       "(CasADi Opti, expanded to SX), exact Hessian; transitions with fixed "
                       "boundary poses and a free outgoing speed factor",
-            "model_hash": hash_model_inputs(),
+            "model_hash": model_hash(),
             "cache_keys": [cache_key("periodic"), cache_key("transition")],
             "casadi_version": ca.__version__,
             "n_grid": N_GRID,

@@ -20,7 +20,7 @@ import numpy as np
 
 from gaitopt.design import Boundary, StepBounds
 from rabbit_cbf.files.outputs import publish_file
-from rabbit_model.contract import hash_model_inputs
+from rabbit_model.contract import model_hash
 
 DESIGN_FILE = Path(__file__).resolve().parent / "design.py"
 """The NLP's code: part of every cache key."""
@@ -79,7 +79,7 @@ def bounds_for(kind: str) -> StepBounds:
 def cache_key(kind: str) -> str:
     """Hash of everything a cached solve of `kind` depends on: the model, the NLP's code,
     its bounds and grid (and, for transitions, the periodic gaits' key and the speed band)."""
-    parts = {"model": hash_model_inputs(), "bounds": asdict(bounds_for(kind)),
+    parts = {"model": model_hash(), "bounds": asdict(bounds_for(kind)),
              "max_iter": MAX_ITER, "n_grid": N_GRID, "design": DESIGN_FILE.read_text()}
     if kind == "transition":
         parts.update(periodic=cache_key("periodic"), band=SPEED_BAND, pad=SPEED_PAD,

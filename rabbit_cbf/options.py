@@ -139,6 +139,19 @@ def gain(text: str) -> tuple[str, float]:
                                          f"{text!r}") from None
 
 
+def name_value(text: str) -> tuple[str, float]:
+    """NAME=VALUE of a repeatable per-name option (--link-mass-scale femur=1.2); the name
+    and the value are checked by the spec that takes them."""
+    name, sep, value = text.partition("=")
+    try:
+        if not sep or not name.strip():
+            raise ValueError
+        return name.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE (e.g. femur=1.2), got "
+                                         f"{text!r}") from None
+
+
 def spacings(text: str) -> tuple[float, ...]:
     """--spacings: comma-separated centre spacings in m ("0.30,0.58,0.45"); the values are
     checked by `TerrainSpec` (finite, each larger than the width)."""

@@ -1,12 +1,13 @@
 """The contract of the generated code: what codegen records in generated/manifest.json and the
 runtime loader (`rabbit_cbf.model.generated`) checks, and the model hash the gait files record
-(written by gaitopt/, checked by `rabbit_cbf.gaits.library`). One owner for each, imported by
-both sides; no casadi, rabbit_cbf, codegen or gaitopt import here.
+(`model_hash`: written by gaitopt/, checked by `rabbit_cbf.gaits.gait`). One owner for each,
+imported by both sides; no casadi, rabbit_cbf, codegen or gaitopt import here.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 
 CASADI_VERSION = "3.7.2"
@@ -53,38 +54,48 @@ def hash_codegen_inputs(repo_root: Path = REPO_ROOT) -> tuple[str, dict[str, str
     return combined, per_file
 
 
-MODEL_INPUTS = ("codegen/model.py", "codegen/outputs.py", *MODEL_DATA_FILES)
-"""The files that define the model a designed gait is valid for: the dynamics, the virtual
-constraints' Bezier outputs, RABBIT's numbers and the coordinates. The gait libraries record
-their hash (`hash_model_inputs`) and refuse to load under another: unlike
-`hash_codegen_inputs`, adding a generated function (a new codegen file or an emit change)
-does not invalidate them."""
+MODEL_EQUATIONS = ("stance: Lagrange, stance foot pinned; impact: rigid, plastic, no slip, "
+                   "legs relabelled; friction: Fv dq + Fs (2/pi) atan(k dq); outputs: "
+                   "Bezier polynomials in theta")
+"""The form of the equations codegen/model.py and codegen/outputs.py derive, in words. It is
+part of the model hash: change it with the equations, so that gaits designed for the old ones
+are refused."""
 
-CARRIED_MODEL_HASHES = {
-    "85d69b81f5b46bfd8950faf57270370cd078f3b032bca90f790a4769f75f97c3":
-        "6ae20ff99b305150e3a0b5481ac4529227cf4aaa18ae4a5086bb65b86cdf4af5",
+LEGACY_MODEL_HASHES = {
+    "6ae20ff99b305150e3a0b5481ac4529227cf4aaa18ae4a5086bb65b86cdf4af5":
+        "4481d93d7ff8e2167677b5e2bac878b35377d169aa2b76dbd95449eaed333e4c",
 }
-"""{sha256 of `MODEL_INPUTS` now: the model hash it carries on}, for a change of the model
-inputs that left the model alone. Issue 22 item 7 moved parameters.py and state.py from
-rabbit_cbf/ to rabbit_model/ (byte for byte) and changed codegen/model.py and
-codegen/outputs.py only where they name them (imports and docstrings); the shipped gait
-libraries, built for 6ae20ff9... (those four files at rabbit_cbf/ and before the move), stay
-valid. tests/test_layout.py checks the entry: the files with rabbit_model written back as
-rabbit_cbf hash to the carried value. Any further edit of a model input misses this table and
-changes the model hash."""
+"""{model hash of an older rabbit-cbf: the numeric `model_hash` of the same model}. Gait files recorded a hash of the model's source files' text until the model hash
+became numeric; 6ae20ff9... is this model's (RABBIT with the numbers of parameters.py), as
+recorded by the shipped gait files, so they and a user's gait designed before the change stay
+valid. A file recording it is accepted only while the numeric hash is still the entry's
+value: any change of the numbers refuses it."""
 
 
-def model_inputs_sha256(repo_root: Path = REPO_ROOT, names: tuple = MODEL_INPUTS,
-                        texts: dict[str, bytes] | None = None) -> str:
-    """sha256 over `names` and their contents (read under `repo_root`, or `texts[name]`)."""
-    root = Path(repo_root)
-    digests = ((name, hashlib.sha256(texts[name]).hexdigest() if texts else
-                file_sha256(root / name)) for name in names)
-    return hashlib.sha256("".join(f"{n}\0{d}\n" for n, d in digests).encode()).hexdigest()
+def model_record() -> dict:
+    """The numeric model the gait files are designed for: every number of
+    `rabbit_model.parameters` that the dynamics use, the coordinates and the outputs' form."""
+    from rabbit_model import parameters as par
+    from rabbit_model import state as st
+
+    return {"equations": MODEL_EQUATIONS, "gravity": par.GRAVITY,
+            "links": {name: vars(link) for name, link in par.LINKS.items()},
+            "model_params": dict(zip(st.MODEL_PARAM_NAMES, par.model_params())),
+            "coordinates": list(st.Q_NAMES), "actuated": list(st.ACTUATED),
+            "theta_coeffs": list(st.THETA_COEFFS), "bezier_degree": st.BEZIER_DEGREE}
 
 
-def hash_model_inputs(repo_root: Path = REPO_ROOT) -> str:
-    """The model hash: sha256 over `MODEL_INPUTS` (names and contents), or the hash it
-    carries on (`CARRIED_MODEL_HASHES`)."""
-    raw = model_inputs_sha256(repo_root)
-    return CARRIED_MODEL_HASHES.get(raw, raw)
+def model_hash() -> str:
+    """The model hash the gait files record (`made_by.model_hash`): sha256 of
+    `model_record()` as canonical JSON (floats written exactly). It keys on the numbers, not
+    on a file's text: rewriting the code that derives the model leaves it, changing a mass
+    changes it."""
+    text = json.dumps(model_record(), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def same_model(recorded: str) -> bool:
+    """Whether a gait file recording model hash `recorded` was designed for this model (this
+    model's `model_hash`, or a `LEGACY_MODEL_HASHES` name of it)."""
+    current = model_hash()
+    return current in (recorded, LEGACY_MODEL_HASHES.get(recorded))

@@ -1,15 +1,19 @@
 """RABBIT's physical parameters: the single source of truth for codegen and runtime.
 
-Values are RABBIT as built (Westervelt, Buche & Grizzle, IJRR 2004, Table 1), as listed in
-DESIGN.md. This module is plain data (no casadi): `codegen/` bakes the link parameters into the
-generated C, and hashes this file as one of its inputs, so editing a number here makes the
-generated code stale until `make codegen` is rerun. Rotor inertia and friction are *runtime*
-inputs of the generated functions, so they can be switched off without regenerating.
+Values are RABBIT as built (Westervelt, Buche & Grizzle, IJRR 2004, Table 1). This module is
+plain data (no casadi). `codegen/` compiles the geometry (link lengths) and gravity into the
+generated C and hashes this file as one of its inputs, so editing it makes the generated code
+stale until `make codegen` is rerun. The inertial parameters (each link's mass, COM offset and
+inertia), the rotor inertia and the friction are *runtime* inputs of the generated functions
+(`model_params`): a simulated robot that differs from the controller's model needs no other
+code. The gait files record the hash of these numbers (`rabbit_model.contract.model_hash`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from rabbit_model import state as st
 
 GRAVITY = 9.81
 """Gravitational acceleration, m/s^2."""
@@ -32,6 +36,8 @@ class Link:
 TORSO = Link(mass=12.0, length=0.625, com_offset=0.24, inertia=1.33)
 FEMUR = Link(mass=6.8, length=0.40, com_offset=0.11, inertia=0.47)
 TIBIA = Link(mass=3.2, length=0.40, com_offset=0.24, inertia=0.20)
+LINKS = dict(zip(st.BODY_LINKS, (TORSO, FEMUR, TIBIA)))
+"""Each body link by its `state.BODY_LINKS` name."""
 
 ROTOR_INERTIA = 3.32e-4
 """Rotor inertia of each of the four joint motors, kg m^2 (motor side)."""
@@ -62,8 +68,11 @@ GROUND_FRICTION = 0.6
 
 
 def model_params(rotor_inertia: bool = True, friction: bool = True) -> list[float]:
-    """The runtime parameter vector of the generated model functions, (6,), in
+    """The nominal runtime parameter vector of the generated model functions, (15,), in
     `state.MODEL_PARAM_NAMES` order; switching a feature off zeroes its coefficients."""
+    links = []
+    for link in LINKS.values():
+        links += [getattr(link, name) for name in st.LINK_PARAM_FIELDS]
     return [
         REFLECTED_ROTOR_INERTIA if rotor_inertia else 0.0,
         HIP_VISCOUS if friction else 0.0,
@@ -71,4 +80,5 @@ def model_params(rotor_inertia: bool = True, friction: bool = True) -> list[floa
         KNEE_VISCOUS if friction else 0.0,
         KNEE_COULOMB if friction else 0.0,
         FRICTION_SMOOTHING,
+        *links,
     ]

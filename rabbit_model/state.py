@@ -47,6 +47,17 @@ POINT_NAMES = ("stance_foot", "stance_knee", "hip", "torso_top", "swing_knee", "
 LINK_NAMES = ("torso", "stance_femur", "stance_tibia", "swing_femur", "swing_tibia")
 """Link order of the generated `com_kinematics` function."""
 
+BODY_LINKS = ("torso", "femur", "tibia")
+"""The kinds of link whose inertial parameters are runtime inputs (`MODEL_PARAM_NAMES`): the
+two femurs share one set and the two tibias another, so the model stays the same after the
+legs are relabelled at impact (`parameters.TORSO`, `FEMUR`, `TIBIA`)."""
+JOINTS = ("hip", "knee")
+"""The kinds of actuated joint whose friction is a runtime input: both hips (q1, q2) share one
+viscous and Coulomb coefficient, both knees (q3, q4) another."""
+LINK_PARAM_FIELDS = ("mass", "com_offset", "inertia")
+"""Each body link's runtime parameters, in this order (`parameters.Link`'s fields of the same
+names: kg, m from the link's upper joint, kg m^2 about the COM)."""
+
 MODEL_PARAM_NAMES = (
     "reflected_rotor_inertia",
     "hip_viscous",
@@ -54,8 +65,13 @@ MODEL_PARAM_NAMES = (
     "knee_viscous",
     "knee_coulomb",
     "friction_smoothing",
-)
-"""Runtime parameter vector of the generated model functions (switchable without codegen)."""
+) + tuple(f"{link}_{field}" for link in BODY_LINKS for field in LINK_PARAM_FIELDS)
+"""Runtime parameter vector of the generated model functions, (15,): the rotor inertia, the
+joint friction, then each body link's mass, COM offset and inertia. The geometry (link
+lengths) and gravity are compiled in. The simulated robot (the truth) and the controller's
+model (its belief) are two such vectors for the same compiled code."""
+MODEL_PARAM = {name: i for i, name in enumerate(MODEL_PARAM_NAMES)}
+"""Index of each entry of the model parameter vector, by name."""
 
 THETA_COEFFS = (1.0, 0.0, 0.5, 0.0, 1.0)
 """theta(q) = THETA_COEFFS . q = q5 + q1 + q3/2, rad: the angle from the vertical of the line

@@ -14,7 +14,7 @@ import pytest
 from rabbit_cbf.cli import build_parser
 from rabbit_cbf.options import cli_fields, dest, help_text, shown_default
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, Walk, WalkSpec
-from rabbit_cbf.sim.loop import ModelError
+from rabbit_cbf.sim.model_error import ModelError
 
 SPECS = (TerrainSpec, ControllerSpec, SimulatorSpec, ModelError)
 NOT_ON_THE_COMMAND_LINE = {

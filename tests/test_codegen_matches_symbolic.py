@@ -56,8 +56,9 @@ def test_compiled_equals_symbolic(function, lib):
     rng = np.random.default_rng(8)
     worst = 0.0
     for q, dq, u in zip(qs, dqs, us):
-        params = FULL_PARAMS * rng.choice([0.0, 1.0], size=6)  # rotor / friction on and off
-        params[5] = par.FRICTION_SMOOTHING
+        params = np.array(FULL_PARAMS)
+        params[:5] *= rng.choice([0.0, 1.0], size=5)  # rotor / friction on and off
+        params[6:] *= rng.uniform(0.7, 1.4, params.size - 6)  # another robot's links
         args = _inputs_for(function, q, dq, u, params, rng)
         expected = [np.asarray(e) for e in function.call([ca.DM(a) for a in args])]
         actual = compiled(*args)

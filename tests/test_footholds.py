@@ -18,6 +18,10 @@ from rabbit_cbf.runs import ControllerSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.sim.hybrid import HybridSimulator
 from rabbit_cbf.terrain import Footholds, check_foothold_parameters
 
+NO_DISTURBANCE = np.zeros(5)
+"""The barriers check's estimated disturbance (N m): none, as the controllers here run without
+an estimator."""
+
 U_MAX = par.TORQUE_LIMIT
 
 
@@ -42,7 +46,7 @@ class CheckedClfCbfQp(ClfCbfQp):
         u = super().__call__(q, dq)
         if self.log.outcome[-1] == 0:
             g, dg, h, dh = self.check_barriers(q, dq, u, self.barriers.vector,
-                                               self.model_params)
+                                               self.model_params, NO_DISTURBANCE)
             gamma = np.array([self.barriers[n] for n in ("far_gamma", "near_gamma",
                               "ceiling_gamma", "obstacle_gamma", "clearance_gamma")])
             margin = (dh + gamma * h**3) / np.maximum(1.0, np.abs(gamma * h**3) + np.abs(dh))
@@ -73,12 +77,14 @@ def test_barrier_derivatives_match_finite_differences(robot, gait):
     barriers = robot.lib.bind("barriers")
     rk4 = robot.lib.bind("rk4_step")
     q, dq, u = gait.q_plus + 0.05, gait.dq_plus, np.array([10.0, -5.0, 3.0, 8.0])
-    g, dg, h, dh = (x.copy() for x in barriers(q, dq, u, params.vector, robot.model_params))
+    g, dg, h, dh = (x.copy() for x in barriers(q, dq, u, params.vector, robot.model_params,
+                                                   NO_DISTURBANCE))
     step = 1e-6
     ends = []
     for sign in (1, -1):
         q1, dq1 = (x.copy() for x in rk4(q, dq, u, np.array([sign * step]), robot.model_params))
-        ends.append([x.copy() for x in barriers(q1, dq1, u, params.vector, robot.model_params)])
+        ends.append([x.copy() for x in barriers(q1, dq1, u, params.vector, robot.model_params,
+                                                NO_DISTURBANCE)])
     (g_p, _, h_p, _), (g_m, _, h_m, _) = ends
     assert np.allclose(dg, (g_p - g_m) / (2 * step), rtol=1e-6, atol=1e-8)
     assert np.allclose(dh, (h_p - h_m) / (2 * step), rtol=1e-6, atol=1e-6)
@@ -291,12 +297,12 @@ def test_generated_cbf_qp_rows_equal_the_formulas(robot, gait):
         u_star, L_inv = problem.u_star.copy(), problem.LgLf_inv.copy()
 
         def dh(u):
-            return barriers(q, dq, u, params, mp)[3].copy()
+            return barriers(q, dq, u, params, mp, NO_DISTURBANCE)[3].copy()
 
         def grf(u):
-            return force(q, dq, robot.stance_dynamics(q, dq, u)).copy()
+            return force(q, dq, robot.stance_dynamics(q, dq, u), mp).copy()
 
-        h = barriers(q, dq, u_star, params, mp)[2].copy()
+        h = barriers(q, dq, u_star, params, mp, NO_DISTURBANCE)[2].copy()
         dh0, F0 = dh(u_star), grf(u_star)
         J = np.column_stack([dh(u_star + L_inv[:, i]) - dh0 for i in range(4)])
         Fm = np.column_stack([grf(u_star + L_inv[:, i]) - F0 for i in range(4)])

@@ -44,9 +44,9 @@ def test_library_covers_the_terrain_and_records_its_provenance(each_library):
     made = rec["made_by"]
     for key in ("model_hash", "casadi_version", "n_grid", "bounds", "build_wall_time_s"):
         assert key in made
-    from rabbit_cbf.model.generated import hash_model_inputs
+    from rabbit_model.contract import same_model
 
-    assert made["model_hash"] == hash_model_inputs(), \
+    assert same_model(made["model_hash"]), \
         "the library was built for another model: run make gait-library"
     bounds = made["bounds"]
     for entry in [*rec["periodic"], *[e for e in rec["transitions"] if e["converged"]]]:
@@ -238,24 +238,29 @@ def test_fig6_seeds_land_every_step_without_a_failed_tick(robot, seed):
     assert summary["max_abs_torque"] <= par.TORQUE_LIMIT
 
 
-def test_libraries_are_tied_to_the_model_not_to_every_codegen_file(tmp_path):
+def test_libraries_are_tied_to_the_models_numbers_not_to_a_files_text(tmp_path, monkeypatch):
     """A library built for another model is refused with the command that fixes it; the hash
-    covers the model's inputs only, so a new generated function leaves the libraries valid."""
+    keys on the model's numbers (`contract.model_record`), so rewriting the code that derives
+    the model leaves the libraries valid, and changing a mass or a friction does not."""
+    import dataclasses
     import json
-    import shutil
 
     from rabbit_cbf.errors import GaitLibraryError
     from rabbit_cbf.gaits.library import LIBRARY_FILE
     from rabbit_cbf.gaits.crouch import CROUCH_FILE, CrouchLibrary
-    from rabbit_cbf.model.generated import MODEL_INPUTS, REPO_ROOT, hash_model_inputs
+    from rabbit_model import contract
+    from rabbit_model import parameters as par
 
-    for name in MODEL_INPUTS:
-        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(REPO_ROOT / name, tmp_path / name)
-    (tmp_path / "codegen" / "new_generated_function.py").write_text("# more C\n")
-    assert hash_model_inputs(tmp_path) == hash_model_inputs()
-    (tmp_path / "codegen" / "model.py").write_text("# another model\n")
-    assert hash_model_inputs(tmp_path) != hash_model_inputs()
+    this_model = contract.model_hash()
+    assert len(this_model) == 64 and contract.model_hash() == this_model
+    heavier = dict(par.LINKS, torso=dataclasses.replace(par.TORSO, mass=12.5))
+    monkeypatch.setattr(par, "LINKS", heavier)
+    assert contract.model_hash() != this_model
+    monkeypatch.undo()
+    monkeypatch.setattr(par, "HIP_COULOMB", par.HIP_COULOMB * 1.3)
+    assert contract.model_hash() != this_model
+    monkeypatch.undo()
+    assert contract.model_hash() == this_model
     for source, load, command in ((LIBRARY_FILE, GaitLibrary.load,
                                    "gaitopt.library --grid 0.20:0.65 --out"),
                                   (CROUCH_FILE, lambda p: CrouchLibrary.load(

@@ -23,7 +23,7 @@ def angular_momentum_about(robot, q, dq, point):
     the extended mass matrix). The reflected rotor inertia carries no momentum under a rigid
     rotation of the whole robot, so it does not enter.
     """
-    p_com, v_com, omega = robot.lib.com_kinematics(q, dq)
+    p_com, v_com, omega = robot.lib.com_kinematics(q, dq, robot.model_params)
     from rabbit_model import parameters as par
     links = (par.TORSO, par.FEMUR, par.TIBIA, par.FEMUR, par.TIBIA)
     total = 0.0

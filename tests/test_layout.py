@@ -105,19 +105,14 @@ def test_codegen_inputs_are_what_produces_c():
                 and n not in contract.MODEL_DATA_FILES], names
 
 
-def test_a_carried_model_hash_is_the_same_model_moved():
-    """Each `CARRIED_MODEL_HASHES` entry that applies now is the hash of the same files with
-    rabbit_model written back as rabbit_cbf (their names and imports before issue 22 item 7)."""
-    raw = contract.model_inputs_sha256(ROOT)
-    if raw not in contract.CARRIED_MODEL_HASHES:
-        assert contract.hash_model_inputs(ROOT) == raw
-        return
-    old = re.compile(r"rabbit_model(?=[./](parameters|state)\b| import (parameters|state)\b)")
-    texts = {name.replace("rabbit_model/", "rabbit_cbf/"):
-             old.sub("rabbit_cbf", (ROOT / name).read_text()).encode()
-             for name in contract.MODEL_INPUTS}
-    assert (contract.model_inputs_sha256(names=tuple(texts), texts=texts)
-            == contract.CARRIED_MODEL_HASHES[raw] == contract.hash_model_inputs(ROOT))
+def test_a_legacy_model_hash_names_this_model():
+    """The shipped gait files record the file-text model hash of an older rabbit-cbf
+    (`contract.LEGACY_MODEL_HASHES`); they are this model's while its numbers are the ones the
+    entry names, and another model's as soon as one changes."""
+    for legacy, numeric in contract.LEGACY_MODEL_HASHES.items():
+        assert contract.same_model(legacy) == (contract.model_hash() == numeric)
+    assert contract.same_model(contract.model_hash())
+    assert not contract.same_model("0" * 64)
 
 
 # --- the runtime's rooms and floors -----------------------------------------------------------

@@ -17,7 +17,7 @@ import pytest
 from rabbit_cbf.cli import EXIT_BAD_ARGS, main
 from rabbit_cbf.errors import GaitFileError
 from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE, Gait, file_sha256
-from rabbit_cbf.model.generated import hash_model_inputs
+from rabbit_model.contract import model_hash, same_model
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec
 
 SHIPPED = GAITS_DIR / NOMINAL_FILE
@@ -51,7 +51,7 @@ def stderr_line(capsys) -> str:
 # ------------------------------------------------------------------ the model hash
 
 def test_the_shipped_gait_records_this_model():
-    assert Gait.load().record["made_by"]["model_hash"] == hash_model_inputs()
+    assert same_model(Gait.load().record["made_by"]["model_hash"])
 
 
 @pytest.mark.parametrize("fault, expected", [(other_model, "was built for another model"),
@@ -136,7 +136,7 @@ def test_a_designed_gait_loads_with_its_step_length_speed_and_model(designed):
     assert gait.period == pytest.approx(0.35 / 0.6, abs=1e-6)  # --speed fixes the period
     made_by = gait.record["made_by"]
     assert made_by["ipopt_status"] == "Solve_Succeeded"
-    assert made_by["model_hash"] == hash_model_inputs()
+    assert made_by["model_hash"] == model_hash()
     assert made_by["arguments"] == arguments
     assert made_by["options"]["step_length"] == 0.35 and made_by["options"]["speed"] == 0.6
     assert made_by["options"]["n_grid"] == 10 and made_by["n_grid"] == 10
@@ -261,7 +261,7 @@ def test_under_another_model_a_walk_with_its_own_gait_never_reads_the_shipped_on
     """Your own robot: after the model changed (here: its hash), the shipped nominal.json is
     refused, and `walk --gait mine.json` (designed for the new model) walks without it."""
     new_model = "f" * 64
-    monkeypatch.setattr("rabbit_cbf.model.generated.hash_model_inputs", lambda: new_model)
+    monkeypatch.setattr("rabbit_model.contract.model_hash", lambda: new_model)
     mine = copy_of_nominal(tmp_path / "mine.json",
                            lambda r: r["made_by"].__setitem__("model_hash", new_model))
     assert main(["walk", "--steps", "1", "--out", str(tmp_path / "shipped")]) == EXIT_BAD_ARGS

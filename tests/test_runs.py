@@ -11,7 +11,8 @@ import pytest
 from rabbit_cbf.cli import main
 from rabbit_cbf.runs import (ControllerSpec, SimulatorSpec, StartState, TerrainSpec, Walk,
                              WalkSpec)
-from rabbit_cbf.sim.loop import ModelError, SimConfig
+from rabbit_cbf.sim.loop import SimConfig
+from rabbit_cbf.sim.model_error import ModelError
 
 TRAJECTORY_ARRAYS = ("t", "q", "dq", "u", "stance_x", "impact_t", "impact_q", "impact_dq")
 

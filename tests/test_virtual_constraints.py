@@ -59,18 +59,19 @@ def test_lie_derivatives_match_finite_differences(robot, gait):
 def test_stance_force_static_and_dynamic(robot):
     """At rest the ground carries the weight; in motion, Newton: lambda = sum m a - m g."""
     q = np.array([0.1, -0.2, 0.2, 0.3, 0.05])
-    force = robot.lib.stance_force(q, np.zeros(5), np.zeros(5))
+    force = robot.lib.stance_force(q, np.zeros(5), np.zeros(5), robot.model_params)
     assert_close(force, [0.0, 32.0 * 9.81], rtol=0, atol=1e-10, what="static force")
     qs, dqs, us = random_states(seed=32, n=5)
     h = 1e-5
     for q, dq, u in zip(qs, dqs, us):
         ddq = robot.stance_dynamics(q, dq, u)
         # COM acceleration by central differences of the link COM velocities along the flow.
-        v = [robot.lib.com_kinematics(q + s * h * dq, dq + s * h * ddq)[1].copy() for s in (1, -1)]
+        v = [robot.lib.com_kinematics(q + s * h * dq, dq + s * h * ddq,
+                                      robot.model_params)[1].copy() for s in (1, -1)]
         a_com = (v[0] - v[1]) / (2 * h)
         masses = np.array([12.0, 6.8, 3.2, 6.8, 3.2])
         expected = a_com @ masses + np.array([0.0, 32.0 * 9.81])
-        actual = robot.lib.stance_force(q, dq, ddq)
+        actual = robot.lib.stance_force(q, dq, ddq, robot.model_params)
         assert_close(actual, expected, rtol=1e-6, atol=1e-4, what="stance force")
 
 

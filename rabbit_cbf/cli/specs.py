@@ -19,7 +19,7 @@ def add_simulator_options(parser) -> None:
     """The `SimulatorSpec` options and, in their own group, the `ModelError` options."""
     from rabbit_cbf.options import add_options
     from rabbit_cbf.runs import SimulatorSpec
-    from rabbit_cbf.sim.loop import ModelError
+    from rabbit_cbf.sim.model_error import ModelError
 
     add_options(parser, SimulatorSpec)
     add_options(parser.add_argument_group("model error (the simulated robot differs from the "
@@ -46,7 +46,7 @@ def model_error(args):
     """The `simulator.ModelError` of walk's and campaign's model-error options (its noise
     drawn from the walk's seed)."""
     from rabbit_cbf.options import from_args
-    from rabbit_cbf.sim.loop import ModelError
+    from rabbit_cbf.sim.model_error import ModelError
 
     return ModelError(**from_args(args, ModelError), noise_seed=getattr(args, "seed", 0) or 0)
 

@@ -17,6 +17,7 @@ from rabbit_model import parameters as par
 from rabbit_model import state as st
 from rabbit_cbf.control import qp as qpmod
 from rabbit_cbf.control.clf import ResClf
+from rabbit_cbf.control.estimators import Estimation
 from rabbit_cbf.control.problem import QpProblem, RowLayout
 from rabbit_cbf.control.tick_log import TickLog
 from rabbit_cbf.control.virtual_constraints import (
@@ -89,7 +90,7 @@ class ClfQp:
 
     def __init__(self, robot: Rabbit, gait: Gait, torque_limit: float = par.TORQUE_LIMIT,
                  reanchor: bool = False, qp_backend: str = qpmod.DEFAULT_BACKEND,
-                 tuning: QpTuning | None = None):
+                 tuning: QpTuning | None = None, estimation: Estimation | None = None):
         torque_limit = check_torque_limit(torque_limit)
         tuning = tuning or QpTuning()
         slack_penalty, relaxed = tuning.slack_penalty, tuning.relaxed
@@ -122,6 +123,13 @@ class ClfQp:
         self._u_star, self._LgLf_inv, self._eta = p.u_star, p.LgLf_inv, p.eta
         self._u_out = p.u_answer
         self.log = TickLog(h_source=p.h)
+        self.estimation = estimation or Estimation()
+        self.disturbance = self.vc.inputs["disturbance"]
+        """The estimated generalized force the model lacks (5,), N m, in the QP data's
+        stance dynamics (zeros without an estimator)."""
+        self.observer, self._line, self.predictor = self.estimation.build(robot,
+                                                                          self.disturbance)
+        self._applied = None  # the torque the plant applies this tick (the observer's next)
 
     def default_clf(self) -> ResClf:
         """The RES-CLF when the tuning gives none."""
@@ -150,6 +158,14 @@ class ClfQp:
         starts a new run: the tick log restarts, so it lines up with its trajectory."""
         if index == 0:
             self.reset_records()
+        if index == 0:
+            self._applied = None
+            self._line.reset()
+        if self.observer is not None and q is not None:
+            if self._applied is None:
+                self.observer.start(q, dq)
+            else:  # after an impact
+                self.observer.relabel(q, dq)
         if self.reanchor and q is not None:
             self.reanchor_outputs(q, dq)
 
@@ -173,7 +189,10 @@ class ClfQp:
     def __call__(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         clock = time.perf_counter
         t0 = clock()
-        self.vc.evaluate(*tick_state(q, dq))
+        q, dq = tick_state(q, dq)
+        if self.observer is not None or self.predictor is not None:
+            q, dq = self._estimate(q, dq)
+        self.vc.evaluate(q, dq)
         t1 = clock()
         qp = self.qp
         if qp.update(self._A, self._b, self._data_sum[0]):
@@ -195,10 +214,22 @@ class ClfQp:
         else:
             u = self.fallback_torque()
             slack = float("nan")
+        if self.observer is not None or self.predictor is not None:
+            self._applied = self._line.send(u)
         t4 = clock()
         self.log.append(outcome, qp.iterations, slack, self._V[0], t1 - t0, t2 - t1, t3 - t2,
                         t4 - t0)
         return u
+
+    def _estimate(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The observer's update from the measured (q, dq) (its estimate goes into the QP
+        data's `disturbance`), then the state the torque computed now will act on (the
+        predictor's, or the measured one)."""
+        if self.observer is not None and self._applied is not None:
+            self.observer.update(q, dq, self._applied)
+        if self.predictor is not None:
+            return self.predictor.predict(q, dq)
+        return q, dq
 
     def fallback_torque(self) -> np.ndarray:
         """The documented safe torque for the state last evaluated (see the class docstring)."""

@@ -9,7 +9,7 @@ the file, before anything is simulated. The gait libraries (`rabbit_cbf.gaits.li
 read through the same checks.
 
 Every gait file and library records the model it was designed for (`made_by.model_hash`, the
-hash of the model's inputs, `rabbit_model.contract.hash_model_inputs`) and is refused under
+numeric model hash, `rabbit_model.contract.model_hash`) and is refused under
 another model (`check_model_hash`): a gait of another robot would walk this one into the
 ground. A file that records no model hash (a gait file designed before gait files recorded
 it) is refused the same way, naming the command that rebuilds it: nothing says which robot
@@ -81,21 +81,19 @@ def check_model_hash(check: RecordCheck, record: dict, compare: bool = True) -> 
     """The model hash `record` (a gait file's or a library's, read by `check`) was built for:
     its string `made_by.model_hash`. Refused (`check.fail`, naming the file and `check`'s
     rebuild command) if it records none (made_by or its model_hash missing: a file of an
-    older rabbit-cbf, built for a model nothing names) or another model's than
-    `generated.hash_model_inputs()` now (compare; False: only that it records one). Where
-    the model's sources are not there to hash (no codegen/ beside the package), the recorded
-    hash is only checked to be a string."""
+    older rabbit-cbf, built for a model nothing names) or another model's than this one
+    (`rabbit_model.contract.same_model`; compare=False: only that it records one)."""
     made_by = record.get("made_by")
     if not isinstance(made_by, dict) or "model_hash" not in made_by:
         check.fail("made_by.model_hash", "is missing: the file does not record the model it "
                                          "was built for (it may be another robot's)")
     built_for = check.string(made_by, "model_hash", "made_by")
-    from rabbit_cbf.model.generated import REPO_ROOT, hash_model_inputs
+    from rabbit_model import contract
 
-    if compare and (REPO_ROOT / "codegen").is_dir() and built_for != hash_model_inputs():
+    if compare and not contract.same_model(built_for):
         subject = " ".join(str(part) for part in (check.what, check.path) if part)
         raise check.error(f"{subject} was built for another model (model hash "
-                          f"{built_for[:12]}..., this model's {hash_model_inputs()[:12]}...); "
+                          f"{built_for[:12]}..., this model's {contract.model_hash()[:12]}...); "
                           f"run: {check.command}")
     return built_for
 

@@ -265,7 +265,7 @@ class GaitLibrary:
     def load(cls, path: Path | str | None = None, check_model: bool = True) -> GaitLibrary:
         """Load a library: a name of `LIBRARY_FILES` ("standard", "wide"), a library file's
         path, or None (the standard one). check_model: refuse a library built for another
-        model (its `made_by.model_hash` against `generated.hash_model_inputs()` now)."""
+        model (its `made_by.model_hash`, `rabbit_model.contract.same_model`)."""
         path, command = library_file(path)
         record, sha256, command = read_library(path, "gait library", command, check_model,
                                                 advice=NEW_LIBRARY_ADVICE)

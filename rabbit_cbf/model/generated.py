@@ -28,12 +28,10 @@ from rabbit_model.contract import (  # noqa: F401 (the contract, re-exported)
     DEFAULT_GENERATED_DIR,
     FIX,
     MANIFEST_NAME,
-    MODEL_INPUTS,
     REPO_ROOT,
     codegen_input_files,
     file_sha256,
     hash_codegen_inputs,
-    hash_model_inputs,
 )
 
 DEFAULT_CODEGEN_DIR = REPO_ROOT / "codegen"
@@ -158,8 +156,12 @@ class CompiledFunction:
         """Copy `args` into the input buffers (flattened column-major), evaluate, return outputs.
 
         Returns one array, or a tuple of arrays for several outputs; they are views of this
-        function's buffers and are overwritten by the next call.
+        function's buffers and are overwritten by the next call. Every input must be given: a
+        missing one would otherwise be whatever its buffer last held.
         """
+        if len(args) != len(self.inputs):
+            raise TypeError(f"{self.name}() takes {len(self.inputs)} inputs "
+                            f"({', '.join(self.input_names)}), got {len(args)}")
         for buf, x in zip(self.inputs, args):
             buf[:] = np.ravel(x, order="F")
         self.call()

@@ -93,11 +93,12 @@ class Rabbit:
 
     def bias(self, q, dq) -> np.ndarray:
         """C(q, dq) dq + G(q), (5,), N m; friction not included. q: (5,) rad, dq: (5,) rad/s."""
-        return self.lib.bias(as_vector(q, "q", st.N_Q), as_vector(dq, "dq", st.N_Q)).copy()
+        return self.lib.bias(as_vector(q, "q", st.N_Q), as_vector(dq, "dq", st.N_Q),
+                             self.model_params).copy()
 
     def gravity(self, q) -> np.ndarray:
         """G(q) = dV/dq, (5,), N m. q: (5,) rad."""
-        return self.lib.gravity(as_vector(q, "q", st.N_Q)).copy()
+        return self.lib.gravity(as_vector(q, "q", st.N_Q), self.model_params).copy()
 
     def friction(self, dq) -> np.ndarray:
         """Joint friction torques Fv dq + Fs (2/pi) atan(k dq), (5,), N m (zero on q5).

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from rabbit_cbf.options import cli_fields
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec
 from rabbit_cbf.runs.campaign import CAMPAIGN_SCENARIOS, CAMPAIGN_STEPS
-from rabbit_cbf.sim.loop import ModelError
+from rabbit_cbf.sim.model_error import ModelError
+from rabbit_model import state as st
 
 FLAG_ACTIONS = ("store_true", "store_false")
 """Options that are a bare flag (--no-reanchor): named without a value."""
@@ -26,6 +27,10 @@ NOT_OPTIONS = ("scenario", "seed")
 """TerrainSpec fields a campaign sets itself (footholds, one seed per run)."""
 RECORD_KEYS = {(ControllerSpec, "name"): "controller", (SimulatorSpec, "name"): "simulator"}
 """Spec fields recorded in campaign.json's `spec` under another name."""
+PER_NAME_ERRORS = {"link_mass_scale": (st.BODY_LINKS, "mass"),
+                   "joint_friction_scale": (st.JOINTS, "friction")}
+"""`ModelError` fields recorded as {name: scale}: one option each name ("femur-mass-scale",
+labelled "femur mass x1.2")."""
 
 
 @dataclass(frozen=True)
@@ -148,8 +153,12 @@ def campaign_options(spec: dict) -> list[CampaignOption]:
                      if name in base and value != base[name])
     found.extend(_field_options(SimulatorSpec, SimulatorSpec(), spec))
     error = spec.get("model_error")
-    found.extend(_field_options(ModelError, ModelError(), error if isinstance(error, dict)
-                                else {}))
+    error = error if isinstance(error, dict) else {}
+    found.extend(_field_options(ModelError, ModelError(), error, skip=PER_NAME_ERRORS))
+    for field, (names, what) in PER_NAME_ERRORS.items():  # one option per link or joint
+        scales = error.get(field) or {}
+        found.extend(CampaignOption(f"{name}-{what}-scale", scales.get(name), 1.0, 1.0)
+                     for name in names)
     return found
 
 

@@ -21,6 +21,7 @@ import numpy as np
 from rabbit_model import parameters as par
 from rabbit_model import state as st
 from rabbit_cbf.control import CONTROLLERS
+from rabbit_cbf.control.estimators import ESTIMATORS, Estimation
 from rabbit_cbf.gaits.gait import Gait, file_sha256
 from rabbit_cbf.gaits.planner import GAIT_CHOICES, LIBRARY_GAITS
 from rabbit_cbf.control.qp import BACKENDS as QP_BACKENDS
@@ -29,7 +30,8 @@ from rabbit_cbf.model.robot import Rabbit
 from rabbit_cbf.options import FIELD_DEFAULT, gain, option
 from rabbit_cbf.runs.terrain_spec import SCENARIOS, TerrainSpec
 from rabbit_cbf.sim.hybrid import HybridSimulator
-from rabbit_cbf.sim.loop import ModelError, SimConfig
+from rabbit_cbf.sim.loop import SimConfig
+from rabbit_cbf.sim.model_error import ModelError
 from rabbit_cbf.terrain import Scenario
 
 DEFAULT_CONTROLLER = {"nominal": "io-pd", "footholds": "clf-cbf-qp", "ceiling": "clf-cbf-qp",
@@ -116,6 +118,15 @@ class ControllerSpec:
     """Library gaits: the gait library, a name of `rabbit_cbf.gaits.library.LIBRARY_FILES`
     ("standard": 0.20-0.65 m, "wide": 0.15-0.75 m) or a library file's path; None: the
     standard one."""
+    estimator: str | None = field(default=None, metadata=option(
+        "--estimator", "clf-qp, clf-cbf-qp: what the controller estimates of the robot its "
+        "model lacks: none, or momentum (a generalized-momentum observer of the unmodelled "
+        "joint torques, added to the QP's model)", shown="none", choices=ESTIMATORS))
+    """clf-qp, clf-cbf-qp: one of `rabbit_cbf.control.estimators.ESTIMATORS`; None: "none"."""
+    predict_delay: bool = field(default=False, metadata=option(
+        "--predict-delay", "clf-qp, clf-cbf-qp: compute each torque for the state it will act "
+        "on, predicted over the plant's input delay (--delay-ticks) with the torques already "
+        "sent", action="store_true"))
     gait: str | None = field(default=None, metadata=option(
         "--gait", "nominal gaits: the gait file of every step, designed by python -m "
         "gaitopt.design --step-length L --out PATH", shown="the shipped "
@@ -136,6 +147,17 @@ class ControllerSpec:
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))
+        if self.estimator is not None and self.estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {self.estimator!r}; choose from "
+                             f"{list(ESTIMATORS)}")
+        if not isinstance(self.predict_delay, (bool, np.bool_)):
+            raise ValueError(f"predict_delay must be True or False, got "
+                             f"{self.predict_delay!r}")
+        object.__setattr__(self, "predict_delay", bool(self.predict_delay))
+        if self.name == "io-pd" and (self.estimator not in (None, "none")
+                                     or self.predict_delay):
+            raise ValueError("io-pd has no model to add an estimate to: --estimator and "
+                             "--predict-delay are options of clf-qp and clf-cbf-qp")
         if self.qp_backend is not None and not isinstance(self.qp_backend, str):
             raise ValueError(f"qp_backend must be a backend name, got {self.qp_backend!r}")
         if self.library is not None and not isinstance(self.library, (str, Path)):
@@ -225,14 +247,21 @@ class ControllerSpec:
                              f"footholds scenario; {scenario} has no footholds")
         return spec
 
-    def build(self, robot: Rabbit, gait: Gait, scenario: Scenario | None = None):
-        """The controller (name must be resolved), with the scenario's barriers."""
+    def build(self, robot: Rabbit, gait: Gait, scenario: Scenario | None = None,
+              control_dt: float = 1e-3, delay_ticks: int = 0):
+        """The controller (name must be resolved), with the scenario's barriers. control_dt
+        (s) and delay_ticks: the simulator's tick and the plant's input delay, which the
+        estimator integrates over and the delay predictor (`predict_delay`) predicts over."""
         if self.name is None:
             raise ValueError("ControllerSpec.build needs a controller name; call "
                              "resolve(scenario) first")
         options = {} if self.torque_limit is None else {"torque_limit": self.torque_limit}
         if self.qp_backend is not None and self.name != "io-pd":
             options["qp_backend"] = self.qp_backend
+        if self.name != "io-pd":
+            options["estimation"] = Estimation(self.estimator or "none",
+                                               delay_ticks if self.predict_delay else 0,
+                                               control_dt)
         if self.name == "clf-cbf-qp":  # the barriers of the scenario (and the gains)
             if scenario is not None and not self.foothold_barriers:
                 scenario = dataclasses.replace(scenario, footholds=None)
@@ -251,8 +280,8 @@ class SimulatorSpec:
         compliant contact).
     config: the simulator's options (`simulator.SimConfig`: 1 ms ticks, RK4 x 4).
     model_error: how the simulated robot differs from the controller's model
-        (`simulator.ModelError`: mass and friction scales, measurement noise and its seed,
-        one tick of delay, a torso COM shift (MuJoCo only)).
+        (`sim.model_error.ModelError`: mass, payload and friction errors, measurement noise
+        and its seed, input delay).
     """
 
     name: str = field(default="hybrid", metadata=option(
@@ -270,9 +299,6 @@ class SimulatorSpec:
             raise ValueError(f"config must be a SimConfig, got {self.config!r}")
         if not isinstance(self.model_error, ModelError):
             raise ValueError(f"model_error must be a ModelError, got {self.model_error!r}")
-        if self.name == "hybrid" and self.model_error.torso_com_shift:
-            raise ValueError("a torso COM shift changes the geometry compiled into the hybrid "
-                             "model; use the mujoco simulator (--simulator mujoco)")
 
     def build(self, robot: Rabbit, actuator_limit: float):
         """The simulator: `HybridSimulator` or `mujoco_sim.MujocoSimulator` (same `run`

@@ -99,12 +99,13 @@ def qp_summary(report: dict, u: np.ndarray, u_max: float | None) -> dict:
 def contact_forces(robot: Rabbit, result: WalkResult, plant: dict | None = None) -> np.ndarray:
     """(N, 2) N: the stance foot's ground reaction (F_t, F_n) at every recorded tick, for the
     torque applied there: the generated `stance_dynamics` gives ddq, `stance_force` the force
-    that holds the stance foot still under it. plant: {"model_params", "mass_scale"} of a
-    simulated robot with a model error (`simulator.ModelError`), else the nominal model."""
+    that holds the stance foot still under it. plant: {"model_params"} of a simulated robot
+    with a model error (`sim.model_error.ModelError`), else the controller's model."""
     ddq_fn = robot.lib.bind("stance_dynamics")  # private buffers: model params stay preloaded
-    scale = 1.0 if plant is None else float(plant["mass_scale"])
-    ddq_fn.inputs[3][:] = robot.model_params if plant is None else plant["model_params"]
+    params = robot.model_params if plant is None else plant["model_params"]
+    ddq_fn.inputs[3][:] = params
     force_fn = robot.lib.bind("stance_force")
+    force_fn.inputs[3][:] = params
     force_fn.share_input(2, ddq_fn.outputs[0])  # F from this tick's ddq, no copy
     q_in, dq_in, u_in = ddq_fn.inputs[:3]
     fq_in, fdq_in = force_fn.inputs[:2]
@@ -113,13 +114,13 @@ def contact_forces(robot: Rabbit, result: WalkResult, plant: dict | None = None)
     for i, (q, dq, u) in enumerate(zip(result.q, result.dq, result.u)):
         q_in[:] = q
         dq_in[:] = dq
-        u_in[:] = u / scale
+        u_in[:] = u
         ddq_fn.call()
         fq_in[:] = q
         fdq_in[:] = dq
         force_fn.call()
         reaction[i] = force
-    return reaction * scale if scale != 1.0 else reaction
+    return reaction
 
 
 def contact_summary(robot: Rabbit, result: WalkResult) -> dict:

@@ -73,15 +73,14 @@ def _model_files_now(gait_file: Path | str | None = None) -> tuple | None:
     None if one is missing (loading then raises the error that says so)."""
     from rabbit_cbf.model import generated
     from rabbit_cbf.gaits.gait import GAITS_DIR, NOMINAL_FILE
+    from rabbit_model import contract
 
     directory = Path(os.environ.get(generated.GENERATED_DIR_ENV,
                                     generated.DEFAULT_GENERATED_DIR)).resolve()
     gait_path = Path(gait_file) if gait_file is not None else GAITS_DIR / NOMINAL_FILE
     try:
         stats = [os.stat(path) for path in (directory / generated.MANIFEST_NAME, gait_path)]
-        # (an installed package has no model sources to hash: the generated code is the model)
-        model = (generated.hash_model_inputs() if (generated.REPO_ROOT / "codegen").is_dir()
-                 else None)
+        model = contract.model_hash()
     except OSError:
         return None
     return (str(directory), str(gait_path.absolute()), model,
@@ -158,7 +157,9 @@ class Walk:
         self.robot = robot or shared[0]
         self.gait = gait or shared[1]
         self.scenario = spec.terrain.build(spec.steps)
-        self.controller = spec.controller.build(self.robot, self.gait, self.scenario)
+        self.controller = spec.controller.build(
+            self.robot, self.gait, self.scenario, spec.simulator.config.control_dt,
+            spec.simulator.model_error.delay_ticks)
         self._spec_controller = self.controller  # (a replaced one is not the spec's)
         self.planner = make_planner(spec.controller.gaits, self.gait, spec.controller.reanchor,
                                     head_room=self.scenario.head_room(spec.steps),

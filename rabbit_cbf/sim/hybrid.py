@@ -16,7 +16,6 @@ non-finite state or torque.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import numbers
 
@@ -27,10 +26,11 @@ from rabbit_model import state as st
 from rabbit_cbf.sim import monitors
 from rabbit_cbf.sim.monitors import MIN_HIP_HEIGHT, SWING_FOOT_PENETRATION, Failure
 from rabbit_cbf.model.robot import Rabbit, as_vector
-from rabbit_cbf.sim.loop import (ModelError, Recorder, Resume, SimConfig, StepRecord,
+from rabbit_cbf.sim.model_error import ModelError
+from rabbit_cbf.sim.loop import (Recorder, Resume, SimConfig, StepRecord,
                                  WalkResult, measured_controller, start_step)
 
-GUARD_TIME_TOL = 1e-9
+GUARD_TIME_TOL = 1e-12
 """s, width of the bracket the touchdown time is located to."""
 
 
@@ -67,14 +67,12 @@ class HybridSimulator:
         self.config = config or SimConfig()
         self.model_error = model_error or ModelError()
         """How the plant differs from `robot`, the controller's model (`ModelError`)."""
-        if self.model_error.torso_com_shift:
-            raise ValueError("a torso COM shift changes the geometry compiled into the hybrid "
-                             "model; simulate it in MuJoCo (simulator='mujoco')")
         self.stop_reason = None
         """Set by `request_stop`: the run ends at its next tick as interrupted."""
         plant = self.model_error.plant_params(robot.model_params)
-        self._plant_params = plant
-        self._torque_scale = 1.0 / self.model_error.mass_scale
+        self.plant_params = plant
+        """The plant's (the truth's) model parameter vector (`state.MODEL_PARAM_NAMES`);
+        the controller's model is `robot.model_params`."""
         # Private bindings: the model parameters stay preloaded in buffers nobody else writes.
         lib = robot.lib
         self._rk4 = lib.bind("rk4_step")
@@ -85,7 +83,6 @@ class HybridSimulator:
         self._swing_after.share_input(0, self._rk4.outputs[0])
         self._swing_after.share_input(1, self._rk4.outputs[1])
         self._check = lib.bind("stance_check")
-        self._check.inputs[3][:] = plant
         # One call per tick (codegen/simulation.py): the start state's check and all substeps.
         self._tick = lib.bind("sim_tick")
         self._tick.inputs[4][:] = plant
@@ -106,7 +103,7 @@ class HybridSimulator:
         rk4 = self._rk4
         rk4.inputs[0][:] = q
         rk4.inputs[1][:] = dq
-        rk4.inputs[2][:] = u * self._torque_scale  # the plant (`ModelError`); x 1.0 is exact
+        rk4.inputs[2][:] = u
         rk4.inputs[3][0] = h
         rk4.call()
         return rk4.outputs[0].copy(), rk4.outputs[1].copy()
@@ -121,14 +118,10 @@ class HybridSimulator:
         return p[1], v[1], p[0]
 
     def reset(self, q_minus, dq_minus, check: bool = True):
-        """Impact map and relabelling: `Rabbit.impact` (validated, copies; check=False for a
-        state off the guard, e.g. a return-map perturbation), of the plant (`ModelError`:
-        the nominal map with the plant's rotor inertia, the impulse times mass_scale)."""
-        if self.model_error.mass_scale == 1.0:
-            return self.robot.impact(q_minus, dq_minus, check=check)
-        post = self.robot.impact(q_minus, dq_minus, check=check,
-                                 model_params=self._plant_params)
-        return dataclasses.replace(post, impulse=post.impulse * self.model_error.mass_scale)
+        """Impact map and relabelling of the plant: `Rabbit.impact` with the plant's model
+        parameters (validated, copies; check=False for a state off the guard, e.g. a
+        return-map perturbation)."""
+        return self.robot.impact(q_minus, dq_minus, check=check, model_params=self.plant_params)
 
     def _locate_touchdown(self, q, dq, u, h):
         """Bisect the RK4 step length in (0, h] where the swing foot height reaches zero.
@@ -152,7 +145,7 @@ class HybridSimulator:
     def stance_check(self, q, dq, u) -> Failure | None:
         """Reason the state (finite: `run` checks that first) under torque u is not a valid
         walking state, or None."""
-        return stance_failure(self._check(q, dq, u * self._torque_scale).tolist())
+        return stance_failure(self._check(q, dq, u, self.plant_params).tolist())
 
     def _impact_check(self, post, q_plus, dq_plus):
         t_imp, n_imp = post.impulse
@@ -210,8 +203,6 @@ class HybridSimulator:
             q_end, dq_end = q_sub[:, -1], dq_sub[:, -1]  # views of the last substep's state
         n_sub = cfg.substeps
         u_shape = (st.N_U,)
-        torque_scale = self._torque_scale
-        unscaled = torque_scale == 1.0
         act = measured_controller(controller, self.model_error)  # noise and delay, if any
         isfinite = math.isfinite
         z0 = None  # the swing foot's height at the current state, once known (substep loop)
@@ -236,7 +227,7 @@ class HybridSimulator:
                 # One C call: the check, every substep, the touchdown guard (codegen/simulation.py).
                 tq[:] = q
                 tdq[:] = dq
-                tu[:] = u if unscaled else u * torque_scale  # the plant's (`ModelError`)
+                tu[:] = u
                 tick.call()
                 valid, landing, u_finite = status_out.tolist()
                 if not u_finite:
@@ -275,7 +266,7 @@ class HybridSimulator:
                 q_in[:] = q
                 dq_in[:] = dq
                 for _ in range(n_sub):
-                    u_in[:] = u * torque_scale
+                    u_in[:] = u
                     h_in[0] = h
                     rk4.call()
                     swing.call()
@@ -329,6 +320,5 @@ class HybridSimulator:
             failure = failure.at(k if failed_step is None else failed_step, t)
         extra = controller.report()  # (`control.Controller`)
         if not self.model_error.is_nominal:
-            extra["plant"] = {"model_params": self._plant_params,
-                              "mass_scale": self.model_error.mass_scale}
+            extra["plant"] = {"model_params": self.plant_params}
         return rec.result(steps, failure is None and k == n_steps, failure, extra, first_step)

@@ -1,23 +1,21 @@
 """What every plant's run loop shares (`hybrid.HybridSimulator`, `mujoco_plant.MujocoSimulator`):
-the simulator's options (`SimConfig`), how the plant differs from the controller's model
-(`ModelError`) and what the controller measures (`measured_controller`), the start of each
+the simulator's options (`SimConfig`), what the controller measures under a `ModelError`
+(`measured_controller`), the start of each
 step (`start_step`: the planner, then the controller), where a run continues a walk
 (`Resume`), and what a run records (`Recorder` -> `WalkResult`, one `StepRecord` per step).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
+import collections
 import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from rabbit_model import parameters as par
 from rabbit_model import state as st
 from rabbit_cbf.model.robot import finite_number
-from rabbit_cbf.options import FIELD_DEFAULT, option
+from rabbit_cbf.sim.model_error import ModelError
 from rabbit_cbf.sim.monitors import Failure
 
 
@@ -36,15 +34,16 @@ def start_step(controller, planner, k, stance_x, q, dq, previous_length, limits)
     controller.begin_step(k, stance_x, q, dq)
 
 
-def measured_controller(controller, error: "ModelError"):
+def measured_controller(controller, error: ModelError):
     """The per-tick torque as the plant receives it: `controller` itself, or, with the
     `ModelError`'s noise and delay, a callable (q, dq) -> u that hands the controller the
-    state with seeded Gaussian noise and returns the previous tick's torque (on the first
-    tick, its own). Every simulator's loop calls what this returns."""
+    state with seeded Gaussian noise and returns the torque computed `delay_ticks` ticks
+    before (until there is one, the first tick's). Every simulator's loop calls what this
+    returns."""
     if not (error.noise_q or error.noise_dq or error.delay_ticks):
         return controller
     noise = np.random.default_rng(error.noise_seed)
-    delayed = []  # the torque computed last tick
+    sent = collections.deque()  # the torques computed and not yet applied, oldest first
 
     def measured(q, dq):
         if error.noise_q or error.noise_dq:
@@ -53,9 +52,8 @@ def measured_controller(controller, error: "ModelError"):
         u = np.array(controller(q, dq), dtype=float)
         if not error.delay_ticks:
             return u
-        applied = delayed[0] if delayed else u
-        delayed[:] = [u]
-        return applied
+        sent.append(u)
+        return sent.popleft() if len(sent) > error.delay_ticks else sent[0]
 
     return measured
 
@@ -75,80 +73,6 @@ class SimConfig:
         if (isinstance(self.substeps, bool) or not isinstance(self.substeps, numbers.Integral)
                 or self.substeps < 1):
             raise ValueError(f"substeps must be a whole number >= 1, got {self.substeps!r}")
-
-
-DELAY_TICKS = (0, 1)
-"""The input delays a `ModelError` can give, in control ticks."""
-
-
-@dataclass(frozen=True)
-class ModelError:
-    """How the simulated robot (the plant) differs from the model the controller uses.
-
-    mass_scale: every link's mass and inertia times this factor (the rotor inertia, the
-        friction and the geometry stay): M_plant = s M_links + R, bias_plant = s bias.
-    friction_scale: the joint friction (viscous and Coulomb) times this factor.
-    noise_q, noise_dq: standard deviation of the zero-mean Gaussian noise on the angles (rad)
-        and rates (rad/s) the controller is given (the plant keeps the true state), drawn
-        from `noise_seed`.
-    delay_ticks: one of `DELAY_TICKS` (0 or 1): the torque applied in a tick is the one computed the tick before.
-    torso_com_shift: m, the torso's centre of mass moved along the torso (up > 0); MuJoCo
-        only (the hybrid model's geometry is compiled into its C).
-
-    The mass scale needs no other generated code: with s M_links + R the stance dynamics
-    are the nominal ones with the rotor inertia R/s, the friction F/s and the torque u/s
-    (divide the equations by s), the impact map's velocities are the nominal map's with
-    R/s and its impulse s times, and the ground reaction is s times the nominal one.
-    """
-
-    mass_scale: float = field(default=1.0, metadata=option(
-        "--mass-scale", "every link's mass and inertia times this (e.g. 1.1 for +10%%)",
-        shown=FIELD_DEFAULT, type=float))
-    friction_scale: float = field(default=1.0, metadata=option(
-        "--friction-scale", "the joint friction times this (e.g. 0.7 for -30%%)",
-        shown=FIELD_DEFAULT, type=float))
-    noise_q: float = field(default=0.0, metadata=option(
-        "--noise", "Gaussian noise on the angles (rad) and rates (rad/s) the controller "
-        "measures", shown=FIELD_DEFAULT, pair=("noise_q", "noise_dq"), type=float, nargs=2,
-        metavar=("Q_STD", "DQ_STD")))
-    noise_dq: float = 0.0
-    delay_ticks: int = field(default=0, metadata=option(
-        "--delay-ticks", "1: the torque is applied one tick late", shown=FIELD_DEFAULT,
-        type=int, choices=DELAY_TICKS))
-    noise_seed: int = 0
-    """The noise generator's seed (a walk: its terrain seed; a campaign: each run's seed)."""
-    torso_com_shift: float = field(default=0.0, metadata=option(
-        "--torso-com-shift", "m, the torso's COM moved along the torso (MuJoCo only)",
-        shown=FIELD_DEFAULT, type=float))
-
-    def __post_init__(self):
-        for name in ("mass_scale", "friction_scale"):
-            finite_number(getattr(self, name), name)
-        for name in ("noise_q", "noise_dq"):
-            finite_number(getattr(self, name), name, positive=False)
-        if self.delay_ticks not in DELAY_TICKS or isinstance(self.delay_ticks, bool):
-            raise ValueError(f"delay_ticks must be 0 or 1, got {self.delay_ticks!r}")
-        shift = self.torso_com_shift
-        if isinstance(shift, bool) or not isinstance(shift, numbers.Real) or not (
-                math.isfinite(shift) and abs(shift) < par.TORSO.length):
-            raise ValueError(f"torso_com_shift must be a finite number of m within the torso "
-                             f"(|shift| < {par.TORSO.length}), got {shift!r}")
-
-    @property
-    def is_nominal(self) -> bool:
-        return self == ModelError(noise_seed=self.noise_seed)
-
-    def plant_params(self, model_params: np.ndarray) -> np.ndarray:
-        """The generated functions' model_params (`state.MODEL_PARAM_NAMES`) that make the
-        nominal stance dynamics the plant's when given the torque u / mass_scale."""
-        p = np.array(model_params, dtype=float)
-        s = self.mass_scale
-        p[0] /= s  # rotor inertia R/s
-        p[1:5] *= self.friction_scale / s  # viscous and Coulomb friction F/s
-        return p
-
-    def record(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 @dataclass

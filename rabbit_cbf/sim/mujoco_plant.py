@@ -36,7 +36,9 @@ from rabbit_cbf.sim import monitors
 from rabbit_model import parameters as par
 from rabbit_cbf.sim.monitors import MIN_HIP_HEIGHT
 from rabbit_cbf.model.robot import Rabbit, as_vector, finite_number
-from rabbit_cbf.sim.loop import ModelError, Recorder, Resume, SimConfig, StepRecord, WalkResult, measured_controller, start_step
+from rabbit_cbf.sim.loop import (Recorder, Resume, SimConfig, StepRecord, WalkResult,
+                                 measured_controller, start_step)
+from rabbit_cbf.sim.model_error import ModelError
 
 LIFT_HEIGHT = 0.005
 """m: the swing foot must rise this far above the ground before a contact counts as its
@@ -70,8 +72,11 @@ class MujocoSimulator:
         self.robot = robot
         self.config = config or SimConfig()
         self.model_error = model_error or ModelError()
-        """How the simulated robot differs from `robot` (`simulator.ModelError`), applied to
-        MuJoCo's model: masses and inertias, damping and Coulomb friction, the torso COM."""
+        """How the simulated robot differs from `robot` (`sim.model_error.ModelError`),
+        applied to MuJoCo's model: masses, COMs and inertias, damping and Coulomb friction."""
+        self.plant_params = self.model_error.plant_params(robot.model_params)
+        """The plant's model parameter vector (`state.MODEL_PARAM_NAMES`), as for the hybrid
+        simulator; MuJoCo's model is set from it."""
         self.model, self.data = mjm.load_model(generated_dir)
         self.actuator_limit = finite_number(actuator_limit, "actuator_limit", unit="N m")
         """N m: MuJoCo clips every motor's torque at +-this (its actuators' ctrlrange; the
@@ -91,21 +96,37 @@ class MujocoSimulator:
         self._head_site = model.site("torso_top").id
         self._hinges = np.array([mjm.QPOS.index(n) for n in
                                  ("hip_a", "knee_a", "hip_b", "knee_b")])
-        p = robot.model_params
-        fs = {"hip": p[2], "knee": p[4]}
-        self._coulomb = self.model_error.friction_scale * np.array(
-            [fs["hip"], fs["knee"], fs["hip"], fs["knee"]])
-        self._smoothing = p[5]
+        p = self.plant_params
+        index = st.MODEL_PARAM
+        fs = {joint: p[index[f"{joint}_coulomb"]] for joint in st.JOINTS}
+        self._coulomb = np.array([fs["hip"], fs["knee"], fs["hip"], fs["knee"]])
+        self._smoothing = p[index["friction_smoothing"]]
         self._force6 = np.zeros(6)
 
+    LINK_BODIES = {"torso": ("torso",), "femur": ("femur_a", "femur_b"),
+                   "tibia": ("tibia_a", "tibia_b")}
+    """MuJoCo's bodies of each of the model's link kinds (`state.BODY_LINKS`)."""
+
     def _apply_model_error(self) -> None:
-        error, model = self.model_error, self.model
-        links = [model.body(name).id for name in
-                 ("torso", "femur_a", "tibia_a", "femur_b", "tibia_b")]
-        model.body_mass[links] *= error.mass_scale
-        model.body_inertia[links] *= error.mass_scale
-        model.dof_damping[:] *= error.friction_scale
-        model.body_ipos[model.body("torso").id][2] += error.torso_com_shift
+        """MuJoCo's model made the plant's (`ModelError.plant_params`): each body's mass, COM
+        along its link and inertia, each joint's damping (the viscous friction; the Coulomb
+        friction is applied as a force, `_apply_joint_friction`) and armature (the rotor)."""
+        model, p, index = self.model, self.plant_params, st.MODEL_PARAM
+        if np.array_equal(p, par.model_params()):
+            return  # MuJoCo's model is compiled with these numbers (codegen/mjcf.py)
+        for link, bodies in self.LINK_BODIES.items():
+            for name in bodies:
+                body = model.body(name).id
+                model.body_mass[body] = p[index[f"{link}_mass"]]
+                model.body_inertia[body][:] = p[index[f"{link}_inertia"]]
+                # The COM lies on the link's axis: above the hip (torso), below the joint (legs).
+                direction = 1.0 if link == "torso" else -1.0
+                model.body_ipos[body][2] = direction * p[index[f"{link}_com_offset"]]
+        for joint in st.JOINTS:
+            for side in mjm.LEGS:
+                dof = model.joint(f"{joint}_{side}").dofadr[0]
+                model.dof_damping[dof] = p[index[f"{joint}_viscous"]]
+                model.dof_armature[dof] = p[index["reflected_rotor_inertia"]]
 
     def request_stop(self, reason: str = "stop requested") -> None:
         """As `HybridSimulator.request_stop`."""

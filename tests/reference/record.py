@@ -1,15 +1,21 @@
-"""The reference runs that hold the restructure (issue 22) to bit-identical behaviour.
+"""The reference runs that hold refactors to bit-identical behaviour.
 
 `CASES` names each walk by what it exercises; `record()` runs them and writes
 tests/reference/walks.json: per walk, the sha256 of every per-tick array (t, q, dq, u,
 stance_x: equal digests are `np.array_equal` arrays of the same dtype and shape), the impact
 arrays in full (JSON floats round-trip exactly), how the walk ended and its step lengths; and
-the per-seed results of a 10-seed campaign, timing fields aside.
-
-The recorded file was written at ea0d972 (before the restructure) with this recorder; the
-recorder follows the public API as it changes, the recorded numbers do not:
+the per-seed results of a 10-seed campaign, timing fields aside. The recorder follows the
+public API as it changes, the recorded numbers do not:
 
     .venv/bin/python -m tests.reference.record           # rewrite walks.json (only on purpose)
+
+Two records:
+- walks.json: this code's walks, bit for bit (recorded when the inertial parameters became
+  runtime inputs of the generated code, with no estimator).
+- walks_c6c8c33.json: the same cases at c6c8c33, the last commit that compiled the inertial
+  parameters into the C, with the touchdown located to `hybrid.GUARD_TIME_TOL` = 1e-12 s (the
+  bisection's 1e-9 s bracket alone moved impact times by 2e-9 s under a last-bit change). The
+  arithmetic changed between the two; `NEAR_CASES` says how close each walk stays.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ import numpy as np
 
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, WalkSpec
 from rabbit_cbf.runs.walk import Walk
-from rabbit_cbf.sim.loop import ModelError
+from rabbit_cbf.sim.model_error import ModelError
 
 HERE = Path(__file__).resolve().parent
 RECORD = HERE / "walks.json"
@@ -65,6 +71,20 @@ CASES = {
     "mujoco-footholds-seed2": ({"scenario": "footholds", "seed": 2},
                                {"name": "clf-cbf-qp", "gaits": "library"}, 10, "mujoco", None),
 }
+BEFORE_RUNTIME_PARAMS = HERE / "walks_c6c8c33.json"
+EQUAL_TO = 1e-9
+"""Largest |difference| at any impact (impact_t s, impact_q rad, impact_dq rad/s) and in any
+step length (m) between this code's walk and its walks_c6c8c33.json record."""
+NEAR_CASES = {
+    "footholds-seed0-clarabel": 1e-7, "footholds-seed0-daqp": 1e-7,
+    "wide-library-seed25": 1e-7,
+    "footholds-nominal-gait-seed0": None, "mujoco-footholds-seed2": None,
+}
+"""The cases held to less than `EQUAL_TO`, as measured when the change was made: a number is
+the difference they stay within (the largest measured: 3.7e-8, 1.9e-8 and 1.6e-8 rad/s, where
+a QP's active set or a far row flips at one tick of a 30-step walk); None: only the outcome is
+held (completed, steps landed, the failure's kind and step), for a walk that ends on a slip
+at |t/n| = 0.6 exactly and for MuJoCo, whose touchdown is a tick event."""
 CAMPAIGN = {"seeds": tuple(range(10)), "steps": 10}
 CAMPAIGN_TIMING = ("wall_time_s", "qp_solve_ms", "tick_ms", "wall_s")
 """Fields of a campaign run that are measured times, not results."""

@@ -1,0 +1,186 @@
+"""Estimators between the measurement and the controller: what the controller's model lacks.
+
+`MomentumObserver` is a generalized-momentum disturbance observer (De Luca et al.; the
+residual of Haddadin's collision detection). With p = M(q) dq of the controller's model (the
+belief), the stance dynamics M ddq + bias + F = B u + tau_d give
+
+    dp/dt = B u + beta(q, dq) + tau_d,    beta = dM/dt dq - bias - F
+
+(generated `momentum`: p and beta). The residual
+
+    r(t) = K (p(t) - p(0) - integral_0^t (B u + beta + r) ds)
+
+obeys dr/dt = K (tau_d - r): r tracks the unmodelled generalized force tau_d (friction that
+is not the model's, a heavier link, a payload, a late torque) with the time constant 1/K,
+from the measured state and the applied torque alone; no acceleration is measured. The
+controllers add r to their model's stance dynamics (the generated functions' `disturbance`
+input), so the CLF row, the barrier rows and the contact rows plan with the reaction the
+robot will produce.
+
+At an impact the legs swap roles: r is relabelled with them, and the integral restarts at
+the post-impact momentum so that r carries on where it was (the impulse is the impact's, not
+a disturbance). The discrete update is the forward-Euler sum of the integral, one control tick
+dt at a time, with the torque applied over that tick.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rabbit_cbf.model.robot import Rabbit, finite_number
+from rabbit_model import state as st
+
+ESTIMATORS = ("none", "momentum")
+"""The estimators a controller can run (`--estimator`): none, or `MomentumObserver`."""
+OBSERVER_GAIN = 50.0
+"""1/s, K of `MomentumObserver`: r follows a step of tau_d with a 20 ms time constant, short
+next to a step (0.5-1 s) and long next to a tick (1 ms), so a tick's noise is averaged over
+about 20 ticks."""
+
+
+class MomentumObserver:
+    """The generalized-momentum observer of the module docstring.
+
+    robot: the controller's model (its `model_params` are the belief). gain: K, 1/s.
+    dt: s, the control tick over which each applied torque acts.
+
+    `start(q, dq)` at a run's start; `relabel(q, dq)` at each later step's start (after the
+    impact); `update(q, dq, u_applied)` every tick with the measured state and the torque
+    applied since the last update, which writes the estimate into `out` (5,), N m (for
+    instance a controller's `disturbance` input buffer).
+    """
+
+    def __init__(self, robot: Rabbit, out: np.ndarray, gain: float = OBSERVER_GAIN,
+                 dt: float = 1e-3):
+        self.gain = finite_number(gain, "observer gain", unit="1/s")
+        self.dt = finite_number(dt, "dt", unit="s")
+        self.out = out
+        self._momentum = robot.lib.bind("momentum")
+        self._momentum.inputs[2][:] = robot.model_params
+        self._q, self._dq = self._momentum.inputs[0], self._momentum.inputs[1]
+        self._p, self._beta = self._momentum.outputs
+        self._B = robot.input_matrix()
+        self._integral = np.zeros(st.N_Q)
+        self._beta_before = np.zeros(st.N_Q)
+        self._started = False
+        self._permutation = list(st.RELABEL_PERMUTATION)
+
+    def _evaluate(self, q, dq) -> None:
+        self._q[:] = q
+        self._dq[:] = dq
+        self._momentum.call()
+
+    def start(self, q, dq) -> None:
+        """A run starts at (q, dq): r = 0."""
+        self.out[:] = 0.0
+        self._restart(q, dq)
+
+    def relabel(self, q, dq) -> None:
+        """A step starts at (q, dq) after an impact: r in the new legs' roles, kept."""
+        self.out[:] = self.out[self._permutation]
+        self._restart(q, dq)
+
+    def _restart(self, q, dq) -> None:
+        self._evaluate(q, dq)
+        # r = K (p - I) holds at the restart: I = p - r / K.
+        self._integral[:] = self._p - self.out / self.gain
+        self._beta_before[:] = self._beta
+        self._started = True
+
+    def update(self, q, dq, u_applied) -> np.ndarray:
+        """The estimate r (5,) N m at the measured state (q, dq), the torque u_applied (4,)
+        having acted since the last update (or the start)."""
+        if not self._started:
+            raise RuntimeError("MomentumObserver.update before start(q, dq)")
+        self._integral += (self._B @ u_applied + self._beta_before + self.out) * self.dt
+        self._evaluate(q, dq)
+        self.out[:] = self.gain * (self._p - self._integral)
+        self._beta_before[:] = self._beta
+        return self.out
+
+
+class DelayLine:
+    """The torques a controller has sent and the plant has not applied yet, under an input
+    delay of `delay_ticks` ticks known to the controller (as `sim.loop.measured_controller`
+    applies them: the torque computed `delay_ticks` ticks before, until there is one the
+    first one). `send(u)` returns the torque the plant applies this tick; `upcoming()` the
+    torques it applies in the next `delay_ticks` ticks, before the one computed now."""
+
+    def __init__(self, delay_ticks: int):
+        self.delay_ticks = int(delay_ticks)
+        self._sent: list[np.ndarray] = []
+
+    def reset(self) -> None:
+        self._sent.clear()
+
+    def send(self, u: np.ndarray) -> np.ndarray:
+        self._sent.append(u)
+        if len(self._sent) > self.delay_ticks:
+            return self._sent.pop(0)
+        return self._sent[0]
+
+    def upcoming(self) -> list:
+        if not self._sent:
+            return []  # the first tick: the plant will hold the torque computed now
+        return [self._sent[0]] * (self.delay_ticks - len(self._sent)) + self._sent
+
+
+class DelayPredictor:
+    """Predictor feedback for a known input delay (Molnar, Kiss, Ames, Orosz): the measured
+    state propagated over the delay with the torques already sent (`DelayLine.upcoming`), by
+    one RK4 step of the controller's model per tick, with the observer's estimate (if any)
+    added to the actuated joints' torque. The controller then computes its torque for the
+    state in which it will act."""
+
+    def __init__(self, robot: Rabbit, line: DelayLine, dt: float = 1e-3,
+                 disturbance: np.ndarray | None = None):
+        self.line = line
+        self.disturbance = disturbance
+        self._rk4 = robot.lib.bind("rk4_step")
+        self._rk4.inputs[3][:] = finite_number(dt, "dt", unit="s")
+        self._rk4.inputs[4][:] = robot.model_params
+        self._actuated = list(st.ACTUATED)
+
+    def predict(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        upcoming = self.line.upcoming()
+        if not upcoming:
+            return q, dq
+        rk4 = self._rk4
+        q_in, dq_in, u_in = rk4.inputs[:3]
+        q_in[:] = q
+        dq_in[:] = dq
+        extra = 0.0 if self.disturbance is None else self.disturbance[self._actuated]
+        for u in upcoming:
+            u_in[:] = u + extra
+            rk4.call()
+            q_in[:] = rk4.outputs[0]
+            dq_in[:] = rk4.outputs[1]
+        return q_in.copy(), dq_in.copy()
+
+
+@dataclass(frozen=True)
+class Estimation:
+    """What a QP controller estimates besides its measurement. estimator: one of
+    `ESTIMATORS`. predict_delay: the input delay in ticks its `DelayPredictor` predicts over
+    (0: none). control_dt: s, the tick."""
+
+    estimator: str = "none"
+    predict_delay: int = 0
+    control_dt: float = 1e-3
+
+    def __post_init__(self):
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {self.estimator!r}; choose from "
+                             f"{list(ESTIMATORS)}")
+
+    def build(self, robot: Rabbit, disturbance: np.ndarray):
+        """(observer or None, delay line, predictor or None) writing into `disturbance`."""
+        observer = (MomentumObserver(robot, disturbance, dt=self.control_dt)
+                    if self.estimator == "momentum" else None)
+        line = DelayLine(self.predict_delay)
+        predictor = (DelayPredictor(robot, line, self.control_dt,
+                                    disturbance if observer is not None else None)
+                     if self.predict_delay else None)
+        return observer, line, predictor
