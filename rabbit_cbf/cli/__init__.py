@@ -29,7 +29,7 @@ EXIT_INTERRUPTED = 130
 
 def build_parser() -> argparse.ArgumentParser:
     """The `rabbit-cbf` parser: every subcommand (`walks`, then `tools`), each with its `run`."""
-    from rabbit_cbf.cli import tools, walks
+    from rabbit_cbf.cli import maps, tools, walks
 
     parser = argparse.ArgumentParser(prog="rabbit-cbf", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -38,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, title="commands",
                                 metavar="COMMAND")
     walks.add_commands(sub)
+    maps.add_commands(sub)
     tools.add_commands(sub)
     return parser
 

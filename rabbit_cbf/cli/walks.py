@@ -200,6 +200,27 @@ def add_figure_options(parser) -> None:
                        help="draw the PNGs but not walk.gif (the slowest figure)")
 
 
+def add_campaign_options(p) -> None:
+    """The options of one campaign (campaign's, and each point's of robustness-map): the
+    simulator and model error, --seeds, --steps, the terrain, the controller, --jobs."""
+    from rabbit_cbf.runs.campaign import CAMPAIGN_SCENARIOS, CAMPAIGN_STEPS
+
+    add_simulator_options(p)
+    p.add_argument("--seeds", nargs="+", required=True, action=JoinSeeds,
+                   help="seeds: ranges and single seeds, e.g. 0-49, '0 1 2' or 0,3,7 (over "
+                        "--spacings every seed walks the same footholds; the seed draws only "
+                        "the --noise)")
+    p.add_argument("--steps", type=positive_int, default=None,
+                   help=f"steps per walk (default {CAMPAIGN_STEPS}, or one per --spacings "
+                        f"entry)")
+    add_terrain_options(p, skip=("seed",),
+                        scenario={"choices": CAMPAIGN_SCENARIOS, "default": "footholds",
+                                  "shown": CAMPAIGN_SCENARIOS[0]})
+    add_controller_options(p)
+    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
+                   help=f"worker processes (default: the CPU count, {os.cpu_count()})")
+
+
 def add_commands(sub) -> None:
     """Add walk, rerun, campaign, campaign-table, step-lengths and fig5 to the subparsers
     `sub`."""
@@ -225,20 +246,7 @@ def add_commands(sub) -> None:
     add_figure_options(p)
     p.set_defaults(run=_cmd_rerun)
     p = sub.add_parser("campaign", help="one foothold walk per seed, in worker processes")
-    add_simulator_options(p)
-    p.add_argument("--seeds", nargs="+", required=True, action=JoinSeeds,
-                   help="seeds: ranges and single seeds, e.g. 0-49, '0 1 2' or 0,3,7 (over "
-                        "--spacings every seed walks the same footholds; the seed draws only "
-                        "the --noise)")
-    p.add_argument("--steps", type=positive_int, default=None,
-                   help=f"steps per walk (default {CAMPAIGN_STEPS}, or one per --spacings "
-                        f"entry)")
-    add_terrain_options(p, skip=("seed",),
-                        scenario={"choices": CAMPAIGN_SCENARIOS, "default": "footholds",
-                                  "shown": CAMPAIGN_SCENARIOS[0]})
-    add_controller_options(p)
-    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
-                   help=f"worker processes (default: the CPU count, {os.cpu_count()})")
+    add_campaign_options(p)
     again = p.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true",
                        help="keep the finished runs of the campaign.json already in --out "

@@ -130,6 +130,7 @@ class ClfQp:
         self.observer, self._line, self.predictor = self.estimation.build(robot,
                                                                           self.disturbance)
         self._applied = None  # the torque the plant applies this tick (the observer's next)
+        self._estimates = []  # the observer's estimate of every tick (`report`)
 
     def default_clf(self) -> ResClf:
         """The RES-CLF when the tuning gives none."""
@@ -145,6 +146,7 @@ class ClfQp:
     def reset_records(self) -> None:
         """Clear the tick log (a run starts)."""
         self.log.reset()
+        self._estimates = []
 
     def set_gait(self, gait: Gait) -> None:
         """Track `gait` from now on: its Bezier coefficients and theta bounds go into the QP
@@ -225,8 +227,10 @@ class ClfQp:
         """The observer's update from the measured (q, dq) (its estimate goes into the QP
         data's `disturbance`), then the state the torque computed now will act on (the
         predictor's, or the measured one)."""
-        if self.observer is not None and self._applied is not None:
-            self.observer.update(q, dq, self._applied)
+        if self.observer is not None:
+            if self._applied is not None:
+                self.observer.update(q, dq, self._applied)
+            self._estimates.append(self.disturbance.copy())
         if self.predictor is not None:
             return self.predictor.predict(q, dq)
         return q, dq
@@ -259,5 +263,7 @@ class ClfQp:
             "tick_us": percentiles_us(log.tick_s),
             "max_slack": float(np.nanmax(slack)) if np.isfinite(slack).any() else None,
             "per_tick": {"qp_outcome": outcome, "qp_iterations": iterations, "qp_slack": slack,
-                         "clf_V": log.V.copy()},
+                         "clf_V": log.V.copy(),
+                         **({"disturbance": np.array(self._estimates).reshape(-1, st.N_Q)}
+                            if self.observer is not None else {})},
         }

@@ -19,8 +19,9 @@ robot will produce.
 
 At an impact the legs swap roles: r is relabelled with them, and the integral restarts at
 the post-impact momentum so that r carries on where it was (the impulse is the impact's, not
-a disturbance). The discrete update is the forward-Euler sum of the integral, one control tick
-dt at a time, with the torque applied over that tick.
+a disturbance). The discrete update sums the integral one control tick dt at a time: the
+torque applied over the tick (held, so exact), beta by the trapezoid rule, r at the tick's
+start.
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ class MomentumObserver:
         self._integral = np.zeros(st.N_Q)
         self._beta_before = np.zeros(st.N_Q)
         self._started = False
+        self._restart_state = None  # the state of the last (re)start, until the next update
         self._permutation = list(st.RELABEL_PERMUTATION)
 
     def _evaluate(self, q, dq) -> None:
@@ -88,14 +90,21 @@ class MomentumObserver:
         self._integral[:] = self._p - self.out / self.gain
         self._beta_before[:] = self._beta
         self._started = True
+        self._restart_state = np.concatenate([q, dq])
 
     def update(self, q, dq, u_applied) -> np.ndarray:
         """The estimate r (5,) N m at the measured state (q, dq), the torque u_applied (4,)
         having acted since the last update (or the start)."""
         if not self._started:
             raise RuntimeError("MomentumObserver.update before start(q, dq)")
-        self._integral += (self._B @ u_applied + self._beta_before + self.out) * self.dt
+        if self._restart_state is not None:
+            restart, self._restart_state = self._restart_state, None
+            if np.array_equal(restart[: st.N_Q], q) and np.array_equal(restart[st.N_Q:], dq):
+                return self.out  # the tick of the restart itself: no time has passed
         self._evaluate(q, dq)
+        # The torque is held over the tick (exact); beta by the trapezoid of its two ends.
+        self._integral += (self._B @ u_applied + 0.5 * (self._beta_before + self._beta)
+                           + self.out) * self.dt
         self.out[:] = self.gain * (self._p - self._integral)
         self._beta_before[:] = self._beta
         return self.out

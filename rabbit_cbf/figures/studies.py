@@ -184,3 +184,50 @@ def plot_option_sweep(points: list, option: str, path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+FAILURE_ABBREVIATIONS = {"stance foot slips": "slip", "missed foothold": "missed",
+                         "invalid impact": "impact", "stance foot lifts off": "lift-off",
+                         "theta not progressing": "stalled"}
+"""How a map cell names a failure reason (`monitors.REASONS`; others by their first word)."""
+
+
+def plot_robustness_map(record: dict, path) -> Path:
+    """A robustness map (`runs.robustness_map`): per variant, a heatmap of the steps landed
+    (%) at each point of the grid, each cell annotated with its percentage and its most
+    frequent failure reason and count; the variants side by side, on one colour scale."""
+    from rabbit_cbf.runs.robustness_map import landed_grid
+
+    path = Path(path)
+    x, y, variants = record["x"], record["y"], record["variants"]
+    fig, axes = plt.subplots(1, len(variants), figsize=(0.9 * len(x["values"]) * len(variants)
+                                                        + 2.5, 0.7 * len(y["values"]) + 2.2),
+                             squeeze=False, layout="constrained")
+    image = None
+    for i, (ax, variant) in enumerate(zip(axes[0], variants)):
+        grid, failures = landed_grid(record, i)
+        image = ax.imshow(100 * grid, origin="lower", cmap="RdYlGn", vmin=0, vmax=100,
+                          aspect="auto")
+        for row in range(grid.shape[0]):
+            for col in range(grid.shape[1]):
+                if np.isnan(grid[row, col]):
+                    continue
+                text = f"{100 * grid[row, col]:.0f}%"
+                if failures[row][col]:
+                    reason, count = max(failures[row][col].items(), key=lambda kv: kv[1])
+                    short = FAILURE_ABBREVIATIONS.get(reason, reason.split()[0])
+                    text += f"\n{short} {count}"
+                ax.text(col, row, text, ha="center", va="center", fontsize=7)
+        ax.set_xticks(range(len(x["values"])), [f"{v:g}" for v in x["values"]])
+        ax.set_yticks(range(len(y["values"])), [f"{v:g}" for v in y["values"]])
+        ax.set_xlabel(f"--{x['option']}")
+        if i == 0:
+            ax.set_ylabel(f"--{y['option']}")
+        ax.set_title(variant["label"], fontsize=10)
+    corner = record["corner_campaigns"][0]
+    fig.suptitle(f"steps landed of {len(corner['seeds'])} seeds x {corner['steps']} steps per "
+                 f"point (cell: the most frequent failure and its runs)", fontsize=10)
+    fig.colorbar(image, ax=axes[0].tolist(), label="steps landed (%)", shrink=0.9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -268,6 +268,8 @@ class CampaignSpec:
                                   if self.controller.name == "clf-cbf-qp" else None),
                 "foothold_barriers": self.controller.foothold_barriers,
                 "qp_backend": self.controller.qp_backend or "clarabel",
+                "estimator": self.controller.estimator or "none",
+                "predict_delay": self.controller.predict_delay,
                 "simulator": self.walk.simulator.name,
                 "model_error": (None if error.is_nominal else
                                 {k: v for k, v in error.record().items()

@@ -135,7 +135,7 @@ def campaign_options(spec: dict) -> list[CampaignOption]:
                                 CAMPAIGN_STEPS if not spacings else len(spacings)))
     for option in _field_options(ControllerSpec, controller, spec,
                                  skip=("library", "barrier_gains")):
-        if option.name == "qp-backend":  # the record fills the default backend in
+        if option.name in ("qp-backend", "estimator"):  # the record fills the default in
             option = dataclasses.replace(option, default=option.shown)
         found.append(option)
     library = spec.get("library")
