@@ -163,6 +163,8 @@ class ClfQp:
         if index == 0:
             self._applied = None
             self._line.reset()
+        else:
+            self._line.relabel()
         if self.observer is not None and q is not None:
             if self._applied is None:
                 self.observer.start(q, dq)

@@ -35,6 +35,12 @@ from rabbit_model import state as st
 
 ESTIMATORS = ("none", "momentum")
 """The estimators a controller can run (`--estimator`): none, or `MomentumObserver`."""
+FED_COORDINATES = tuple(range(st.N_Q))
+"""The coordinates whose residual the controller's model takes: the actuated joints, where
+the torque can cancel it (a matched disturbance: friction, a late torque, a heavier leg's
+share). The torso's residual (the unactuated coordinate's, from a mass error) is estimated
+but not fed: only the step-to-step planner can correct the zero dynamics, and fed into the
+QP it made the torques chatter (measured: a 3 kg payload 0.2 m above the torso's COM)."""
 OBSERVER_GAIN = 50.0
 """1/s, K of `MomentumObserver`: r follows a step of tau_d with a 20 ms time constant, short
 next to a step (0.5-1 s) and long next to a tick (1 ms), so a tick's noise is averaged over
@@ -58,6 +64,10 @@ class MomentumObserver:
         self.gain = finite_number(gain, "observer gain", unit="1/s")
         self.dt = finite_number(dt, "dt", unit="s")
         self.out = out
+        self.r = np.zeros(st.N_Q)
+        """The residual (5,), N m, every coordinate's; `out` gets `fed` of it."""
+        self.fed = np.zeros(st.N_Q)
+        self.fed[list(FED_COORDINATES)] = 1.0
         self._momentum = robot.lib.bind("momentum")
         self._momentum.inputs[2][:] = robot.model_params
         self._q, self._dq = self._momentum.inputs[0], self._momentum.inputs[1]
@@ -76,18 +86,19 @@ class MomentumObserver:
 
     def start(self, q, dq) -> None:
         """A run starts at (q, dq): r = 0."""
-        self.out[:] = 0.0
+        self.r[:] = 0.0
         self._restart(q, dq)
 
     def relabel(self, q, dq) -> None:
         """A step starts at (q, dq) after an impact: r in the new legs' roles, kept."""
-        self.out[:] = self.out[self._permutation]
+        self.r[:] = self.r[self._permutation]
         self._restart(q, dq)
 
     def _restart(self, q, dq) -> None:
         self._evaluate(q, dq)
         # r = K (p - I) holds at the restart: I = p - r / K.
-        self._integral[:] = self._p - self.out / self.gain
+        self._integral[:] = self._p - self.r / self.gain
+        self.out[:] = self.r * self.fed
         self._beta_before[:] = self._beta
         self._started = True
         self._restart_state = np.concatenate([q, dq])
@@ -104,8 +115,9 @@ class MomentumObserver:
         self._evaluate(q, dq)
         # The torque is held over the tick (exact); beta by the trapezoid of its two ends.
         self._integral += (self._B @ u_applied + 0.5 * (self._beta_before + self._beta)
-                           + self.out) * self.dt
-        self.out[:] = self.gain * (self._p - self._integral)
+                           + self.r) * self.dt
+        self.r[:] = self.gain * (self._p - self._integral)
+        self.out[:] = self.r * self.fed
         self._beta_before[:] = self._beta
         return self.out
 
@@ -123,6 +135,11 @@ class DelayLine:
 
     def reset(self) -> None:
         self._sent.clear()
+
+    def relabel(self) -> None:
+        """The legs swapped roles: the torques in flight swap with them (`sim.loop.U_RELABEL`)."""
+        relabelled = list(st.RELABEL_PERMUTATION[: st.N_U])
+        self._sent = [u[relabelled] for u in self._sent]
 
     def send(self, u: np.ndarray) -> np.ndarray:
         self._sent.append(u)

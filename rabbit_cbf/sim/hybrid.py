@@ -204,6 +204,7 @@ class HybridSimulator:
         n_sub = cfg.substeps
         u_shape = (st.N_U,)
         act = measured_controller(controller, self.model_error)  # noise and delay, if any
+        relabel = getattr(act, "relabel", None)
         isfinite = math.isfinite
         z0 = None  # the swing foot's height at the current state, once known (substep loop)
         state_sum = None  # the sum of the current state's q and dq, once known
@@ -313,6 +314,8 @@ class HybridSimulator:
             t_step = t
             k += 1
             z0 = state_sum = None  # a new stance leg: its swing foot is measured afresh
+            if relabel is not None:
+                relabel()  # the torques in flight swap with the legs
             if k < n_steps and failure is None:
                 limits = footholds(k, stance_x) if footholds else (None, None)
                 start_step(controller, planner, k, stance_x, q, dq, x_sw, limits)

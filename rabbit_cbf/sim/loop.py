@@ -34,28 +34,46 @@ def start_step(controller, planner, k, stance_x, q, dq, previous_length, limits)
     controller.begin_step(k, stance_x, q, dq)
 
 
-def measured_controller(controller, error: ModelError):
-    """The per-tick torque as the plant receives it: `controller` itself, or, with the
-    `ModelError`'s noise and delay, a callable (q, dq) -> u that hands the controller the
-    state with seeded Gaussian noise and returns the torque computed `delay_ticks` ticks
-    before (until there is one, the first tick's). Every simulator's loop calls what this
-    returns."""
-    if not (error.noise_q or error.noise_dq or error.delay_ticks):
-        return controller
-    noise = np.random.default_rng(error.noise_seed)
-    sent = collections.deque()  # the torques computed and not yet applied, oldest first
+U_RELABEL = list(st.RELABEL_PERMUTATION[: st.N_U])
+"""The leg swap of a torque u (4,): the motor that drove the swing hip drives the stance hip
+after the legs swap roles (u's entries are the first four of `state.RELABEL_PERMUTATION`)."""
 
-    def measured(q, dq):
+
+class MeasuredController:
+    """The controller as the plant sees it under a `ModelError`'s noise and delay: called
+    with the true state, it hands the controller the state with seeded Gaussian noise and
+    returns the torque computed `delay_ticks` ticks before (until there is one, the first
+    tick's). The torques still in flight belong to physical motors: `relabel()`, at every
+    swap of the legs' roles, swaps them with the legs."""
+
+    def __init__(self, controller, error: ModelError):
+        self.controller, self.error = controller, error
+        self._noise = np.random.default_rng(error.noise_seed)
+        self._sent = collections.deque()  # the torques computed, not yet applied, oldest first
+
+    def __call__(self, q, dq):
+        error = self.error
         if error.noise_q or error.noise_dq:
-            q = q + noise.normal(0.0, error.noise_q, st.N_Q)
-            dq = dq + noise.normal(0.0, error.noise_dq, st.N_Q)
-        u = np.array(controller(q, dq), dtype=float)
+            q = q + self._noise.normal(0.0, error.noise_q, st.N_Q)
+            dq = dq + self._noise.normal(0.0, error.noise_dq, st.N_Q)
+        u = np.array(self.controller(q, dq), dtype=float)
         if not error.delay_ticks:
             return u
+        sent = self._sent
         sent.append(u)
         return sent.popleft() if len(sent) > error.delay_ticks else sent[0]
 
-    return measured
+    def relabel(self) -> None:
+        self._sent = collections.deque(u[U_RELABEL] for u in self._sent)
+
+
+def measured_controller(controller, error: ModelError):
+    """The per-tick torque as the plant receives it: `controller` itself, or, with the
+    `ModelError`'s noise and delay, its `MeasuredController`. Every simulator's loop calls
+    what this returns, and its `relabel` (if it has one) when the legs swap roles."""
+    if not (error.noise_q or error.noise_dq or error.delay_ticks):
+        return controller
+    return MeasuredController(controller, error)
 
 
 @dataclass

@@ -6,12 +6,13 @@ here wrote (compliant contact, a real friction cone, impacts as contact events).
 
 1. (q, dq) of the hybrid model are read from MuJoCo's state for the current stance leg
    (`mujoco_model.from_mujoco`) and the controller gives u (4,);
-2. u goes to the motors of the stance and swing legs (`_ctrl_order`), and `SUBSTEPS` MuJoCo
-   steps of `codegen.mjcf.TIMESTEP` run with it held; before each, the smoothed Coulomb joint
-   friction of the hybrid model (`parameters`) is applied as a generalised force (the viscous
-   part is the joints' damping);
-3. touchdown is the swing foot's first contact with the floor after it has risen
-   `LIFT_HEIGHT` above it: the legs swap roles there (no impact map: MuJoCo's contact
+2. u goes to the motors of the stance and swing legs (`_ctrl_order`), the smoothed Coulomb
+   joint friction of the hybrid model (`parameters`) is applied as a generalised force (the
+   viscous part is the joints' damping), and the tick's MuJoCo steps of
+   `codegen.mjcf.TIMESTEP` run in one `mj_step(model, data, nstep)` call with both held;
+3. touchdown is the swing foot's first contact with the floor (found at the end of a tick,
+   by one vectorised scan of MuJoCo's contact list) after it has risen `LIFT_HEIGHT` above
+   it: the legs swap roles when the impact has settled (no impact map: MuJoCo's contact
    resolves the impact), the step's length is the new stance foot's x minus the old one's,
    and the planner and controller start the next step from the state MuJoCo reached.
 
@@ -93,6 +94,9 @@ class MujocoSimulator:
         self._floor = model.geom("floor").id
         self._foot_geom = {leg: model.geom(f"foot_{leg}").id for leg in mjm.LEGS}
         self._foot_site = {leg: model.site(f"foot_{leg}").id for leg in mjm.LEGS}
+        # Each foot's contact with the floor as geom1 * ngeom + geom2, either way round.
+        self._contact_keys = {leg: {g * model.ngeom + self._floor, self._floor * model.ngeom + g}
+                              for leg, g in self._foot_geom.items()}
         self._head_site = model.site("torso_top").id
         self._hinges = np.array([mjm.QPOS.index(n) for n in
                                  ("hip_a", "knee_a", "hip_b", "knee_b")])
@@ -141,21 +145,31 @@ class MujocoSimulator:
             return np.array([u[0], u[2], u[1], u[3]])
         return np.array([u[1], u[3], u[0], u[2]])
 
+    def _contact_index(self, leg: str) -> int | None:
+        """The index in data.contact of foot `leg`'s contact with the floor, or None (one
+        vectorised scan of MuJoCo's contact list)."""
+        pairs = self.data.contact.geom  # (ncon, 2)
+        keys = self._contact_keys[leg]
+        for i, key in enumerate((pairs[:, 0] * self.model.ngeom + pairs[:, 1]).tolist()):
+            if key in keys:
+                return i
+        return None
+
     def _foot_contact(self, leg: str):
         """(tangential, normal) force of the floor on foot `leg` (N), or None without
         contact."""
-        data, geom = self.data, self._foot_geom[leg]
-        for i in range(data.ncon):
-            c = data.contact[i]
-            if {c.geom1, c.geom2} == {geom, self._floor}:
-                self._mj.mj_contactForce(self.model, data, i, self._force6)
-                # mj_contactForce gives the force in the contact frame (rows of c.frame:
-                # normal, tangent, tangent), exerted on geom2 by geom1.
-                world = c.frame.reshape(3, 3).T @ self._force6[:3]
-                if c.geom1 == geom:
-                    world = -world
-                return float(world[0]), float(world[2])
-        return None
+        i = self._contact_index(leg)
+        if i is None:
+            return None
+        data = self.data
+        c = data.contact[i]
+        self._mj.mj_contactForce(self.model, data, i, self._force6)
+        # mj_contactForce gives the force in the contact frame (rows of c.frame: normal,
+        # tangent, tangent), exerted on geom2 by geom1.
+        world = c.frame.reshape(3, 3).T @ self._force6[:3]
+        if c.geom1 == self._foot_geom[leg]:
+            world = -world
+        return float(world[0]), float(world[2])
 
     @staticmethod
     def _record_step(steps, k, t_step, touchdown, stance_x, limits, progress) -> str | None:
@@ -210,6 +224,7 @@ class MujocoSimulator:
         stance_anchor = stance_x
         failure = None
         act = measured_controller(controller, self.model_error)  # noise and delay, if any
+        relabel = getattr(act, "relabel", None)
         lifted = False  # the swing foot has risen LIFT_HEIGHT this step
         touchdown = None  # (t, world x) of the swing foot's first contact, while it settles
         steps_recorded = False  # this step's StepRecord is written (at its first contact)
@@ -245,27 +260,25 @@ class MujocoSimulator:
                 break
             data.ctrl[:] = self._ctrl_order(u, stance)
             swing = mjm.LEGS[1 - mjm.LEGS.index(stance)]
+            # The tick's substeps in one call, the torque and the joints' Coulomb friction
+            # held over them (the friction evaluated at the tick's start, as the torque is).
+            self._apply_joint_friction()
+            previous = self._site_xz(self._foot_site[swing])
+            mj.mj_step(model, data, self.substeps)
+            t += self.substeps * model.opt.timestep
+            foot = self._site_xz(self._foot_site[swing])
+            if foot[1] > LIFT_HEIGHT:
+                lifted = True
             settled = False
-            for _ in range(self.substeps):
-                self._apply_joint_friction()
-                q_before, dq_before = mjm.from_mujoco(data.qpos, data.qvel, stance)
-                previous = self._site_xz(self._foot_site[swing])
-                mj.mj_step(model, data)
-                t += model.opt.timestep
-                foot = self._site_xz(self._foot_site[swing])
-                if foot[1] > LIFT_HEIGHT:
-                    lifted = True
-                if touchdown is None and lifted and self._foot_contact(swing) is not None:
-                    touchdown = (t, float(foot[0]))  # the impact begins
-                    controller.touchdown()  # e.g. its swing-foot barriers are done
-                    rec.impact_t.append(t)
-                    rec.impact_q.append(q_before)
-                    rec.impact_dq.append(dq_before)
-                if touchdown is not None:
-                    speed = float(np.hypot(*(foot - previous))) / model.opt.timestep
-                    if speed < SETTLE_SPEED or t - touchdown[0] >= SETTLE_TIME:
-                        settled = True
-                        break
+            if touchdown is None and lifted and self._contact_index(swing) is not None:
+                touchdown = (t, float(foot[0]))  # the impact begins
+                controller.touchdown()  # e.g. its swing-foot barriers are done
+                rec.impact_t.append(t)
+                rec.impact_q.append(q)  # the tick's start: the last state before contact
+                rec.impact_dq.append(dq)
+            elif touchdown is not None:
+                speed = float(np.hypot(*(foot - previous))) / cfg.control_dt
+                settled = speed < SETTLE_SPEED or t - touchdown[0] >= SETTLE_TIME
             if touchdown is None or (not settled and failure is None):
                 if touchdown is None and t - t_step > cfg.max_step_duration:
                     failure = monitors.timeout(k, t - t_step, cfg.max_step_duration)
@@ -283,6 +296,8 @@ class MujocoSimulator:
                     break
             # The impact has settled: the legs swap roles and the next step starts here.
             stance, stance_x = swing, touchdown[1]
+            if relabel is not None:
+                relabel()  # the torques in flight swap with the legs
             stance_anchor = float(self._site_xz(self._foot_site[stance])[0])
             x_sw = steps[-1].step_length
             lifted, steps_recorded = False, False
@@ -292,8 +307,7 @@ class MujocoSimulator:
             if k < n_steps and failure is None:
                 q, dq = mjm.from_mujoco(data.qpos, data.qvel, stance)
                 limits = footholds(k, stance_x) if footholds else (None, None)
-                start_step(controller, planner, k, stance_x, q, dq, x_sw,
-                                            limits)
+                start_step(controller, planner, k, stance_x, q, dq, x_sw, limits)
         if failure is not None and failure.kind != "interrupted":
             failure = failure.at(k, t)
         extra = controller.report()  # (`control.Controller`)
