@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup codegen gait gait-library gait-library-wide crouch-library library-check campaigns ceiling-campaigns robustness-campaigns results demo figures test test-quick bench bench-model clean distclean
+.PHONY: setup codegen gait gait-library gait-library-wide crouch-library library-check campaigns ceiling-campaigns robustness-campaigns mujoco-campaigns robustness-map results demo figures test test-quick bench bench-model clean distclean
 
 ## setup: create the virtual environment in .venv/ and install rabbit_cbf (editable) with the
 ##        codegen, test and mujoco extras (casadi and mujoco pinned in pyproject.toml).
@@ -89,18 +89,48 @@ ceiling-campaigns: codegen
 	-$(CEILING_CAMPAIGN) --gaits nominal --out $(RESULTS)/ceiling-nominal
 	$(MAKE) results
 
-## robustness-campaigns: the model-error and MuJoCo tables: 20 seeds x 30 library steps
-##       over footholds per row (about 6 min in all).
+## robustness-campaigns: the model-error tables: 20 seeds x 30 library steps over footholds
+##       per row, each row with the estimator (the footholds default, momentum) and without
+##       it (--estimator none), and the MuJoCo rows (about 35 min in all).
 ROBUST_CAMPAIGN := $(RUN_CAMPAIGN) --seeds 0-19 --steps 30
+robust = $(ROBUST_CAMPAIGN) $(2) --out $(RESULTS)/robust-$(1); \
+	$(ROBUST_CAMPAIGN) $(2) --estimator none --out $(RESULTS)/robust-$(1)-no-estimator
 robustness-campaigns: codegen
-	-$(ROBUST_CAMPAIGN) --out $(RESULTS)/robust-nominal
-	-$(ROBUST_CAMPAIGN) --mass-scale 1.1 --out $(RESULTS)/robust-mass+10
-	-$(ROBUST_CAMPAIGN) --mass-scale 0.9 --out $(RESULTS)/robust-mass-10
-	-$(ROBUST_CAMPAIGN) --friction-scale 1.3 --out $(RESULTS)/robust-friction+30
-	-$(ROBUST_CAMPAIGN) --friction-scale 0.7 --out $(RESULTS)/robust-friction-30
-	-$(ROBUST_CAMPAIGN) --noise 0.001 0.01 --out $(RESULTS)/robust-noise
-	-$(ROBUST_CAMPAIGN) --delay-ticks 1 --out $(RESULTS)/robust-delay
-	-$(ROBUST_CAMPAIGN) --simulator mujoco --out $(RESULTS)/mujoco-library
+	-$(call robust,nominal,)
+	-$(call robust,mass-0.8,--mass-scale 0.8)
+	-$(call robust,mass-0.9,--mass-scale 0.9)
+	-$(call robust,mass-1.1,--mass-scale 1.1)
+	-$(call robust,mass-1.2,--mass-scale 1.2)
+	-$(call robust,payload-5,--torso-payload 5)
+	-$(call robust,payload-3-high,--torso-payload 3 --payload-offset 0.44)
+	-$(call robust,friction-0.5,--friction-scale 0.5)
+	-$(call robust,friction-0.7,--friction-scale 0.7)
+	-$(call robust,friction-1.3,--friction-scale 1.3)
+	-$(call robust,friction-1.5,--friction-scale 1.5)
+	-$(call robust,delay-1,--delay-ticks 1)
+	-$(call robust,delay-2,--delay-ticks 2)
+	-$(call robust,noise-2,--noise 0.002 0.02)
+	-$(call robust,combined,--mass-scale 1.1 --friction-scale 1.3 --delay-ticks 1 --noise 0.001 0.01)
+	-$(call robust,mass-1.5,--mass-scale 1.5)
+	-$(call robust,payload-10,--torso-payload 10)
+	-$(call robust,friction-2.0,--friction-scale 2.0)
+	-$(call robust,delay-3,--delay-ticks 3)
+	$(MAKE) mujoco-campaigns
+
+## mujoco-campaigns: the MuJoCo rows of the model-error tables (20 seeds x 30 steps each,
+##       with and without the estimator).
+mujoco-campaigns: codegen
+	-$(call robust,mujoco-nominal,--simulator mujoco)
+	-$(call robust,mujoco-friction-0.7,--simulator mujoco --friction-scale 0.7)
+	-$(call robust,mujoco-friction-1.3,--simulator mujoco --friction-scale 1.3)
+	-$(call robust,mujoco-mass-1.1,--simulator mujoco --mass-scale 1.1)
+	-$(call robust,mujoco-payload-5,--simulator mujoco --torso-payload 5)
+	$(MAKE) results
+
+## robustness-map: steps landed over mass x friction errors, 7 x 5 points of 10 seeds x 30
+##       steps, with the estimator and without it (about 30 min; resumable: run it again).
+robustness-map: codegen
+	$(VENV)/bin/rabbit-cbf robustness-map --x mass-scale=0.7:1.3:7 --y friction-scale=0.5:1.5:5 --seeds 0-9 --steps 30 --jobs 2 --compare estimator=none --out docs/results/maps/mass-friction
 	$(MAKE) results
 
 ## demo: the main demo: the CLF-CBF-QP with the gait library over 30 random 4 cm footholds

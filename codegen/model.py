@@ -157,6 +157,33 @@ def relabel(q: ca.SX, dq: ca.SX):
     return q[perm], dq[perm]
 
 
+TORSO_THETA = ("mass", "first_moment", "hip_inertia")
+"""The torso's inertial parameters in which the dynamics are linear (`torso_regressor`): its
+mass m (kg), first moment m c about the hip (kg m) and inertia about the hip I + m c^2
+(kg m^2), c the COM offset and I the inertia about the COM."""
+
+
+def torso_regressor(q, dq, ddq, model_params) -> ca.SX:
+    """Y (5, 3): d(M ddq + bias) / d theta for the torso's `TORSO_THETA`, at the links of
+    `model_params`. The stance dynamics are linear in theta, so a change d theta of the
+    torso's parameters (a payload on it) adds Y d theta to the generalized force."""
+    theta = ca.SX.sym("theta", len(TORSO_THETA))
+    links = link_parameters(model_params)
+    m, first, hip_inertia = theta[0], theta[1], theta[2]
+    links["torso"] = par.Link(mass=m, length=par.TORSO.length, com_offset=first / m,
+                              inertia=hip_inertia - first**2 / m)
+    kin = kinematics(q, links)
+    M = _inertia_matrix(q, kin.com, kin.link_angles, kin.links, 0)
+    kinetic = 0.5 * ca.dot(dq, M @ dq)
+    potential = par.GRAVITY * sum(link.mass * kin.com[1, i] for i, link in enumerate(kin.links))
+    bias = ca.jtimes(M @ dq, q, dq) - ca.gradient(kinetic, q) + ca.gradient(potential, q)
+    Y = ca.jacobian(M @ ddq + bias, theta)
+    p = lambda name: model_params[st.MODEL_PARAM[f"torso_{name}"]]  # noqa: E731
+    at = ca.vertcat(p("mass"), p("mass") * p("com_offset"),
+                    p("inertia") + p("mass") * p("com_offset") ** 2)
+    return ca.substitute(Y, theta, at)
+
+
 def model_functions() -> list[ca.Function]:
     """All model functions to emit, as SX `casadi.Function`s with dense outputs.
 
@@ -266,6 +293,9 @@ def model_functions() -> list[ca.Function]:
         ca.Function("relabel", [q, dq], [dense(q_r), dense(dq_r)], ["q", "dq"], ["q_r", "dq_r"]),
         ca.Function("stance_force", [q, dq, ddq_in, model_params], [dense(stance_force)],
                     ["q", "dq", "ddq", "model_params"], ["force"]),
+        ca.Function("torso_regressor", [q, dq, ddq_in, model_params],
+                    [dense(torso_regressor(q, dq, ddq_in, model_params))],
+                    ["q", "dq", "ddq", "model_params"], ["Y"]),
         ca.Function("rk4_step", [q, dq, u, h, model_params],
                     [dense(x_next[: st.N_Q]), dense(x_next[st.N_Q:])],
                     ["q", "dq", "u", "h", "model_params"], ["q_next", "dq_next"]),

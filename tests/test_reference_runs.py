@@ -49,7 +49,7 @@ def _outcome(record: dict):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(ref.CASES))
+@pytest.mark.parametrize("name", sorted(BEFORE["walks"]))
 def test_a_walk_equals_the_walk_of_compiled_in_parameters(name, walks):
     """Today's walk against the same case at c6c8c33, whose C had the link masses, COMs and
     inertias compiled in: every impact within 1e-9 (`ref.EQUAL_TO`), or for `NEAR_CASES`

@@ -30,6 +30,7 @@ import numpy as np
 from rabbit_model import state as st
 from rabbit_cbf.control import ClfQp
 from rabbit_cbf.control.clf import transverse_dynamics
+from rabbit_cbf.control.estimators import Estimation
 from rabbit_cbf.control.qp import clarabel_backend
 from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.model.robot import Rabbit
@@ -121,7 +122,8 @@ class NaiveClfQp:
         return u
 
 
-def bench_barrier_tick(n_ticks: int, robot: Rabbit, gait: Gait, progress=print) -> dict:
+def bench_barrier_tick(n_ticks: int, robot: Rabbit, gait: Gait, progress=print,
+                       estimation: Estimation | None = None) -> dict:
     """The clf-cbf-qp tick (17 rows: CLF, 5 barriers, 3 contact, 8 torque) on a real walk over
     regularly spaced 4 cm footholds (0.45 m, the gait's own step), timed in the walk and
     replayed on its recorded states like the fast path above (no naive baseline)."""
@@ -131,20 +133,15 @@ def bench_barrier_tick(n_ticks: int, robot: Rabbit, gait: Gait, progress=print) 
     n_steps = _steps_for(n_ticks, gait, HybridSimulator(robot).config.control_dt)
     footholds = Footholds.from_centres(0.45 * np.arange(1, n_steps + 1), 0.04)
     progress(f"bench: walking clf-cbf-qp over {n_steps} regular footholds ...")
-    walker = ClfCbfQp(robot, gait, Scenario("footholds", footholds))
+    walker = ClfCbfQp(robot, gait, Scenario("footholds", footholds), estimation=estimation)
     walk = HybridSimulator(robot).run(walker, gait.q_plus, gait.dq_plus, n_steps,
                                       footholds=footholds.limits)
     if not walk.completed:
         raise RuntimeError(f"the clf-cbf-qp benchmark walk failed: {walk.failure}")
     n = walker.report()["ticks"]
     progress(f"bench: clf-cbf-qp fast path on the {n} recorded states ...")
-    fast = ClfCbfQp(robot, gait, Scenario("footholds", footholds))
-    step_of_tick = walk.step_of_tick(walk.t[:n])
-    for k in range(n):
-        if k == 0 or step_of_tick[k] != step_of_tick[k - 1]:
-            fast.begin_step(int(step_of_tick[k]), float(walk.stance_x[k]), walk.q[k],
-                            walk.dq[k])
-        fast(walk.q[k], walk.dq[k])
+    fast = ClfCbfQp(robot, gait, Scenario("footholds", footholds), estimation=estimation)
+    _replay(fast, walk, n)
     report = fast.report()
     return {"n_ticks": n, "rows": fast.n_rows, "steps": len(walk.steps),
             "all_steps_on_their_footholds": all(s.in_range for s in walk.steps),
@@ -202,11 +199,28 @@ def _steps_for(n_ticks: int, gait: Gait, control_dt: float) -> int:
     return math.ceil(1.25 * n_ticks * control_dt / gait.period) + 1
 
 
+def _replay(controller, walk, n: int) -> np.ndarray:
+    """The torques (n, 4) of `controller` called on the first n recorded states of `walk`,
+    in order, each step begun where it began in the walk (`begin_step`: the barriers'
+    geometry, the estimator's restart)."""
+    step_of_tick = walk.step_of_tick(walk.t[:n])
+    torques = np.empty((n, st.N_U))
+    for k in range(n):
+        if k == 0 or step_of_tick[k] != step_of_tick[k - 1]:
+            controller.begin_step(int(step_of_tick[k]), float(walk.stance_x[k]), walk.q[k],
+                                  walk.dq[k])
+        torques[k] = controller(walk.q[k], walk.dq[k])
+    return torques
+
+
 def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
                        gait: Gait | None = None, progress=print,
-                       qp_backend: str = "clarabel") -> dict:
+                       qp_backend: str = "clarabel", estimator: str = "none") -> dict:
     """Run the benchmark (module docstring) and return the bench.json record. qp_backend:
-    the QP solver of the top-level fast path (`backends` always times every backend)."""
+    the QP solver of the top-level fast path (`backends` always times every backend).
+    estimator: the fast path's and the clf-cbf-qp tick's (`control.estimators.ESTIMATORS`);
+    the naive baseline has none."""
+    estimation = Estimation(estimator)
     if n_ticks < 1:
         raise ValueError(f"n_ticks must be >= 1, got {n_ticks}")
     robot = robot or Rabbit()
@@ -214,7 +228,7 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
     sim = HybridSimulator(robot)
     q0, dq0 = bench_start(gait)
 
-    walker = ClfQp(robot, gait, qp_backend=qp_backend)
+    walker = ClfQp(robot, gait, qp_backend=qp_backend, estimation=estimation)
     n_steps = _steps_for(n_ticks, gait, sim.config.control_dt)
     progress(f"bench: walking clf-qp for up to {n_steps} steps (>= {n_ticks} ticks) ...")
     walk = sim.run(walker, q0, dq0, n_steps)
@@ -226,8 +240,8 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
     states = list(zip(walk.q[:n], walk.dq[:n]))
 
     progress(f"bench: fast path on the {n} recorded states ...")
-    fast = ClfQp(robot, gait, qp_backend=qp_backend)
-    u_fast = np.array([fast(q, dq) for q, dq in states])
+    fast = ClfQp(robot, gait, qp_backend=qp_backend, estimation=estimation)
+    u_fast = _replay(fast, walk, n)
     progress(f"bench: naive baseline on the same {n} states ...")
     naive = NaiveClfQp(robot, gait, fast)
     u_naive = np.array([naive(q, dq) for q, dq in states])
@@ -239,6 +253,7 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
     result = {
         "n_ticks": n,
         "qp_backend": qp_backend,
+        "estimator": estimator,
         "walk": {"controller": fast.name, "steps": len(walk.steps),
                  "start": f"gait post-impact state, torso +{TORSO_TILT} rad, velocities "
                           f"x{VELOCITY_SCALE}",
@@ -259,7 +274,7 @@ def bench_control_tick(n_ticks: int = MIN_TICKS, robot: Rabbit | None = None,
         "fast_outcomes": outcome,
         "fast_fresh_solves": report["fresh_solves"],
         "baseline_failures": naive.failures,
-        "clf_cbf_qp": bench_barrier_tick(n_ticks, robot, gait, progress),
+        "clf_cbf_qp": bench_barrier_tick(n_ticks, robot, gait, progress, estimation),
         "backends": bench_backends(n_ticks, robot, gait, baseline["median"], progress),
         "targets": TARGETS,
         "targets_met": {

@@ -189,7 +189,8 @@ def _cmd_bench(args) -> int:
     with RunDirectory(out, outputs=("bench.json",)):  # checked and locked before the timing
         result = bench_control_tick(n_ticks=args.ticks,
                                     progress=say,
-                                    qp_backend=args.qp_backend)
+                                    qp_backend=args.qp_backend,
+                                    estimator=args.estimator)
         write_json_atomically(out / "bench.json", result)
     say(f"{'part':22s} {'median':>8s} {'p99':>8s} {'max':>8s}   (us per tick, "
         f"{result['n_ticks']} ticks)")
@@ -224,6 +225,7 @@ def add_commands(sub) -> None:
     """Add model, library-check, convention, bench, compare-simulators and bench-model to the
     subparsers `sub`."""
     from rabbit_cbf.control.qp import BACKENDS as QP_BACKENDS
+    from rabbit_cbf.control.estimators import ESTIMATORS
     from rabbit_cbf.terrain import DEFAULT_TERRAIN
 
     p = sub.add_parser("model", help="print the model's key numbers, draw the convention")
@@ -255,6 +257,9 @@ def add_commands(sub) -> None:
     p.add_argument("--qp-backend", choices=QP_BACKENDS, default="clarabel", dest="qp_backend",
                    help="the QP solver of the top-level figures (the backends record times "
                         "every backend)")
+    p.add_argument("--estimator", choices=ESTIMATORS, default="none",
+                   help="the estimator of the fast path and the clf-cbf-qp tick (the naive "
+                        "baseline has none)")
     p.set_defaults(run=_cmd_bench)
     p = sub.add_parser("compare-simulators",
                        help="the nominal io-pd and clf-qp walks in the hybrid simulator and in "

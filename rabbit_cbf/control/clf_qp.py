@@ -127,8 +127,11 @@ class ClfQp:
         self.disturbance = self.vc.inputs["disturbance"]
         """The estimated generalized force the model lacks (5,), N m, in the QP data's
         stance dynamics (zeros without an estimator)."""
-        self.observer, self._line, self.predictor = self.estimation.build(robot,
-                                                                          self.disturbance)
+        self.observer, self.payload, self._line, self.predictor = self.estimation.build(
+            robot, self.disturbance)
+        self.model_params = self.vc.inputs["model_params"]
+        """The controller's model (`state.MODEL_PARAM_NAMES`), as its QP data function reads
+        it: the robot's, or with the payload estimator's torso."""
         self._applied = None  # the torque the plant applies this tick (the observer's next)
         self._estimates = []  # the observer's estimate of every tick (`report`)
 
@@ -168,8 +171,12 @@ class ClfQp:
         if self.observer is not None and q is not None:
             if self._applied is None:
                 self.observer.start(q, dq)
+                if self.payload is not None:
+                    self.payload.start()
             else:  # after an impact
                 self.observer.relabel(q, dq)
+                if self.payload is not None:
+                    self.payload.relabel()
         if self.reanchor and q is not None:
             self.reanchor_outputs(q, dq)
 
@@ -232,6 +239,9 @@ class ClfQp:
         if self.observer is not None:
             if self._applied is not None:
                 self.observer.update(q, dq, self._applied)
+                if self.payload is not None:
+                    self.payload.update(q, dq, self._applied)
+                    self.payload.apply(self.model_params, self.disturbance)
             self._estimates.append(self.disturbance.copy())
         if self.predictor is not None:
             return self.predictor.predict(q, dq)

@@ -33,14 +33,14 @@ import numpy as np
 from rabbit_cbf.model.robot import Rabbit, finite_number
 from rabbit_model import state as st
 
-ESTIMATORS = ("none", "momentum")
-"""The estimators a controller can run (`--estimator`): none, or `MomentumObserver`."""
-FED_COORDINATES = tuple(range(st.N_Q))
-"""The coordinates whose residual the controller's model takes: the actuated joints, where
-the torque can cancel it (a matched disturbance: friction, a late torque, a heavier leg's
-share). The torso's residual (the unactuated coordinate's, from a mass error) is estimated
-but not fed: only the step-to-step planner can correct the zero dynamics, and fed into the
-QP it made the torques chatter (measured: a 3 kg payload 0.2 m above the torso's COM)."""
+ESTIMATORS = ("none", "momentum", "momentum-payload")
+"""The estimators a controller can run (`--estimator`): none, `MomentumObserver`, or the
+observer and a `TorsoPayloadEstimator` on its residual."""
+OUTPUT_FILTER = 50.0
+"""1/s: what the controller's model takes is r through one more first-order filter of this
+bandwidth. r = K (p - I) carries the measured momentum's noise times K (20 mrad/s of rate
+noise is about 5 N m on r at K = 50 1/s); the filter cuts that to about 1 N m for 20 ms more
+lag."""
 OBSERVER_GAIN = 50.0
 """1/s, K of `MomentumObserver`: r follows a step of tau_d with a 20 ms time constant, short
 next to a step (0.5-1 s) and long next to a tick (1 ms), so a tick's noise is averaged over
@@ -62,12 +62,16 @@ class MomentumObserver:
     def __init__(self, robot: Rabbit, out: np.ndarray, gain: float = OBSERVER_GAIN,
                  dt: float = 1e-3):
         self.gain = finite_number(gain, "observer gain", unit="1/s")
+        self.output_filter = OUTPUT_FILTER
+        self.filtered = np.zeros(st.N_Q)
+        """r through the output filter (`OUTPUT_FILTER`), N m: what `out` gets."""
         self.dt = finite_number(dt, "dt", unit="s")
         self.out = out
         self.r = np.zeros(st.N_Q)
-        """The residual (5,), N m, every coordinate's; `out` gets `fed` of it."""
-        self.fed = np.zeros(st.N_Q)
-        self.fed[list(FED_COORDINATES)] = 1.0
+        """The residual (5,), N m; `out` gets a copy after every update. Every coordinate's is
+        fed, the torso's too (a mass error's share on the unactuated coordinate): fed only on
+        the actuated joints, a 3 kg payload 0.2 m above the torso's COM slipped sooner
+        (measured, seeds 0 and 7)."""
         self._momentum = robot.lib.bind("momentum")
         self._momentum.inputs[2][:] = robot.model_params
         self._q, self._dq = self._momentum.inputs[0], self._momentum.inputs[1]
@@ -87,18 +91,20 @@ class MomentumObserver:
     def start(self, q, dq) -> None:
         """A run starts at (q, dq): r = 0."""
         self.r[:] = 0.0
+        self.filtered[:] = 0.0
         self._restart(q, dq)
 
     def relabel(self, q, dq) -> None:
         """A step starts at (q, dq) after an impact: r in the new legs' roles, kept."""
         self.r[:] = self.r[self._permutation]
+        self.filtered[:] = self.filtered[self._permutation]
         self._restart(q, dq)
 
     def _restart(self, q, dq) -> None:
         self._evaluate(q, dq)
         # r = K (p - I) holds at the restart: I = p - r / K.
         self._integral[:] = self._p - self.r / self.gain
-        self.out[:] = self.r * self.fed
+        self.out[:] = self.filtered
         self._beta_before[:] = self._beta
         self._started = True
         self._restart_state = np.concatenate([q, dq])
@@ -117,9 +123,109 @@ class MomentumObserver:
         self._integral += (self._B @ u_applied + 0.5 * (self._beta_before + self._beta)
                            + self.r) * self.dt
         self.r[:] = self.gain * (self._p - self._integral)
-        self.out[:] = self.r * self.fed
+        self.filtered += self.output_filter * self.dt * (self.r - self.filtered)
+        self.out[:] = self.filtered
         self._beta_before[:] = self._beta
         return self.out
+
+
+PAYLOAD_MEMORY = 2.0
+"""s: the payload estimate weighs the last this many seconds of walking (exponential
+forgetting), a few steps."""
+PAYLOAD_PRIOR = 1e-2
+"""Ridge weight of the payload estimate's prior (no payload), relative to the mean diagonal
+of its normal equations: a coordinate the walk does not excite stays near the model's."""
+TORSO_THETA_NAMES = ("mass", "first_moment", "hip_inertia")
+"""The torso's parameters the dynamics are linear in (codegen.model.TORSO_THETA)."""
+
+
+def torso_theta(model_params) -> np.ndarray:
+    """(m, m c, I + m c^2) of the torso in `model_params` (kg, kg m, kg m^2)."""
+    index = st.MODEL_PARAM
+    m, c, inertia = (model_params[index[f"torso_{name}"]] for name in st.LINK_PARAM_FIELDS)
+    return np.array([m, m * c, inertia + m * c * c])
+
+
+class TorsoPayloadEstimator:
+    """The torso's mass, COM and inertia (a payload on it) from the momentum observer's
+    residual, by least squares. The stance dynamics are linear in the torso's theta = (m, m c,
+    I + m c^2) (generated `torso_regressor` Y (5, 3)), on a robot whose torso is d_theta heavier,
+    the model lacks the generalized force -Y d_theta (what the heavier torso takes to move as
+    measured); the observer's r follows it through its first-order lag, so r = -Y_f d_theta
+    with Y_f the regressor through the same lag. The normal equations of that are summed with forgetting (`PAYLOAD_MEMORY`) and a prior of no payload
+    (`PAYLOAD_PRIOR`); the estimate is kept physical (m >= half the model's, I >= 0).
+
+    `apply(model_params, disturbance)` writes the estimated torso into the controller's model
+    parameters and leaves in `disturbance` only what the payload does not explain (r + Y_f
+    d_theta): the model then has the payload's mass in its ground reaction (the contact rows),
+    which no generalized force can give it.
+    """
+
+    def __init__(self, robot: Rabbit, observer: MomentumObserver):
+        self.observer = observer
+        self.nominal = robot.model_params.copy()
+        self.theta0 = torso_theta(self.nominal)
+        self._Y = robot.lib.bind("torso_regressor")
+        self._Y.inputs[3][:] = self.nominal
+        self._ddq = robot.lib.bind("stance_dynamics")
+        self._ddq.inputs[3][:] = self.nominal
+        self._M = robot.lib.bind("mass_matrix")
+        self._M.inputs[1][:] = self.nominal
+        self._Yf = np.zeros((st.N_Q, 3))
+        self._Yff = np.zeros((st.N_Q, 3))  # through the observer's output filter too
+        self._A = np.zeros((3, 3))
+        self._b = np.zeros(3)
+        self.d_theta = np.zeros(3)
+        decay = observer.dt / PAYLOAD_MEMORY
+        self._keep = 1.0 - decay
+        self._permutation = list(st.RELABEL_PERMUTATION)
+
+    def start(self) -> None:
+        self._Yf[:] = 0.0
+        self._Yff[:] = 0.0
+        self._A[:] = 0.0
+        self._b[:] = 0.0
+        self.d_theta[:] = 0.0
+
+    def relabel(self) -> None:
+        self._Yf[:] = self._Yf[self._permutation]
+        self._Yff[:] = self._Yff[self._permutation]
+
+    def update(self, q, dq, u_applied) -> None:
+        """After the observer's update at (q, dq), with the torque applied over the last
+        tick: the filtered regressor and the estimate."""
+        ddq_fn = self._ddq
+        ddq_fn.inputs[0][:] = q
+        ddq_fn.inputs[1][:] = dq
+        ddq_fn.inputs[2][:] = u_applied
+        ddq_fn.call()
+        M = self._M(q, self.nominal)
+        ddq = ddq_fn.outputs[0] + np.linalg.solve(M, self.observer.r)  # the robot's, measured
+        Y = self._Y(q, dq, ddq, self.nominal)
+        dt = self.observer.dt
+        self._Yf += self.observer.gain * dt * (Y - self._Yf)
+        self._Yff += self.observer.output_filter * dt * (self._Yf - self._Yff)
+        Yf, r = self._Yf, self.observer.r
+        self._A *= self._keep
+        self._A += Yf.T @ Yf
+        self._b *= self._keep
+        self._b -= Yf.T @ r  # r = -Y_f d_theta: the model lacks what the heavier robot needs
+        prior = PAYLOAD_PRIOR * max(np.trace(self._A) / 3, 1e-9)
+        d = np.linalg.solve(self._A + prior * np.eye(3), self._b)
+        m0 = self.theta0[0]
+        d[0] = max(d[0], -0.5 * m0)
+        m, first = self.theta0[0] + d[0], self.theta0[1] + d[1]
+        d[2] = max(d[2], first**2 / m - self.theta0[2])  # I = J - (m c)^2 / m >= 0
+        self.d_theta[:] = d
+
+    def apply(self, model_params: np.ndarray, disturbance: np.ndarray) -> None:
+        m, first, hip_inertia = self.theta0 + self.d_theta
+        index = st.MODEL_PARAM
+        c = first / m
+        model_params[index["torso_mass"]] = m
+        model_params[index["torso_com_offset"]] = c
+        model_params[index["torso_inertia"]] = hip_inertia - m * c * c
+        disturbance += self._Yff @ self.d_theta  # (the observer's output is filtered twice)
 
 
 class DelayLine:
@@ -202,11 +308,14 @@ class Estimation:
                              f"{list(ESTIMATORS)}")
 
     def build(self, robot: Rabbit, disturbance: np.ndarray):
-        """(observer or None, delay line, predictor or None) writing into `disturbance`."""
+        """(observer or None, payload estimator or None, delay line, predictor or None), the
+        observer writing into `disturbance`."""
         observer = (MomentumObserver(robot, disturbance, dt=self.control_dt)
-                    if self.estimator == "momentum" else None)
+                    if self.estimator != "none" else None)
+        payload = (TorsoPayloadEstimator(robot, observer)
+                   if self.estimator == "momentum-payload" else None)
         line = DelayLine(self.predict_delay)
         predictor = (DelayPredictor(robot, line, self.control_dt,
                                     disturbance if observer is not None else None)
                      if self.predict_delay else None)
-        return observer, line, predictor
+        return observer, payload, line, predictor

@@ -135,8 +135,10 @@ def campaign_options(spec: dict) -> list[CampaignOption]:
                                 CAMPAIGN_STEPS if not spacings else len(spacings)))
     for option in _field_options(ControllerSpec, controller, spec,
                                  skip=("library", "barrier_gains")):
-        if option.name in ("qp-backend", "estimator"):  # the record fills the default in
+        if option.name == "qp-backend":  # the record fills the default backend in
             option = dataclasses.replace(option, default=option.shown)
+        if option.name == "estimator" and option.value is None:
+            option = dataclasses.replace(option, value="none")  # recorded before estimators
         found.append(option)
     library = spec.get("library")
     if isinstance(library, dict) and spec.get("gaits") in LIBRARY_GAITS:

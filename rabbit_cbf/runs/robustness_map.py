@@ -7,7 +7,7 @@ Layout of a map's --out:
     map.json                       the map: its axes, variants, seeds, steps and every finished
                                    point's result (rewritten, atomically, after each point)
     map.png                        the heatmaps (drawn when the map is done)
-    <variant>/<x>=<v>,<y>=<w>/     each point's campaign (campaign.json, campaign.png)
+    <variant>/<x>=<v>,<y>=<w>/     each point's campaign (campaign.json; no figure)
 
 A map resumes: run it again with the same command, and the points whose campaign is done are
 read, not run again; an interrupted point's campaign resumes (`run_campaign(existing=
@@ -169,7 +169,7 @@ def run_map(plan: RobustnessMap, out: Path | str, *, jobs: int = 1, progress=pri
         if done is None:
             t0 = time.perf_counter()
             done = run_campaign(spec, folder, jobs=min(jobs, len(spec.seeds)),
-                                command=plan.command, progress=None,
+                                command=plan.command, progress=None, figure=False,
                                 existing="resume" if campaign_file.exists() else "refuse")
             ran += 1
             how = f"{time.perf_counter() - t0:.0f} s"

@@ -43,6 +43,11 @@ DEFAULT_GAITS = {"nominal": "nominal", "footholds": "library", "ceiling": "libra
 for a different step length every step, and a ceiling or an obstacle for crouched steps under
 it, which the gait library (and its crouched families) plan for; the nominal scenario walks
 the nominal gait's 0.45 m steps."""
+DEFAULT_ESTIMATOR = {"nominal": "none", "footholds": "momentum", "ceiling": "none",
+                     "obstacle": "none"}
+"""The estimator of each scenario's QP controllers when none is given (io-pd has none): the
+momentum observer over footholds, where it was measured to help without hurting (docs/
+results.md, the robustness table); none elsewhere."""
 
 def _checked_gains(gains) -> tuple:
     """barrier_gains as ((name, float), ...), or a ValueError naming the gain that is not a
@@ -120,9 +125,12 @@ class ControllerSpec:
     standard one."""
     estimator: str | None = field(default=None, metadata=option(
         "--estimator", "clf-qp, clf-cbf-qp: what the controller estimates of the robot its "
-        "model lacks: none, or momentum (a generalized-momentum observer of the unmodelled "
-        "joint torques, added to the QP's model)", shown="none", choices=ESTIMATORS))
-    """clf-qp, clf-cbf-qp: one of `rabbit_cbf.control.estimators.ESTIMATORS`; None: "none"."""
+        "model lacks: none, momentum (a generalized-momentum observer of the unmodelled "
+        "joint torques, added to the QP's model) or momentum-payload (also the torso's mass, "
+        "COM and inertia from the observer's residual); default: momentum for footholds, none "
+        "for the other scenarios", choices=ESTIMATORS))
+    """clf-qp, clf-cbf-qp: one of `rabbit_cbf.control.estimators.ESTIMATORS`; None: the
+    scenario's `DEFAULT_ESTIMATOR` (`resolve`)."""
     predict_delay: bool = field(default=False, metadata=option(
         "--predict-delay", "clf-qp, clf-cbf-qp: compute each torque for the state it will act "
         "on, predicted over the plant's input delay (--delay-ticks) with the torques already "
@@ -235,8 +243,11 @@ class ControllerSpec:
         """This spec with `scenario`'s default controller and gaits filled in."""
         if scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {scenario!r}; choose from {list(SCENARIOS)}")
-        spec = dataclasses.replace(self, name=self.name or DEFAULT_CONTROLLER[scenario],
-                                   gaits=self.gaits or DEFAULT_GAITS[scenario])
+        name = self.name or DEFAULT_CONTROLLER[scenario]
+        estimator = self.estimator or ("none" if name == "io-pd"
+                                       else DEFAULT_ESTIMATOR[scenario])
+        spec = dataclasses.replace(self, name=name, gaits=self.gaits or DEFAULT_GAITS[scenario],
+                                   estimator=estimator)
         # (replace() has re-run __post_init__'s checks on the resolved controller name.)
         if not spec.reanchor and not (spec.gaits in LIBRARY_GAITS or spec.name == "clf-cbf-qp"):
             raise ValueError(f"reanchor=False (--no-reanchor) changes nothing for {spec.name} "

@@ -39,37 +39,39 @@ IMPACT_ARRAYS = ("impact_t", "impact_q", "impact_dq")
 
 # name -> (terrain: TerrainSpec fields, controller: ControllerSpec fields, steps, simulator,
 #          model_error: ModelError fields or None)
+LIBRARY = {"name": "clf-cbf-qp", "gaits": "library", "estimator": "none"}
+"""The clf-cbf-qp with library gaits and no estimator (the cases recorded before estimators)."""
 CASES = {
     "io-pd-nominal": ({"scenario": "nominal"}, {"name": "io-pd", "gaits": "nominal"}, 10,
                       "hybrid", None),
     "clf-qp-nominal": ({"scenario": "nominal"}, {"name": "clf-qp", "gaits": "nominal"}, 10,
                        "hybrid", None),
-    "footholds-seed0-clarabel": ({"scenario": "footholds", "seed": 0},
-                                 {"name": "clf-cbf-qp", "gaits": "library"}, 30, "hybrid", None),
-    "footholds-seed3-clarabel": ({"scenario": "footholds", "seed": 3},
-                                 {"name": "clf-cbf-qp", "gaits": "library"}, 30, "hybrid", None),
+    "footholds-seed0-clarabel": ({"scenario": "footholds", "seed": 0}, LIBRARY, 30, "hybrid",
+                                 None),
+    "footholds-seed3-clarabel": ({"scenario": "footholds", "seed": 3}, LIBRARY, 30, "hybrid",
+                                 None),
     "footholds-seed0-daqp": ({"scenario": "footholds", "seed": 0},
-                             {"name": "clf-cbf-qp", "gaits": "library", "qp_backend": "daqp"},
-                             30, "hybrid", None),
+                             {**LIBRARY, "qp_backend": "daqp"}, 30, "hybrid", None),
     "footholds-seed3-daqp": ({"scenario": "footholds", "seed": 3},
-                             {"name": "clf-cbf-qp", "gaits": "library", "qp_backend": "daqp"},
-                             30, "hybrid", None),
+                             {**LIBRARY, "qp_backend": "daqp"}, 30, "hybrid", None),
     "footholds-nominal-gait-seed0": ({"scenario": "footholds", "seed": 0},
-                                     {"name": "clf-cbf-qp", "gaits": "nominal"}, 10, "hybrid",
-                                     None),
+                                     {**LIBRARY, "gaits": "nominal"}, 10, "hybrid", None),
     "wide-library-seed25": ({"scenario": "footholds", "seed": 25},
-                            {"name": "clf-cbf-qp", "gaits": "library", "library": "wide"}, 30,
-                            "hybrid", None),
-    "ceiling": ({"scenario": "ceiling"}, {"name": "clf-cbf-qp", "gaits": "library"}, 10,
-                "hybrid", None),
-    "obstacle": ({"scenario": "obstacle"}, {"name": "clf-cbf-qp", "gaits": "library"}, 10,
-                 "hybrid", None),
-    "mass-1.1-noise-delay-seed1": ({"scenario": "footholds", "seed": 1},
-                                   {"name": "clf-cbf-qp", "gaits": "library"}, 10, "hybrid",
+                            {**LIBRARY, "library": "wide"}, 30, "hybrid", None),
+    "ceiling": ({"scenario": "ceiling"}, LIBRARY, 10, "hybrid", None),
+    "obstacle": ({"scenario": "obstacle"}, LIBRARY, 10, "hybrid", None),
+    "mass-1.1-noise-delay-seed1": ({"scenario": "footholds", "seed": 1}, LIBRARY, 10, "hybrid",
                                    {"mass_scale": 1.1, "noise_q": 0.001, "noise_dq": 0.01,
                                     "delay_ticks": 1, "noise_seed": 1}),
-    "mujoco-footholds-seed2": ({"scenario": "footholds", "seed": 2},
-                               {"name": "clf-cbf-qp", "gaits": "library"}, 10, "mujoco", None),
+    "mujoco-footholds-seed2": ({"scenario": "footholds", "seed": 2}, LIBRARY, 10, "mujoco",
+                               None),
+    "footholds-seed0-momentum": ({"scenario": "footholds", "seed": 0},
+                                 {"name": "clf-cbf-qp", "gaits": "library"}, 30, "hybrid", None),
+    "friction-1.3-payload-delay-2-momentum-seed1": (
+        {"scenario": "footholds", "seed": 1},
+        {"name": "clf-cbf-qp", "gaits": "library", "estimator": "momentum-payload",
+         "predict_delay": True}, 10, "hybrid",
+        {"friction_scale": 1.3, "torso_payload": 2.0, "delay_ticks": 2}),
 }
 BEFORE_RUNTIME_PARAMS = HERE / "walks_c6c8c33.json"
 EQUAL_TO = 1e-9
@@ -79,12 +81,15 @@ NEAR_CASES = {
     "footholds-seed0-clarabel": 1e-7, "footholds-seed0-daqp": 1e-7,
     "wide-library-seed25": 1e-7,
     "footholds-nominal-gait-seed0": None, "mujoco-footholds-seed2": None,
+    "mass-1.1-noise-delay-seed1": None,
 }
 """The cases held to less than `EQUAL_TO`, as measured when the change was made: a number is
 the difference they stay within (the largest measured: 3.7e-8, 1.9e-8 and 1.6e-8 rad/s, where
 a QP's active set or a far row flips at one tick of a 30-step walk); None: only the outcome is
 held (completed, steps landed, the failure's kind and step), for a walk that ends on a slip
-at |t/n| = 0.6 exactly and for MuJoCo, whose touchdown is a tick event."""
+at |t/n| = 0.6 exactly, for MuJoCo (whose touchdown is a tick event, and whose ticks now
+take their substeps in one call) and for the delayed walk (whose torques in flight now swap
+with the legs at each impact)."""
 CAMPAIGN = {"seeds": tuple(range(10)), "steps": 10}
 CAMPAIGN_TIMING = ("wall_time_s", "qp_solve_ms", "tick_ms", "wall_s")
 """Fields of a campaign run that are measured times, not results."""
