@@ -43,6 +43,33 @@ class Section:
     rows: tuple
 
 
+ROBUST_ROWS = (("nominal", "none"), ("mass-0.8", "masses and inertias -20%"),
+               ("mass-0.9", "masses and inertias -10%"), ("mass-1.1", "masses and inertias +10%"),
+               ("mass-1.2", "masses and inertias +20%"),
+               ("payload-5", "+5 kg on the torso, at its COM"),
+               ("payload-3-high", "+3 kg on the torso, 0.2 m above its COM"),
+               ("friction-0.5", "joint friction -50%"), ("friction-0.7", "joint friction -30%"),
+               ("friction-1.3", "joint friction +30%"), ("friction-1.5", "joint friction +50%"),
+               ("delay-1", "1 tick of input delay"), ("delay-2", "2 ticks of input delay"),
+               ("noise-2", "noise 2 mrad, 20 mrad/s"),
+               ("combined", "mass +10%, friction +30%, 1 tick of delay, noise 1 mrad, "
+                            "10 mrad/s"))
+"""The model-error rows (`make robustness-campaigns`: robust-<name> with the estimator,
+robust-<name>-no-estimator without)."""
+BEYOND_ROWS = (("mass-1.5", "masses and inertias +50%"), ("payload-10", "+10 kg on the torso"),
+               ("friction-2.0", "joint friction x2"), ("delay-3", "3 ticks of input delay"))
+MUJOCO_ROWS = (("mujoco-nominal", "none"), ("mujoco-friction-0.7", "joint friction -30%"),
+               ("mujoco-friction-1.3", "joint friction +30%"),
+               ("mujoco-mass-1.1", "masses and inertias +10%"),
+               ("mujoco-payload-5", "+5 kg on the torso, at its COM"))
+
+
+def _with_and_without(rows) -> tuple:
+    """Each (name, label) as the row with the estimator and the row without it."""
+    return tuple(pair for name, label in rows for pair in (
+        (f"robust-{name}", label), (f"robust-{name}-no-estimator", f"{label}, no estimator")))
+
+
 SECTIONS = (
     Section("1. Footholds", "make campaigns",
             "Random footholds, 50 seeds x 30 steps per row, 4 cm wide and spacing [0.25, 0.60] m "
@@ -63,20 +90,23 @@ SECTIONS = (
             (("ceiling-library", "clf-cbf-qp, library (crouched under the ceiling)"),
              ("ceiling-library-clf-qp", "clf-qp, library (no barriers)"),
              ("ceiling-nominal", "clf-cbf-qp, nominal (the paper's single gait)"))),
-    Section("3. Model error and MuJoCo", "make robustness-campaigns",
-            "The library with barriers over random footholds, the simulated robot differing "
-            "from the controller's model, 20 seeds x 30 steps per row.",
-            (("robust-nominal", "none"),
-             ("robust-mass+10", "masses and inertias +10%"),
-             ("robust-mass-10", "masses and inertias -10%"),
-             ("robust-friction+30", "joint friction +30%"),
-             ("robust-friction-30", "joint friction -30%"),
-             ("robust-noise", "noise 1 mrad, 10 mrad/s"),
-             ("robust-delay", "one tick of delay"),
-             ("mujoco-library", "none, in MuJoCo"))),
+    Section("3. Model error, with and without the estimator", "make robustness-campaigns",
+            "The library with barriers over random footholds, 20 seeds x 30 steps per row, the "
+            "simulated robot differing from the controller's model as the row says; each error "
+            "with the momentum observer (the footholds default) and without it "
+            "(`--estimator none`).", _with_and_without(ROBUST_ROWS)),
+    Section("4. Beyond: larger model errors", "make robustness-campaigns",
+            "As section 3, errors past the ones the estimator is held to.",
+            _with_and_without(BEYOND_ROWS)),
+    Section("5. MuJoCo under model error", "make mujoco-campaigns",
+            "As section 3, in MuJoCo (compliant contact, a real friction cone, impacts as "
+            "contact events); a payload is the torso body's mass, COM and inertia.",
+            _with_and_without(MUJOCO_ROWS)),
 )
 """docs/results.md's tables: each row's campaign directory and label (the options that make
 it are in its `options` column, read from the campaign's record)."""
+MAPS = (("mass-friction", "6. Robustness map: mass x friction", "make robustness-map"),)
+"""docs/results.md's maps: (directory under docs/results/maps/, title, the make target)."""
 HEADLINE_ROWS = (("nominal", "the paper's method: one 0.45 m gait bent by the barriers"),
                  ("library", "the gait library with barriers"),
                  ("nominal-0.15-0.75", "the paper's method"),
@@ -166,19 +196,74 @@ def _section(section: Section, records: dict) -> list[str]:
     return lines + [""]
 
 
+def read_map(maps: Path, name: str, target: str) -> dict:
+    """The finished map `maps`/<name>/map.json; a missing or unfinished one is a ValueError
+    naming the make target that writes it."""
+    import json
+
+    path = Path(maps) / name / "map.json"
+    if not path.is_file():
+        raise ValueError(f"{path}: no such robustness map; `{target}` writes it")
+    record = json.loads(path.read_text())
+    if record.get("status") != "done":
+        raise ValueError(f"{path}: the map is not finished; run `{target}` again to finish it")
+    return record
+
+
+def _map_section(maps: Path, name: str, title: str, target: str, record: dict) -> list[str]:
+    from rabbit_cbf.runs.robustness_map import landed_grid
+
+    x, y = record["x"], record["y"]
+    corner = record["corner_campaigns"][0]
+    landed = sum(p["steps_landed"] for p in record["points"])
+    lines = [f"## {title}", "",
+             f"Steps landed at each point of `--{x['option']}` x `--{y['option']}`, "
+             f"{len(corner['seeds'])} seeds x {corner['steps']} steps per point "
+             f"({landed} steps landed over the map), each variant a map. Written by "
+             f"`{target}`; each point's campaign.json is in docs/results/maps/{name}/.", "",
+             f"![{name}](results/maps/{name}/map.png)", ""]
+    for i, variant in enumerate(record["variants"]):
+        grid, _ = landed_grid(record, i)
+        lines += [f"**{variant['label']}** (steps landed, %; rows --{y['option']}, columns "
+                  f"--{x['option']}):", "",
+                  "| | " + " | ".join(f"{v:g}" for v in x["values"]) + " |",
+                  "|---" * (len(x["values"]) + 1) + "|"]
+        for row in reversed(range(len(y["values"]))):
+            cells = " | ".join("-" if grid[row, col] != grid[row, col]
+                               else f"{100 * grid[row, col]:.0f}"
+                               for col in range(len(x["values"])))
+            lines.append(f"| {y['values'][row]:g} | {cells} |")
+        lines.append("")
+    lines += [f"Made by: {map_date(Path(maps) / name, record)}, `{record['command']}`", ""]
+    return lines
+
+
+def map_date(folder: Path, record: dict) -> str:
+    """When a map's first point's campaign started (`row_date` of the earliest), the map's
+    date: its points' campaign.json files say."""
+    dates = sorted(row_date(read_campaign(Path(folder) / point["campaign"]))
+                   for point in record["points"])
+    known = [d for d in dates if d != NO_DATE]
+    return known[0] if known else NO_DATE
+
+
 def _anchor(title: str) -> str:
     """GitHub's anchor of a heading: lower case, punctuation dropped, spaces as dashes."""
     kept = "".join(c for c in title.lower() if c.isalnum() or c in " -")
     return kept.replace(" ", "-")
 
 
-def results_text(campaigns: Path | str = CAMPAIGNS_DIR) -> tuple[str, str]:
+def results_text(campaigns: Path | str = CAMPAIGNS_DIR,
+                 maps: Path | str | None = None) -> tuple[str, str]:
     """(docs/results.md, the README's headline block `readme_block`) from the campaigns
-    under `campaigns` (`read_row`: every row must be there, finished)."""
+    under `campaigns` (`read_row`: every row must be there, finished) and the maps under
+    `maps` (default: maps/ beside `campaigns`, docs/results/maps/ for the shipped ones)."""
     records = {row: read_row(Path(campaigns), row)
                for section in SECTIONS for row, _ in section.rows}
+    maps = Path(maps) if maps is not None else Path(campaigns).parent / "maps"
+    map_records = {name: read_map(maps, name, target) for name, _, target in MAPS}
     headline = headline_table(records)
-    titles = ["Headline", *(s.title for s in SECTIONS), "Columns"]
+    titles = ["Headline", *(s.title for s in SECTIONS), *(t for _, t, _ in MAPS), "Columns"]
     lines = ["# Results", "",
              "Generated by `rabbit-cbf results` (`make results`) from the campaign records "
              "docs/results/campaigns/<row>/campaign.json, which the make target named in each "
@@ -190,6 +275,8 @@ def results_text(campaigns: Path | str = CAMPAIGNS_DIR) -> tuple[str, str]:
               "on the paper's terrain and beyond it (rows of section 1).", "", headline, ""]
     for section in SECTIONS:
         lines += _section(section, records)
+    for name, title, target in MAPS:
+        lines += _map_section(maps, name, title, target, map_records[name])
     lines += ["## Columns", "", COLUMNS, ""]
     return "\n".join(lines), readme_block(records)
 
