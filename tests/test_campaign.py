@@ -139,8 +139,12 @@ def test_terrain_spec_fills_defaults_and_counts_steps():
 
 
 def test_controller_spec_defaults_and_checks():
-    assert ControllerSpec().resolve("footholds") == ControllerSpec("clf-cbf-qp", "library")
-    assert ControllerSpec().resolve("nominal") == ControllerSpec("io-pd", "nominal")
+    assert ControllerSpec().resolve("footholds") == ControllerSpec("clf-cbf-qp", "library",
+                                                                   estimator="momentum")
+    assert ControllerSpec().resolve("nominal") == ControllerSpec("io-pd", "nominal",
+                                                                 estimator="none")
+    assert ControllerSpec().resolve("ceiling").estimator == "none"
+    assert ControllerSpec(estimator="none").resolve("footholds").estimator == "none"
     assert ControllerSpec(gaits="nominal").resolve("ceiling").gaits == "nominal"
     for options, message in ((dict(name="pid"), "unknown controller"),
                              (dict(gaits="fancy"), "unknown gaits"),

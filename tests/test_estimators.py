@@ -66,7 +66,7 @@ def test_the_observer_converges_to_the_true_friction_torque_on_a_walk(robot):
 
 def test_without_the_estimator_the_same_walk_slips_in_step_0(robot):
     """The control case of the test above: it can fail."""
-    record = _walk(robot, ModelError(friction_scale=1.3))
+    record = _walk(robot, ModelError(friction_scale=1.3), estimator="none")
     assert not record.result.completed and "slips" in record.result.failure
     assert record.result.failure_record.step == 0
     assert "disturbance" not in record.result.extra["per_tick"]

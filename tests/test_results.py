@@ -13,7 +13,7 @@ import pytest
 from rabbit_cbf.cli import main
 from rabbit_cbf.runs import ControllerSpec, TerrainSpec, WalkSpec
 from rabbit_cbf.runs.campaign import CampaignSpec, run_campaign
-from rabbit_cbf.runs.results import (CAMPAIGNS_DIR, HEADLINE_END, HEADLINE_START, NO_DATE,
+from rabbit_cbf.runs.results import (CAMPAIGNS_DIR, HEADLINE_END, HEADLINE_START, MAPS, NO_DATE,
                                      README_FILE, RESULTS_FILE, SECTIONS, readme_with_headline,
                                      results_text, row_date, write_results)
 
@@ -35,10 +35,18 @@ def test_the_committed_results_are_the_shipped_campaigns():
             assert label in text and f"`{record['command']}`" in text
 
 
+MAP = ["robustness-map", "--x", "mass-scale=1.0:1.1:2", "--y", "friction-scale=1.0:1.1:2",
+       "--seeds", "0", "--steps", "1", "--gaits", "nominal", "--jobs", "1"]
+"""The smallest map: 2 x 2 points of one one-step walk."""
+
+
 @pytest.fixture(scope="module")
 def campaigns(tmp_path_factory):
-    """A campaigns directory with every row: the same one-seed, one-step campaign in each."""
-    root = tmp_path_factory.mktemp("campaigns")
+    """A campaigns directory with every row (the same one-seed, one-step campaign in each),
+    and beside it (maps/) every map (the same small map)."""
+    root = tmp_path_factory.mktemp("results") / "campaigns"
+    for name, _, _ in MAPS:
+        main([*MAP, "--out", str(root.parent / "maps" / name)])
     spec = CampaignSpec(WalkSpec(TerrainSpec("footholds"), ControllerSpec("clf-cbf-qp",
                                                                           "nominal"), steps=1),
                         (0,))
@@ -56,11 +64,17 @@ def test_the_page_has_its_contents_sections_commands_and_dates(campaigns, tmp_pa
     text = write_results(tmp_path / "results.md", campaigns, readme)
     assert (tmp_path / "results.md").read_text() == text
     record = json.loads((campaigns / ROWS[0] / "campaign.json").read_text())
-    for title in ("Headline", "1. Footholds", "2. Under a ceiling", "3. Model error and MuJoCo"):
+    for title in ("Headline", "1. Footholds", "2. Under a ceiling",
+                  "3. Model error, with and without the estimator",
+                  "6. Robustness map: mass x friction"):
         assert f"\n## {title}\n" in text
+    assert "![mass-friction](results/maps/mass-friction/map.png)" in text
+    assert "| 1.1 | 100 | 100 |" in text  # a map's grid, the top row first
     assert "- [1. Footholds](#1-footholds)" in text
     assert text.count("`rabbit-cbf campaign --seeds 0 --steps 1 --gaits nominal`") == len(ROWS)
-    assert text.count(row_date(record)) == len(ROWS) and row_date(record) != NO_DATE
+    assert row_date(record) != NO_DATE
+    for row in ROWS:
+        assert f"- `{row}`: {row_date(record)}, `rabbit-cbf campaign" in text
     assert "| steps 1, gaits nominal |" in text  # the options column
     after = readme.read_text()
     assert after.startswith(f"intro\n{HEADLINE_START}\nRandom footholds, 1 seeds x 1 steps")
@@ -80,11 +94,13 @@ def test_a_row_without_a_start_date_says_so():
 
 @pytest.mark.parametrize("row, target", [("library-wide", "make campaigns"),
                                          ("ceiling-nominal", "make ceiling-campaigns"),
-                                         ("robust-delay", "make robustness-campaigns")])
+                                         ("robust-delay-1", "make robustness-campaigns"),
+                                         ("robust-mujoco-nominal", "make mujoco-campaigns")])
 def test_a_missing_row_names_the_make_target_that_writes_it(campaigns, tmp_path, capsys, row,
                                                             target):
     partial = tmp_path / "campaigns"
     shutil.copytree(campaigns, partial)
+    shutil.copytree(campaigns.parent / "maps", tmp_path / "maps")
     shutil.rmtree(partial / row)
     out = tmp_path / "results.md"
     assert main(["results", "--out", str(out), "--campaigns", str(partial), "--readme",

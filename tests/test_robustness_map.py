@@ -8,7 +8,8 @@ import json
 import pytest
 
 from rabbit_cbf.cli import EXIT_BAD_ARGS, main
-from rabbit_cbf.runs.robustness_map import MAP_NAME, landed_grid, parse_axis
+from rabbit_cbf.figures.studies import landed_grid
+from rabbit_cbf.runs.robustness_map import MAP_NAME, parse_axis
 
 MAP = ["robustness-map", "--x", "mass-scale=1.0:1.1:2", "--y", "friction-scale=1.0:1.3:2",
        "--seeds", "0", "--steps", "2", "--gaits", "nominal", "--controller", "clf-cbf-qp",

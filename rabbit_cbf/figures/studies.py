@@ -192,12 +192,25 @@ FAILURE_ABBREVIATIONS = {"stance foot slips": "slip", "missed foothold": "missed
 """How a map cell names a failure reason (`monitors.REASONS`; others by their first word)."""
 
 
+def landed_grid(record: dict, variant: int) -> tuple[np.ndarray, list]:
+    """(landed fraction (ny, nx), failures [[{reason: count}]]) of one variant of a map
+    record (map.json, `runs.robustness_map`); NaN where a point has no result."""
+    xs, ys = record["x"]["values"], record["y"]["values"]
+    grid = np.full((len(ys), len(xs)), np.nan)
+    failures = [[{} for _ in xs] for _ in ys]
+    for point in record["points"]:
+        if point["variant"] != variant:
+            continue
+        row, col = ys.index(point["y"]), xs.index(point["x"])
+        grid[row, col] = point["steps_landed"] / point["steps_planned"]
+        failures[row][col] = point["failures_by_reason"]
+    return grid, failures
+
+
 def plot_robustness_map(record: dict, path) -> Path:
     """A robustness map (`runs.robustness_map`): per variant, a heatmap of the steps landed
     (%) at each point of the grid, each cell annotated with its percentage and its most
     frequent failure reason and count; the variants side by side, on one colour scale."""
-    from rabbit_cbf.runs.robustness_map import landed_grid
-
     path = Path(path)
     x, y, variants = record["x"], record["y"], record["variants"]
     fig, axes = plt.subplots(1, len(variants), figsize=(0.9 * len(x["values"]) * len(variants)

@@ -211,7 +211,7 @@ def read_map(maps: Path, name: str, target: str) -> dict:
 
 
 def _map_section(maps: Path, name: str, title: str, target: str, record: dict) -> list[str]:
-    from rabbit_cbf.runs.robustness_map import landed_grid
+    from rabbit_cbf.figures.studies import landed_grid
 
     x, y = record["x"], record["y"]
     corner = record["corner_campaigns"][0]

@@ -194,18 +194,3 @@ def run_map(plan: RobustnessMap, out: Path | str, *, jobs: int = 1, progress=pri
 
     plot_robustness_map(record, out / FIGURE_NAME)
     return record
-
-
-def landed_grid(record: dict, variant: int) -> tuple[np.ndarray, list]:
-    """(landed fraction (ny, nx), failures [[{reason: count}]]) of one variant of a map
-    record; NaN where a point has no result."""
-    xs, ys = record["x"]["values"], record["y"]["values"]
-    grid = np.full((len(ys), len(xs)), np.nan)
-    failures = [[{} for _ in xs] for _ in ys]
-    for point in record["points"]:
-        if point["variant"] != variant:
-            continue
-        row, col = ys.index(point["y"]), xs.index(point["x"])
-        grid[row, col] = point["steps_landed"] / point["steps_planned"]
-        failures[row][col] = point["failures_by_reason"]
-    return grid, failures
