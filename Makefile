@@ -130,7 +130,7 @@ mujoco-campaigns: codegen
 ## robustness-map: steps landed over mass x friction errors, 7 x 5 points of 10 seeds x 30
 ##       steps, with the estimator and without it (about 30 min; resumable: run it again).
 robustness-map: codegen
-	$(VENV)/bin/rabbit-cbf robustness-map --x mass-scale=0.7:1.3:7 --y friction-scale=0.5:1.5:5 --seeds 0-9 --steps 30 --jobs 2 --compare estimator=none --out docs/results/maps/mass-friction
+	-$(VENV)/bin/rabbit-cbf robustness-map --x mass-scale=0.7:1.3:7 --y friction-scale=0.5:1.5:5 --seeds 0-9 --steps 30 --jobs 2 --compare estimator=none --out docs/results/maps/mass-friction
 	$(MAKE) results
 
 ## demo: the main demo: the CLF-CBF-QP with the gait library over 30 random 4 cm footholds

@@ -1,5 +1,5 @@
 """Command-line options from the specs' fields: each field of `TerrainSpec`, `ControllerSpec`,
-`SimulatorSpec` and `simulator.ModelError` that the command line sets carries its flag, its
+`SimulatorSpec` and `sim.model_error.ModelError` that the command line sets carries its flag, its
 help and the default it shows in its dataclass metadata (`option`), so a default or a range
 is written once, where the spec reads it; `add_options` turns them into argparse options and
 `from_args` reads them back as a spec's keywords."""

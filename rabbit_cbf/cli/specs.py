@@ -43,7 +43,7 @@ def controller_spec(args):
 
 
 def model_error(args):
-    """The `simulator.ModelError` of walk's and campaign's model-error options (its noise
+    """The `sim.model_error.ModelError` of walk's and campaign's model-error options (its noise
     drawn from the walk's seed)."""
     from rabbit_cbf.options import from_args
     from rabbit_cbf.sim.model_error import ModelError

@@ -13,7 +13,8 @@ belief), the stance dynamics M ddq + bias + F = B u + tau_d give
 obeys dr/dt = K (tau_d - r): r tracks the unmodelled generalized force tau_d (friction that
 is not the model's, a heavier link, a payload, a late torque) with the time constant 1/K,
 from the measured state and the applied torque alone; no acceleration is measured. The
-controllers add r to their model's stance dynamics (the generated functions' `disturbance`
+controllers add r, through one more low-pass filter against measurement noise
+(`OUTPUT_FILTER`), to their model's stance dynamics (the generated functions' `disturbance`
 input), so the CLF row, the barrier rows and the contact rows plan with the reaction the
 robot will produce.
 
@@ -68,10 +69,10 @@ class MomentumObserver:
         self.dt = finite_number(dt, "dt", unit="s")
         self.out = out
         self.r = np.zeros(st.N_Q)
-        """The residual (5,), N m; `out` gets a copy after every update. Every coordinate's is
-        fed, the torso's too (a mass error's share on the unactuated coordinate): fed only on
-        the actuated joints, a 3 kg payload 0.2 m above the torso's COM slipped sooner
-        (measured, seeds 0 and 7)."""
+        """The residual (5,), N m. Every coordinate's is fed (through the output filter), the
+        torso's too (a mass error's share on the unactuated coordinate): fed only on the
+        actuated joints, a 3 kg payload 0.2 m above the torso's COM slipped sooner (measured,
+        seeds 0 and 7)."""
         self._momentum = robot.lib.bind("momentum")
         self._momentum.inputs[2][:] = robot.model_params
         self._q, self._dq = self._momentum.inputs[0], self._momentum.inputs[1]
