@@ -118,3 +118,25 @@ def test_estimation_options_are_checked():
         ControllerSpec(estimator="kalman")
     with pytest.raises(ValueError, match="io-pd has no model"):
         ControllerSpec("io-pd", estimator="momentum")
+
+
+def test_the_parameter_estimator_identifies_the_joint_friction(robot):
+    """Friction x0.5: `momentum-params` finds each joint kind's viscous and Coulomb friction
+    at half the model's (within 5%; measured 0.3-2.5%), leaves the torso's parameters near
+    the model's, and the controller's model carries the estimate."""
+    from rabbit_cbf.control.estimators import ESTIMATED
+
+    walk = Walk(WalkSpec(TerrainSpec("footholds", seed=0),
+                         ControllerSpec(estimator="momentum-params"),
+                         SimulatorSpec(model_error=ModelError(friction_scale=0.5)), 5), robot)
+    record = walk.run(figures=False)
+    assert record.result.completed, record.result.failure
+    estimator = walk.controller.parameters
+    index = st.MODEL_PARAM
+    assert walk.controller.model_params[index["hip_coulomb"]] == pytest.approx(
+        0.5 * robot.model_params[index["hip_coulomb"]], rel=0.05)
+    rho = dict(zip(ESTIMATED, estimator.d_phi / estimator.phi0))
+    for name in ("hip_viscous", "hip_coulomb", "knee_viscous", "knee_coulomb"):
+        assert rho[name] == pytest.approx(-0.5, abs=0.025), (name, rho[name])
+    for name in ESTIMATED[:3]:
+        assert abs(rho[name]) < 0.02, (name, rho[name])

@@ -127,7 +127,7 @@ class ClfQp:
         self.disturbance = self.vc.inputs["disturbance"]
         """The estimated generalized force the model lacks (5,), N m, in the QP data's
         stance dynamics (zeros without an estimator)."""
-        self.observer, self.payload, self._line, self.predictor = self.estimation.build(
+        self.observer, self.parameters, self._line, self.predictor = self.estimation.build(
             robot, self.disturbance)
         self.model_params = self.vc.inputs["model_params"]
         """The controller's model (`state.MODEL_PARAM_NAMES`), as its QP data function reads
@@ -171,12 +171,12 @@ class ClfQp:
         if self.observer is not None and q is not None:
             if self._applied is None:
                 self.observer.start(q, dq)
-                if self.payload is not None:
-                    self.payload.start()
+                if self.parameters is not None:
+                    self.parameters.start()
             else:  # after an impact
                 self.observer.relabel(q, dq)
-                if self.payload is not None:
-                    self.payload.relabel()
+                if self.parameters is not None:
+                    self.parameters.relabel()
         if self.reanchor and q is not None:
             self.reanchor_outputs(q, dq)
 
@@ -239,9 +239,9 @@ class ClfQp:
         if self.observer is not None:
             if self._applied is not None:
                 self.observer.update(q, dq, self._applied)
-                if self.payload is not None:
-                    self.payload.update(q, dq, self._applied)
-                    self.payload.apply(self.model_params, self.disturbance)
+                if self.parameters is not None:
+                    self.parameters.update(q, dq, self._applied)
+                    self.parameters.apply(self.model_params, self.disturbance)
             self._estimates.append(self.disturbance.copy())
         if self.predictor is not None:
             return self.predictor.predict(q, dq)

@@ -34,9 +34,9 @@ import numpy as np
 from rabbit_cbf.model.robot import Rabbit, finite_number
 from rabbit_model import state as st
 
-ESTIMATORS = ("none", "momentum", "momentum-payload")
+ESTIMATORS = ("none", "momentum", "momentum-params")
 """The estimators a controller can run (`--estimator`): none, `MomentumObserver`, or the
-observer and a `TorsoPayloadEstimator` on its residual."""
+observer and a `ParameterEstimator` on its residual."""
 OUTPUT_FILTER = 50.0
 """1/s: what the controller's model takes is r through one more first-order filter of this
 bandwidth. r = K (p - I) carries the measured momentum's noise times K (20 mrad/s of rate
@@ -130,14 +130,21 @@ class MomentumObserver:
         return self.out
 
 
-PAYLOAD_MEMORY = 2.0
-"""s: the payload estimate weighs the last this many seconds of walking (exponential
+PARAMETER_MEMORY = 2.0
+"""s: the parameter estimate weighs the last this many seconds of walking (exponential
 forgetting), a few steps."""
-PAYLOAD_PRIOR = 1e-2
-"""Ridge weight of the payload estimate's prior (no payload), relative to the mean diagonal
-of its normal equations: a coordinate the walk does not excite stays near the model's."""
-TORSO_THETA_NAMES = ("mass", "first_moment", "hip_inertia")
-"""The torso's parameters the dynamics are linear in (codegen.model.TORSO_THETA)."""
+PARAMETER_PRIOR = 1e-2
+"""Ridge weight of the parameter estimate's prior (the model's own numbers), relative to the
+mean diagonal of its normal equations in relative units: a parameter the walk does not excite
+stays near the model's."""
+ESTIMATED = ("torso_mass", "torso_first_moment", "torso_hip_inertia", "hip_viscous",
+             "hip_coulomb", "knee_viscous", "knee_coulomb")
+"""What `ParameterEstimator` estimates: the torso's (m, m c, I + m c^2), in which the
+dynamics are linear (a payload on it), and each joint kind's viscous and Coulomb friction."""
+LOWEST = {"torso_mass": 0.5, "hip_viscous": 0.1, "hip_coulomb": 0.1, "knee_viscous": 0.1,
+          "knee_coulomb": 0.1}
+"""The smallest fraction of the model's value an estimate may take (a mass or a friction
+coefficient stays positive)."""
 
 
 def torso_theta(model_params) -> np.ndarray:
@@ -147,86 +154,117 @@ def torso_theta(model_params) -> np.ndarray:
     return np.array([m, m * c, inertia + m * c * c])
 
 
-class TorsoPayloadEstimator:
-    """The torso's mass, COM and inertia (a payload on it) from the momentum observer's
-    residual, by least squares. The stance dynamics are linear in the torso's theta = (m, m c,
-    I + m c^2) (generated `torso_regressor` Y (5, 3)), on a robot whose torso is d_theta heavier,
-    the model lacks the generalized force -Y d_theta (what the heavier torso takes to move as
-    measured); the observer's r follows it through its first-order lag, so r = -Y_f d_theta
-    with Y_f the regressor through the same lag. The normal equations of that are summed with forgetting (`PAYLOAD_MEMORY`) and a prior of no payload
-    (`PAYLOAD_PRIOR`); the estimate is kept physical (m >= half the model's, I >= 0).
+def _nominal_values(model_params) -> np.ndarray:
+    """The `ESTIMATED` numbers of `model_params`, (7,)."""
+    index = st.MODEL_PARAM
+    friction = [model_params[index[name]] for name in ESTIMATED[3:]]
+    return np.concatenate([torso_theta(model_params), friction])
 
-    `apply(model_params, disturbance)` writes the estimated torso into the controller's model
-    parameters and leaves in `disturbance` only what the payload does not explain (r + Y_f
-    d_theta): the model then has the payload's mass in its ground reaction (the contact rows),
-    which no generalized force can give it.
+
+class ParameterEstimator:
+    """The torso's mass, COM and inertia (a payload on it) and the joints' friction
+    coefficients from the momentum observer's residual, by least squares.
+
+    The stance dynamics are linear in the `ESTIMATED` parameters phi: the torso's through the
+    generated `torso_regressor` (5, 3), the friction F(dq) = Fv dq + Fs (2/pi) atan(k dq)
+    through its columns dq_j and (2/pi) atan(k dq_j) of the hips (q1, q2) and the knees (q3,
+    q4). On a robot whose phi is the model's plus d_phi the model lacks the generalized force
+    -Y d_phi; the observer's r follows it through its first-order lag, so r = -Y_f d_phi with
+    Y_f the regressor through the same lag. The normal equations of that, in units of the
+    model's values (d_phi = phi_0 rho), are summed with forgetting (`PARAMETER_MEMORY`) and a
+    prior of no error (`PARAMETER_PRIOR`); the estimate keeps masses and friction positive
+    (`LOWEST`).
+
+    `apply(model_params, disturbance)` writes the estimate into the controller's model
+    parameters and leaves in `disturbance` only what it does not explain (the observer's
+    output plus Y_ff d_phi, Y_ff the regressor through the output filter too). The model then
+    has the payload's mass in its ground reaction (the contact rows), which no generalized
+    force can give it, and the friction of the joint speeds now, without the observer's lag.
     """
 
     def __init__(self, robot: Rabbit, observer: MomentumObserver):
         self.observer = observer
         self.nominal = robot.model_params.copy()
-        self.theta0 = torso_theta(self.nominal)
+        self.phi0 = _nominal_values(self.nominal)
         self._Y = robot.lib.bind("torso_regressor")
         self._Y.inputs[3][:] = self.nominal
         self._ddq = robot.lib.bind("stance_dynamics")
         self._ddq.inputs[3][:] = self.nominal
         self._M = robot.lib.bind("mass_matrix")
         self._M.inputs[1][:] = self.nominal
-        self._Yf = np.zeros((st.N_Q, 3))
-        self._Yff = np.zeros((st.N_Q, 3))  # through the observer's output filter too
-        self._A = np.zeros((3, 3))
-        self._b = np.zeros(3)
-        self.d_theta = np.zeros(3)
-        decay = observer.dt / PAYLOAD_MEMORY
-        self._keep = 1.0 - decay
+        self._smoothing = self.nominal[st.MODEL_PARAM["friction_smoothing"]]
+        n = len(ESTIMATED)
+        self._Yf = np.zeros((st.N_Q, n))
+        self._Yff = np.zeros((st.N_Q, n))  # through the observer's output filter too
+        self._A = np.zeros((n, n))
+        self._b = np.zeros(n)
+        self.d_phi = np.zeros(n)
+        """The estimate: `ESTIMATED`'s differences from the model's values (7,)."""
+        self._rho = np.zeros(n)  # d_phi in units of the model's values
+        self._keep = 1.0 - observer.dt / PARAMETER_MEMORY
+        self._lowest = np.array([LOWEST.get(name, -np.inf) for name in ESTIMATED])
         self._permutation = list(st.RELABEL_PERMUTATION)
 
     def start(self) -> None:
-        self._Yf[:] = 0.0
-        self._Yff[:] = 0.0
-        self._A[:] = 0.0
-        self._b[:] = 0.0
-        self.d_theta[:] = 0.0
+        for array in (self._Yf, self._Yff, self._A, self._b, self.d_phi, self._rho):
+            array[...] = 0.0
 
     def relabel(self) -> None:
         self._Yf[:] = self._Yf[self._permutation]
         self._Yff[:] = self._Yff[self._permutation]
 
-    def update(self, q, dq, u_applied) -> None:
-        """After the observer's update at (q, dq), with the torque applied over the last
-        tick: the filtered regressor and the estimate."""
+    def _regressor(self, q, dq, u_applied) -> np.ndarray:
+        """Y (5, 7) at the measured state, with the robot's acceleration as the model and the
+        observer's r say it is (no acceleration is measured)."""
         ddq_fn = self._ddq
         ddq_fn.inputs[0][:] = q
         ddq_fn.inputs[1][:] = dq
         ddq_fn.inputs[2][:] = u_applied
         ddq_fn.call()
         M = self._M(q, self.nominal)
-        ddq = ddq_fn.outputs[0] + np.linalg.solve(M, self.observer.r)  # the robot's, measured
-        Y = self._Y(q, dq, ddq, self.nominal)
-        dt = self.observer.dt
-        self._Yf += self.observer.gain * dt * (Y - self._Yf)
-        self._Yff += self.observer.output_filter * dt * (self._Yf - self._Yff)
-        Yf, r = self._Yf, self.observer.r
+        ddq = ddq_fn.outputs[0] + np.linalg.solve(M, self.observer.r)
+        Y = np.zeros((st.N_Q, len(ESTIMATED)))
+        Y[:, :3] = self._Y(q, dq, ddq, self.nominal)
+        coulomb = (2 / np.pi) * np.arctan(self._smoothing * dq)
+        for col, joints in ((3, (st.STANCE_HIP, st.SWING_HIP)),
+                            (5, (st.STANCE_KNEE, st.SWING_KNEE))):
+            for j in joints:
+                Y[j, col] = dq[j]
+                Y[j, col + 1] = coulomb[j]
+        return Y
+
+    def update(self, q, dq, u_applied) -> None:
+        """After the observer's update at (q, dq), with the torque applied over the last
+        tick: the filtered regressors and the estimate."""
+        dt, observer = self.observer.dt, self.observer
+        Y = self._regressor(q, dq, u_applied) * self.phi0  # in units of the model's values
+        self._Yf += observer.gain * dt * (Y - self._Yf)
+        self._Yff += observer.output_filter * dt * (self._Yf - self._Yff)
+        Yf = self._Yf
         self._A *= self._keep
         self._A += Yf.T @ Yf
         self._b *= self._keep
-        self._b -= Yf.T @ r  # r = -Y_f d_theta: the model lacks what the heavier robot needs
-        prior = PAYLOAD_PRIOR * max(np.trace(self._A) / 3, 1e-9)
-        d = np.linalg.solve(self._A + prior * np.eye(3), self._b)
-        m0 = self.theta0[0]
-        d[0] = max(d[0], -0.5 * m0)
-        m, first = self.theta0[0] + d[0], self.theta0[1] + d[1]
-        d[2] = max(d[2], first**2 / m - self.theta0[2])  # I = J - (m c)^2 / m >= 0
-        self.d_theta[:] = d
+        self._b -= Yf.T @ observer.r  # r = -Y_f d_phi: the model lacks what the robot needs
+        prior = PARAMETER_PRIOR * max(np.trace(self._A) / len(ESTIMATED), 1e-9)
+        rho = np.linalg.solve(self._A + prior * np.eye(len(ESTIMATED)), self._b)
+        rho = np.maximum(rho, self._lowest - 1.0)
+        m, first = self.phi0[:2] * (1 + rho[:2])
+        hip_inertia = max(self.phi0[2] * (1 + rho[2]), first**2 / m)  # I >= 0
+        rho[2] = hip_inertia / self.phi0[2] - 1
+        self._rho[:] = rho
+        self.d_phi[:] = self.phi0 * rho
 
     def apply(self, model_params: np.ndarray, disturbance: np.ndarray) -> None:
-        m, first, hip_inertia = self.theta0 + self.d_theta
+        phi = self.phi0 + self.d_phi
         index = st.MODEL_PARAM
+        m, first, hip_inertia = phi[:3]
         c = first / m
         model_params[index["torso_mass"]] = m
         model_params[index["torso_com_offset"]] = c
         model_params[index["torso_inertia"]] = hip_inertia - m * c * c
-        disturbance += self._Yff @ self.d_theta  # (the observer's output is filtered twice)
+        for name, value in zip(ESTIMATED[3:], phi[3:]):
+            model_params[index[name]] = value
+        disturbance += self._Yff @ self._rho  # (the observer's output is filtered twice)
 
 
 class DelayLine:
@@ -309,14 +347,14 @@ class Estimation:
                              f"{list(ESTIMATORS)}")
 
     def build(self, robot: Rabbit, disturbance: np.ndarray):
-        """(observer or None, payload estimator or None, delay line, predictor or None), the
+        """(observer or None, parameter estimator or None, delay line, predictor or None), the
         observer writing into `disturbance`."""
         observer = (MomentumObserver(robot, disturbance, dt=self.control_dt)
                     if self.estimator != "none" else None)
-        payload = (TorsoPayloadEstimator(robot, observer)
-                   if self.estimator == "momentum-payload" else None)
+        parameters = (ParameterEstimator(robot, observer)
+                   if self.estimator == "momentum-params" else None)
         line = DelayLine(self.predict_delay)
         predictor = (DelayPredictor(robot, line, self.control_dt,
                                     disturbance if observer is not None else None)
                      if self.predict_delay else None)
-        return observer, payload, line, predictor
+        return observer, parameters, line, predictor

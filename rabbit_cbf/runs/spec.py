@@ -126,8 +126,9 @@ class ControllerSpec:
     estimator: str | None = field(default=None, metadata=option(
         "--estimator", "clf-qp, clf-cbf-qp: what the controller estimates of the robot its "
         "model lacks: none, momentum (a generalized-momentum observer of the unmodelled "
-        "joint torques, added to the QP's model) or momentum-payload (also the torso's mass, "
-        "COM and inertia from the observer's residual); default: momentum for footholds, none "
+        "joint torques, added to the QP's model) or momentum-params (also the joints' "
+        "friction and the torso's mass, COM and inertia, identified from the observer's "
+        "residual into the model); default: momentum for footholds, none "
         "for the other scenarios", choices=ESTIMATORS))
     """clf-qp, clf-cbf-qp: one of `rabbit_cbf.control.estimators.ESTIMATORS`; None: the
     scenario's `DEFAULT_ESTIMATOR` (`resolve`)."""

@@ -69,7 +69,7 @@ CASES = {
                                  {"name": "clf-cbf-qp", "gaits": "library"}, 30, "hybrid", None),
     "friction-1.3-payload-delay-2-momentum-seed1": (
         {"scenario": "footholds", "seed": 1},
-        {"name": "clf-cbf-qp", "gaits": "library", "estimator": "momentum-payload",
+        {"name": "clf-cbf-qp", "gaits": "library", "estimator": "momentum-params",
          "predict_delay": True}, 10, "hybrid",
         {"friction_scale": 1.3, "torso_payload": 2.0, "delay_ticks": 2}),
 }
