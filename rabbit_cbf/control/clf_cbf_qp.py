@@ -95,7 +95,9 @@ class ClfCbfQp(ClfQp):
         step begins (`begin_step` switches the barriers on again). The swing foot's barriers
         (the foothold circles and the clearance) are done: a foot on the ground, sunk a
         fraction of a millimetre into a compliant floor, would otherwise read as a violation
-        and the QP would fight the landing."""
+        and the QP would fight the landing. The estimator holds its estimate too
+        (`ClfQp.touchdown`)."""
+        super().touchdown()
         self.schedule.touchdown()
 
     def fallback_torque(self) -> np.ndarray:

@@ -181,7 +181,13 @@ class ClfQp:
             self.reanchor_outputs(q, dq)
 
     def touchdown(self) -> None:
-        """Nothing to do when the swing foot touches down (see `Controller.touchdown`)."""
+        """The swing foot has touched down and the impact takes time (see
+        `Controller.touchdown`): the estimator holds its estimate until the next step begins.
+        Two feet on a compliant ground are not the model's pinned stance foot, and the
+        observer would take the landing foot's load for a disturbance (measured in MuJoCo:
+        the nominal walk landed 223/600 steps with it, 600/600 without)."""
+        if self.observer is not None:
+            self.observer.hold()
 
     def reanchor_outputs(self, q: np.ndarray, dq: np.ndarray) -> bool:
         """Make y = dy = 0 at the step's initial state (q, dq) (`gait.reanchored`): the
@@ -239,7 +245,7 @@ class ClfQp:
         if self.observer is not None:
             if self._applied is not None:
                 self.observer.update(q, dq, self._applied)
-                if self.payload is not None:
+                if self.payload is not None and not self.observer.held:
                     self.payload.update(q, dq, self._applied)
                     self.payload.apply(self.model_params, self.disturbance)
             self._estimates.append(self.disturbance.copy())

@@ -82,6 +82,7 @@ class MomentumObserver:
         self._beta_before = np.zeros(st.N_Q)
         self._started = False
         self._restart_state = None  # the state of the last (re)start, until the next update
+        self.held = False
         self._permutation = list(st.RELABEL_PERMUTATION)
 
     def _evaluate(self, q, dq) -> None:
@@ -108,13 +109,21 @@ class MomentumObserver:
         self.out[:] = self.filtered
         self._beta_before[:] = self._beta
         self._started = True
+        self.held = False
         self._restart_state = np.concatenate([q, dq])
+
+    def hold(self) -> None:
+        """Keep the estimate as it is until the next `relabel` (or `start`): an impact that
+        takes time (two feet on the ground) is no stance phase of the model."""
+        self.held = True
 
     def update(self, q, dq, u_applied) -> np.ndarray:
         """The estimate r (5,) N m at the measured state (q, dq), the torque u_applied (4,)
-        having acted since the last update (or the start)."""
+        having acted since the last update (or the start); held after `hold`."""
         if not self._started:
             raise RuntimeError("MomentumObserver.update before start(q, dq)")
+        if self.held:
+            return self.out
         if self._restart_state is not None:
             restart, self._restart_state = self._restart_state, None
             if np.array_equal(restart[: st.N_Q], q) and np.array_equal(restart[st.N_Q:], dq):
