@@ -131,7 +131,7 @@ class ClfQp:
             robot, self.disturbance)
         self.model_params = self.vc.inputs["model_params"]
         """The controller's model (`state.MODEL_PARAM_NAMES`), as its QP data function reads
-        it: the robot's, or with the payload estimator's torso."""
+        it: the robot's, or with the parameter estimator's friction and torso."""
         self._applied = None  # the torque the plant applies this tick (the observer's next)
         self._estimates = []  # the observer's estimate of every tick (`report`)
 
