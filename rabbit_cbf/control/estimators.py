@@ -146,6 +146,12 @@ PARAMETER_PRIOR = 1e-2
 """Ridge weight of the parameter estimate's prior (the model's own numbers), relative to the
 mean diagonal of its normal equations in relative units: a parameter the walk does not excite
 stays near the model's."""
+PRIOR_FLOOR = 1e3
+"""(N m)^2, the least ridge weight of the prior: a few ticks of a walk's data (a tick adds
+10^2-10^3 to the normal equations' diagonal in model-value units), so the first ticks of a
+run, with next to no data, keep the model's values instead of fitting the noise. Measured
+with rate noise 20 mrad/s: without it three of eight walks slipped in their first 2 ms; at
+1e4 the knees' viscous friction was still 14% short of the truth after 5 steps."""
 ESTIMATED = ("torso_mass", "torso_first_moment", "torso_hip_inertia", "hip_viscous",
              "hip_coulomb", "knee_viscous", "knee_coulomb")
 """What `ParameterEstimator` estimates: the torso's (m, m c, I + m c^2), in which the
@@ -254,7 +260,7 @@ class ParameterEstimator:
         self._A += Yf.T @ Yf
         self._b *= self._keep
         self._b -= Yf.T @ observer.r  # r = -Y_f d_phi: the model lacks what the robot needs
-        prior = PARAMETER_PRIOR * max(np.trace(self._A) / len(ESTIMATED), 1e-9)
+        prior = max(PARAMETER_PRIOR * np.trace(self._A) / len(ESTIMATED), PRIOR_FLOOR)
         rho = np.linalg.solve(self._A + prior * np.eye(len(ESTIMATED)), self._b)
         rho = np.maximum(rho, self._lowest - 1.0)
         m, first = self.phi0[:2] * (1 + rho[:2])
