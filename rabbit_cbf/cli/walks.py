@@ -224,7 +224,6 @@ def add_campaign_options(p) -> None:
 def add_commands(sub) -> None:
     """Add walk, rerun, campaign, campaign-table, step-lengths and fig5 to the subparsers
     `sub`."""
-    from rabbit_cbf.runs.campaign import CAMPAIGN_SCENARIOS, CAMPAIGN_STEPS
     from rabbit_cbf.runs.paper import FIG5_STEPS, FIG6_SEEDS, FIG6_STEPS
     from rabbit_cbf.runs.terrain_spec import DEFAULT_STEPS
 
