@@ -41,6 +41,10 @@ RELABEL_PERMUTATION = (SWING_HIP, STANCE_HIP, SWING_KNEE, STANCE_KNEE, TORSO)
 """Leg swap at impact: new q[i] = old q[RELABEL_PERMUTATION[i]] (the old swing leg becomes
 the stance leg). It is an involution: applying it twice is the identity."""
 
+U_RELABEL_PERMUTATION = RELABEL_PERMUTATION[:N_U]
+"""The same leg swap of a torque u (4,): new u[i] = old u[U_RELABEL_PERMUTATION[i]]. A torque
+belongs to a motor: the one that drove the swing hip drives the stance hip after the swap."""
+
 POINT_NAMES = ("stance_foot", "stance_knee", "hip", "torso_top", "swing_knee", "swing_foot")
 """Keys of `Rabbit.points(q)`, in the column order of the generated `points` function."""
 

@@ -284,9 +284,9 @@ class ParameterEstimator:
 
 class DelayLine:
     """The torques a controller has sent and the plant has not applied yet, under an input
-    delay of `delay_ticks` ticks known to the controller (as `sim.loop.measured_controller`
-    applies them: the torque computed `delay_ticks` ticks before, until there is one the
-    first one). `send(u)` returns the torque the plant applies this tick; `upcoming()` the
+    delay of `delay_ticks` ticks: the torque computed `delay_ticks` ticks before, until there
+    is one the first one. The plant's delay (`sim.loop.MeasuredController`) and a controller's
+    knowledge of it (`DelayPredictor`) are both this line. `send(u)` returns the torque the plant applies this tick; `upcoming()` the
     torques it applies in the next `delay_ticks` ticks, before the one computed now."""
 
     def __init__(self, delay_ticks: int):
@@ -297,9 +297,9 @@ class DelayLine:
         self._sent.clear()
 
     def relabel(self) -> None:
-        """The legs swapped roles: the torques in flight swap with them (`sim.loop.U_RELABEL`)."""
-        relabelled = list(st.RELABEL_PERMUTATION[: st.N_U])
-        self._sent = [u[relabelled] for u in self._sent]
+        """The legs swapped roles: the torques in flight swap with them (they belong to the
+        motors, `state.U_RELABEL_PERMUTATION`)."""
+        self._sent = [u[list(st.U_RELABEL_PERMUTATION)] for u in self._sent]
 
     def send(self, u: np.ndarray) -> np.ndarray:
         self._sent.append(u)

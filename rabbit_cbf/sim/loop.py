@@ -7,13 +7,13 @@ step (`start_step`: the planner, then the controller), where a run continues a w
 
 from __future__ import annotations
 
-import collections
 import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from rabbit_model import state as st
+from rabbit_cbf.control.estimators import DelayLine
 from rabbit_cbf.model.robot import finite_number
 from rabbit_cbf.sim.model_error import ModelError
 from rabbit_cbf.sim.monitors import Failure
@@ -34,22 +34,18 @@ def start_step(controller, planner, k, stance_x, q, dq, previous_length, limits)
     controller.begin_step(k, stance_x, q, dq)
 
 
-U_RELABEL = list(st.RELABEL_PERMUTATION[: st.N_U])
-"""The leg swap of a torque u (4,): the motor that drove the swing hip drives the stance hip
-after the legs swap roles (u's entries are the first four of `state.RELABEL_PERMUTATION`)."""
-
-
 class MeasuredController:
     """The controller as the plant sees it under a `ModelError`'s noise and delay: called
     with the true state, it hands the controller the state with seeded Gaussian noise and
     returns the torque computed `delay_ticks` ticks before (until there is one, the first
     tick's). The torques still in flight belong to physical motors: `relabel()`, at every
-    swap of the legs' roles, swaps them with the legs."""
+    swap of the legs' roles, swaps them with the legs (`control.estimators.DelayLine`)."""
 
     def __init__(self, controller, error: ModelError):
         self.controller, self.error = controller, error
         self._noise = np.random.default_rng(error.noise_seed)
-        self._sent = collections.deque()  # the torques computed, not yet applied, oldest first
+        self._line = DelayLine(error.delay_ticks)
+        self.relabel = self._line.relabel
 
     def __call__(self, q, dq):
         error = self.error
@@ -57,14 +53,7 @@ class MeasuredController:
             q = q + self._noise.normal(0.0, error.noise_q, st.N_Q)
             dq = dq + self._noise.normal(0.0, error.noise_dq, st.N_Q)
         u = np.array(self.controller(q, dq), dtype=float)
-        if not error.delay_ticks:
-            return u
-        sent = self._sent
-        sent.append(u)
-        return sent.popleft() if len(sent) > error.delay_ticks else sent[0]
-
-    def relabel(self) -> None:
-        self._sent = collections.deque(u[U_RELABEL] for u in self._sent)
+        return self._line.send(u) if error.delay_ticks else u
 
 
 def measured_controller(controller, error: ModelError):
