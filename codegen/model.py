@@ -215,6 +215,18 @@ def model_functions() -> list[ca.Function]:
     momentum = M @ dq
     momentum_rate = ca.jtimes(M_links @ dq, q, dq) - bias - joint_friction
 
+    # One tick of the momentum observer (`rabbit_cbf.control.estimators.MomentumObserver`):
+    # the integral of dp/dt's known part (the torque held over the tick, beta by the
+    # trapezoid, r at the tick's start), r = K (p - integral), r through the output filter.
+    observer = ca.SX.sym("observer", len(st.OBSERVER_STATE) * st.N_Q)
+    integral, rate_before, residual, filtered = ca.vertsplit(observer, st.N_Q)
+    observer_gains = ca.SX.sym("observer_gains", len(st.OBSERVER_GAINS))
+    gain, output_filter, tick = ca.vertsplit(observer_gains)
+    integral_next = integral + (B @ u + 0.5 * (rate_before + momentum_rate) + residual) * tick
+    residual_next = gain * (momentum - integral_next)
+    filtered_next = filtered + output_filter * tick * (residual_next - filtered)
+    observer_next = ca.vertcat(integral_next, momentum_rate, residual_next, filtered_next)
+
     p_swing_foot = kin.points[:, 5]
     J_swing_foot = ca.jacobian(p_swing_foot, q)
     v_swing_foot = J_swing_foot @ dq
@@ -281,6 +293,11 @@ def model_functions() -> list[ca.Function]:
                     ["q", "dq", "model_params"], ["p_com", "v_com", "omega"]),
         ca.Function("momentum", [q, dq, model_params], [dense(momentum), dense(momentum_rate)],
                     ["q", "dq", "model_params"], ["p", "p_rate"]),
+        ca.Function("momentum_observer",
+                    [q, dq, u, model_params, observer, observer_gains],
+                    [dense(observer_next)],
+                    ["q", "dq", "u_applied", "model_params", "observer", "observer_gains"],
+                    ["observer_next"]),
         ca.Function("swing_foot", [q, dq],
                     [dense(p_swing_foot), dense(v_swing_foot), dense(J_swing_foot)],
                     ["q", "dq"], ["p_swing_foot", "v_swing_foot", "J_swing_foot"]),

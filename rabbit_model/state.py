@@ -77,6 +77,15 @@ model (its belief) are two such vectors for the same compiled code."""
 MODEL_PARAM = {name: i for i, name in enumerate(MODEL_PARAM_NAMES)}
 """Index of each entry of the model parameter vector, by name."""
 
+OBSERVER_STATE = ("integral", "rate_before", "residual", "filtered")
+"""The momentum observer's state (generated `momentum_observer`), each block (N_Q,) in this
+order: the integral of dp/dt's known part (N m s), that part's beta at the last tick (N m), the
+residual r and r through the output filter (N m)."""
+OBSERVER_GAINS = ("gain", "output_filter", "dt")
+"""The generated `momentum_observer`'s constants: K and the output filter's bandwidth (1/s),
+the tick (s)."""
+
+
 THETA_COEFFS = (1.0, 0.0, 0.5, 0.0, 1.0)
 """theta(q) = THETA_COEFFS . q = q5 + q1 + q3/2, rad: the angle from the vertical of the line
 from the stance foot to the hip (forward pitch positive). It is exactly linear in q because the

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rabbit_cbf.control.estimators import DelayLine, Estimation, MomentumObserver
+from rabbit_cbf.control.estimators import (FRICTION_PARAMETERS, DelayLine, Estimation,
+                                           MomentumObserver, ParameterEstimator)
 from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.sim.model_error import ModelError
@@ -103,6 +104,50 @@ def test_the_observer_follows_a_constant_force_with_its_time_constant(robot):
     assert 0.5 * expected[0] < out[0] < expected[0]  # the output filter's further lag
 
 
+def test_the_generated_observer_tick_is_the_update_law(robot):
+    """One call of the generated `momentum_observer` is the module docstring's discrete
+    update, written here in numpy from the generated p and beta, at random states (to 1e-9
+    N m of r, whose size is K p, tens of N m)."""
+    rng = np.random.default_rng(7)
+    tick = robot.lib.bind("momentum_observer")
+    gain, output_filter, dt = 50.0, 50.0, 1e-3
+    B = robot.input_matrix()
+    for _ in range(20):
+        q, dq = rng.normal(0, 0.5, st.N_Q), rng.normal(0, 2.0, st.N_Q)
+        u = rng.normal(0, 50.0, st.N_U)
+        integral, before, r, filtered = rng.normal(0, 5.0, (len(st.OBSERVER_STATE), st.N_Q))
+        state = np.concatenate([integral, before, r, filtered])
+        got = tick(q, dq, u, robot.model_params, state, [gain, output_filter, dt]).copy()
+        p, beta = (x.copy() for x in robot.lib.momentum(q, dq, robot.model_params))
+        integral_next = integral + (B @ u + 0.5 * (before + beta) + r) * dt
+        r_next = gain * (p - integral_next)
+        expected = np.concatenate([integral_next, beta, r_next,
+                                   filtered + output_filter * dt * (r_next - filtered)])
+        assert np.allclose(got, expected, rtol=0, atol=1e-9), np.abs(got - expected).max()
+
+
+def test_the_friction_estimator_identifies_the_friction_under_rate_noise(robot):
+    """Friction x0.5 with 2 mrad / 20 mrad/s of noise: `momentum-friction`, the footholds
+    default, finds each joint kind's viscous and Coulomb friction at half the model's (rho =
+    -0.5 within 0.05, i.e. each coefficient within 10% of the truth; measured after these 5
+    steps: rho -0.472 to -0.525, the worst the hips' Coulomb friction), and the torso keeps
+    the model's parameters."""
+    walk = Walk(WalkSpec(TerrainSpec("footholds", seed=0),
+                         ControllerSpec(estimator="momentum-friction"),
+                         SimulatorSpec(model_error=ModelError(friction_scale=0.5, noise_q=0.002,
+                                                              noise_dq=0.02)), 5), robot)
+    record = walk.run(figures=False)
+    assert record.result.completed, record.result.failure
+    estimator = walk.controller.parameters
+    assert estimator.estimated == FRICTION_PARAMETERS
+    rho = dict(zip(estimator.estimated, estimator.d_phi / estimator.phi0))
+    for name in FRICTION_PARAMETERS:
+        assert rho[name] == pytest.approx(-0.5, abs=0.05), (name, rho[name])
+    model = walk.controller.model_params
+    for name in ("torso_mass", "torso_com_offset", "torso_inertia"):
+        assert model[st.MODEL_PARAM[name]] == robot.model_params[st.MODEL_PARAM[name]]
+
+
 def test_the_delay_line_applies_what_the_plant_applies():
     line = DelayLine(2)
     u = [np.full(4, float(i)) for i in range(5)]
@@ -111,13 +156,17 @@ def test_the_delay_line_applies_what_the_plant_applies():
     assert [x[0] for x in line.upcoming()] == [3.0, 4.0]
 
 
-def test_estimation_options_are_checked():
+def test_estimation_options_are_checked(robot):
     with pytest.raises(ValueError, match="unknown estimator 'kalman'"):
         Estimation("kalman")
     with pytest.raises(ValueError, match="unknown estimator"):
         ControllerSpec(estimator="kalman")
     with pytest.raises(ValueError, match="io-pd has no model"):
         ControllerSpec("io-pd", estimator="momentum")
+    with pytest.raises(ValueError, match="estimates some of"):
+        ParameterEstimator(robot, MomentumObserver(robot, np.zeros(st.N_Q)), ("rotor",))
+    with pytest.raises(ValueError, match="estimated together"):
+        ParameterEstimator(robot, MomentumObserver(robot, np.zeros(st.N_Q)), ("torso_mass",))
 
 
 def test_the_parameter_estimator_identifies_the_joint_friction(robot):

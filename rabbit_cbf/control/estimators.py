@@ -34,9 +34,10 @@ import numpy as np
 from rabbit_cbf.model.robot import Rabbit, finite_number
 from rabbit_model import state as st
 
-ESTIMATORS = ("none", "momentum", "momentum-params")
+ESTIMATORS = ("none", "momentum", "momentum-friction", "momentum-params")
 """The estimators a controller can run (`--estimator`): none, `MomentumObserver`, or the
-observer and a `ParameterEstimator` on its residual."""
+observer and a `ParameterEstimator` on its residual (of the joints' friction, or of the
+friction and the torso: `ESTIMATED_BY`)."""
 OUTPUT_FILTER = 50.0
 """1/s: what the controller's model takes is r through one more first-order filter of this
 bandwidth. r = K (p - I) carries the measured momentum's noise times K (20 mrad/s of rate
@@ -64,31 +65,29 @@ class MomentumObserver:
                  dt: float = 1e-3):
         self.gain = finite_number(gain, "observer gain", unit="1/s")
         self.output_filter = OUTPUT_FILTER
-        self.filtered = np.zeros(st.N_Q)
-        """r through the output filter (`OUTPUT_FILTER`), N m: what `out` gets."""
         self.dt = finite_number(dt, "dt", unit="s")
         self.out = out
-        self.r = np.zeros(st.N_Q)
-        """The residual (5,), N m. Every coordinate's is fed (through the output filter), the
-        torso's too (a mass error's share on the unactuated coordinate): fed only on the
+        # One tick is one call of the generated `momentum_observer`, its state (integral,
+        # beta of the last tick, r, filtered r: `state.OBSERVER_STATE`) carried in its input.
+        self._tick = robot.lib.bind("momentum_observer")
+        self._q, self._dq, self._u, params, self._state, gains = self._tick.inputs
+        params[:] = robot.model_params
+        gains[:] = (self.gain, self.output_filter, self.dt)
+        self._state_next = self._tick.outputs[0]
+        blocks = [self._state[i * st.N_Q:(i + 1) * st.N_Q] for i in range(len(st.OBSERVER_STATE))]
+        self._integral, self._beta_before, self.r, self.filtered = blocks
+        """r: the residual (5,), N m. Every coordinate's is fed (through the output filter),
+        the torso's too (a mass error's share on the unactuated coordinate): fed only on the
         actuated joints, a 3 kg payload 0.2 m above the torso's COM slipped sooner (measured,
-        seeds 0 and 7)."""
-        self._momentum = robot.lib.bind("momentum")
+        seeds 0 and 7). filtered: r through the output filter (`OUTPUT_FILTER`), N m: what
+        `out` gets."""
+        self._momentum = robot.lib.bind("momentum")  # p and beta at a (re)start
         self._momentum.inputs[2][:] = robot.model_params
-        self._q, self._dq = self._momentum.inputs[0], self._momentum.inputs[1]
         self._p, self._beta = self._momentum.outputs
-        self._B = robot.input_matrix()
-        self._integral = np.zeros(st.N_Q)
-        self._beta_before = np.zeros(st.N_Q)
         self._started = False
         self._restart_state = None  # the state of the last (re)start, until the next update
         self.held = False
         self._permutation = list(st.RELABEL_PERMUTATION)
-
-    def _evaluate(self, q, dq) -> None:
-        self._q[:] = q
-        self._dq[:] = dq
-        self._momentum.call()
 
     def start(self, q, dq) -> None:
         """A run starts at (q, dq): r = 0."""
@@ -103,7 +102,10 @@ class MomentumObserver:
         self._restart(q, dq)
 
     def _restart(self, q, dq) -> None:
-        self._evaluate(q, dq)
+        momentum = self._momentum
+        momentum.inputs[0][:] = q
+        momentum.inputs[1][:] = dq
+        momentum.call()
         # r = K (p - I) holds at the restart: I = p - r / K.
         self._integral[:] = self._p - self.r / self.gain
         self.out[:] = self.filtered
@@ -128,14 +130,12 @@ class MomentumObserver:
             restart, self._restart_state = self._restart_state, None
             if np.array_equal(restart[: st.N_Q], q) and np.array_equal(restart[st.N_Q:], dq):
                 return self.out  # the tick of the restart itself: no time has passed
-        self._evaluate(q, dq)
-        # The torque is held over the tick (exact); beta by the trapezoid of its two ends.
-        self._integral += (self._B @ u_applied + 0.5 * (self._beta_before + self._beta)
-                           + self.r) * self.dt
-        self.r[:] = self.gain * (self._p - self._integral)
-        self.filtered += self.output_filter * self.dt * (self.r - self.filtered)
+        self._q[:] = q
+        self._dq[:] = dq
+        self._u[:] = u_applied
+        self._tick.call()
+        self._state[:] = self._state_next
         self.out[:] = self.filtered
-        self._beta_before[:] = self._beta
         return self.out
 
 
@@ -152,10 +152,18 @@ PRIOR_FLOOR = 1e3
 run, with next to no data, keep the model's values instead of fitting the noise. Measured
 with rate noise 20 mrad/s: without it three of eight walks slipped in their first 2 ms; at
 1e4 the knees' viscous friction was still 14% short of the truth after 5 steps."""
-ESTIMATED = ("torso_mass", "torso_first_moment", "torso_hip_inertia", "hip_viscous",
-             "hip_coulomb", "knee_viscous", "knee_coulomb")
-"""What `ParameterEstimator` estimates: the torso's (m, m c, I + m c^2), in which the
-dynamics are linear (a payload on it), and each joint kind's viscous and Coulomb friction."""
+TORSO_PARAMETERS = ("torso_mass", "torso_first_moment", "torso_hip_inertia")
+"""The torso's (m, m c, I + m c^2), in which the dynamics are linear (a payload on it)."""
+FRICTION_PARAMETERS = ("hip_viscous", "hip_coulomb", "knee_viscous", "knee_coulomb")
+"""Each joint kind's viscous and Coulomb friction (`state.MODEL_PARAM_NAMES` of the same
+names)."""
+ESTIMATED = TORSO_PARAMETERS + FRICTION_PARAMETERS
+"""What a `ParameterEstimator` can estimate, in the order of its vectors."""
+ESTIMATED_BY = {"momentum-friction": FRICTION_PARAMETERS, "momentum-params": ESTIMATED}
+"""What each estimator with a `ParameterEstimator` estimates. The friction alone stands rate
+noise; with the torso too, the torso's regressor (through the model's acceleration, which the
+noise moves) lets the noise into the fit: with 20 mrad/s of rate noise, 600/600 steps against
+211/240 (measured, `docs/results.md`)."""
 LOWEST = {"torso_mass": 0.5, "hip_viscous": 0.1, "hip_coulomb": 0.1, "knee_viscous": 0.1,
           "knee_coulomb": 0.1}
 """The smallest fraction of the model's value an estimate may take (a mass or a friction
@@ -172,13 +180,14 @@ def torso_theta(model_params) -> np.ndarray:
 def _nominal_values(model_params) -> np.ndarray:
     """The `ESTIMATED` numbers of `model_params`, (7,)."""
     index = st.MODEL_PARAM
-    friction = [model_params[index[name]] for name in ESTIMATED[3:]]
+    friction = [model_params[index[name]] for name in FRICTION_PARAMETERS]
     return np.concatenate([torso_theta(model_params), friction])
 
 
 class ParameterEstimator:
-    """The torso's mass, COM and inertia (a payload on it) and the joints' friction
-    coefficients from the momentum observer's residual, by least squares.
+    """The joints' friction coefficients, and optionally the torso's mass, COM and inertia (a
+    payload on it), from the momentum observer's residual, by least squares. estimated: the
+    names of `ESTIMATED` to estimate (`ESTIMATED_BY`); the others keep the model's values.
 
     The stance dynamics are linear in the `ESTIMATED` parameters phi: the torso's through the
     generated `torso_regressor` (5, 3), the friction F(dq) = Fv dq + Fs (2/pi) atan(k dq)
@@ -197,10 +206,23 @@ class ParameterEstimator:
     force can give it, and the friction of the joint speeds now, without the observer's lag.
     """
 
-    def __init__(self, robot: Rabbit, observer: MomentumObserver):
+    def __init__(self, robot: Rabbit, observer: MomentumObserver,
+                 estimated: tuple = ESTIMATED):
+        unknown = sorted(set(estimated) - set(ESTIMATED))
+        if unknown or not estimated:
+            raise ValueError(f"a ParameterEstimator estimates some of {list(ESTIMATED)}, got "
+                             f"{list(estimated)}")
         self.observer = observer
+        self.estimated = tuple(name for name in ESTIMATED if name in estimated)
+        """The names of what it estimates, in `ESTIMATED`'s order: the columns of its
+        regressor and its vectors."""
+        self._columns = [ESTIMATED.index(name) for name in self.estimated]
+        self._torso = TORSO_PARAMETERS[0] in self.estimated
+        if self._torso and not set(TORSO_PARAMETERS) <= set(self.estimated):
+            raise ValueError(f"the torso's parameters are estimated together: "
+                             f"{list(TORSO_PARAMETERS)}")
         self.nominal = robot.model_params.copy()
-        self.phi0 = _nominal_values(self.nominal)
+        self.phi0 = _nominal_values(self.nominal)[self._columns]
         self._Y = robot.lib.bind("torso_regressor")
         self._Y.inputs[3][:] = self.nominal
         self._ddq = robot.lib.bind("stance_dynamics")
@@ -208,16 +230,16 @@ class ParameterEstimator:
         self._M = robot.lib.bind("mass_matrix")
         self._M.inputs[1][:] = self.nominal
         self._smoothing = self.nominal[st.MODEL_PARAM["friction_smoothing"]]
-        n = len(ESTIMATED)
+        n = len(self.estimated)
         self._Yf = np.zeros((st.N_Q, n))
         self._Yff = np.zeros((st.N_Q, n))  # through the observer's output filter too
         self._A = np.zeros((n, n))
         self._b = np.zeros(n)
         self.d_phi = np.zeros(n)
-        """The estimate: `ESTIMATED`'s differences from the model's values (7,)."""
+        """The estimate: the differences of `estimated` from the model's values (n,)."""
         self._rho = np.zeros(n)  # d_phi in units of the model's values
         self._keep = 1.0 - observer.dt / PARAMETER_MEMORY
-        self._lowest = np.array([LOWEST.get(name, -np.inf) for name in ESTIMATED])
+        self._lowest = np.array([LOWEST.get(name, -np.inf) for name in self.estimated])
         self._permutation = list(st.RELABEL_PERMUTATION)
 
     def start(self) -> None:
@@ -229,29 +251,32 @@ class ParameterEstimator:
         self._Yff[:] = self._Yff[self._permutation]
 
     def _regressor(self, q, dq, u_applied) -> np.ndarray:
-        """Y (5, 7) at the measured state, with the robot's acceleration as the model and the
-        observer's r say it is (no acceleration is measured)."""
-        ddq_fn = self._ddq
-        ddq_fn.inputs[0][:] = q
-        ddq_fn.inputs[1][:] = dq
-        ddq_fn.inputs[2][:] = u_applied
-        ddq_fn.call()
-        M = self._M(q, self.nominal)
-        ddq = ddq_fn.outputs[0] + np.linalg.solve(M, self.observer.r)
+        """Y (5, n) at the measured state (the columns of `estimated`); the torso's with the
+        robot's acceleration as the model and the observer's r say it is (no acceleration is
+        measured)."""
         Y = np.zeros((st.N_Q, len(ESTIMATED)))
-        Y[:, :3] = self._Y(q, dq, ddq, self.nominal)
+        if self._torso:
+            ddq_fn = self._ddq
+            ddq_fn.inputs[0][:] = q
+            ddq_fn.inputs[1][:] = dq
+            ddq_fn.inputs[2][:] = u_applied
+            ddq_fn.call()
+            M = self._M(q, self.nominal)
+            ddq = ddq_fn.outputs[0] + np.linalg.solve(M, self.observer.r)
+            Y[:, :3] = self._Y(q, dq, ddq, self.nominal)
         coulomb = (2 / np.pi) * np.arctan(self._smoothing * dq)
         for col, joints in ((3, (st.STANCE_HIP, st.SWING_HIP)),
                             (5, (st.STANCE_KNEE, st.SWING_KNEE))):
             for j in joints:
                 Y[j, col] = dq[j]
                 Y[j, col + 1] = coulomb[j]
-        return Y
+        return Y[:, self._columns]
 
     def update(self, q, dq, u_applied) -> None:
         """After the observer's update at (q, dq), with the torque applied over the last
         tick: the filtered regressors and the estimate."""
         dt, observer = self.observer.dt, self.observer
+        n = len(self.estimated)
         Y = self._regressor(q, dq, u_applied) * self.phi0  # in units of the model's values
         self._Yf += observer.gain * dt * (Y - self._Yf)
         self._Yff += observer.output_filter * dt * (self._Yf - self._Yff)
@@ -260,25 +285,28 @@ class ParameterEstimator:
         self._A += Yf.T @ Yf
         self._b *= self._keep
         self._b -= Yf.T @ observer.r  # r = -Y_f d_phi: the model lacks what the robot needs
-        prior = max(PARAMETER_PRIOR * np.trace(self._A) / len(ESTIMATED), PRIOR_FLOOR)
-        rho = np.linalg.solve(self._A + prior * np.eye(len(ESTIMATED)), self._b)
+        prior = max(PARAMETER_PRIOR * np.trace(self._A) / n, PRIOR_FLOOR)
+        rho = np.linalg.solve(self._A + prior * np.eye(n), self._b)
         rho = np.maximum(rho, self._lowest - 1.0)
-        m, first = self.phi0[:2] * (1 + rho[:2])
-        hip_inertia = max(self.phi0[2] * (1 + rho[2]), first**2 / m)  # I >= 0
-        rho[2] = hip_inertia / self.phi0[2] - 1
+        if self._torso:
+            m, first = self.phi0[:2] * (1 + rho[:2])
+            hip_inertia = max(self.phi0[2] * (1 + rho[2]), first**2 / m)  # I >= 0
+            rho[2] = hip_inertia / self.phi0[2] - 1
         self._rho[:] = rho
         self.d_phi[:] = self.phi0 * rho
 
     def apply(self, model_params: np.ndarray, disturbance: np.ndarray) -> None:
         phi = self.phi0 + self.d_phi
         index = st.MODEL_PARAM
-        m, first, hip_inertia = phi[:3]
-        c = first / m
-        model_params[index["torso_mass"]] = m
-        model_params[index["torso_com_offset"]] = c
-        model_params[index["torso_inertia"]] = hip_inertia - m * c * c
-        for name, value in zip(ESTIMATED[3:], phi[3:]):
-            model_params[index[name]] = value
+        if self._torso:
+            m, first, hip_inertia = phi[:3]
+            c = first / m
+            model_params[index["torso_mass"]] = m
+            model_params[index["torso_com_offset"]] = c
+            model_params[index["torso_inertia"]] = hip_inertia - m * c * c
+        for name, value in zip(self.estimated, phi):
+            if name in FRICTION_PARAMETERS:
+                model_params[index[name]] = value
         disturbance += self._Yff @ self._rho  # (the observer's output is filtered twice)
 
 
@@ -366,8 +394,8 @@ class Estimation:
         observer writing into `disturbance`."""
         observer = (MomentumObserver(robot, disturbance, dt=self.control_dt)
                     if self.estimator != "none" else None)
-        parameters = (ParameterEstimator(robot, observer)
-                   if self.estimator == "momentum-params" else None)
+        parameters = (ParameterEstimator(robot, observer, ESTIMATED_BY[self.estimator])
+                      if self.estimator in ESTIMATED_BY else None)
         line = DelayLine(self.predict_delay)
         predictor = (DelayPredictor(robot, line, self.control_dt,
                                     disturbance if observer is not None else None)

@@ -65,7 +65,7 @@ CASES = {
                                     "delay_ticks": 1, "noise_seed": 1}),
     "mujoco-footholds-seed2": ({"scenario": "footholds", "seed": 2}, LIBRARY, 10, "mujoco",
                                None),
-    "footholds-seed0-momentum": ({"scenario": "footholds", "seed": 0},
+    "footholds-seed0-default-estimator": ({"scenario": "footholds", "seed": 0},
                                  {"name": "clf-cbf-qp", "gaits": "library"}, 30, "hybrid", None),
     "friction-1.3-payload-delay-2-momentum-seed1": (
         {"scenario": "footholds", "seed": 1},
