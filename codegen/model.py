@@ -163,6 +163,49 @@ mass m (kg), first moment m c about the hip (kg m) and inertia about the hip I +
 (kg m^2), c the COM offset and I the inertia about the COM."""
 
 
+def _friction_estimator(dq: ca.SX) -> ca.Function:
+    """One tick of the joints' friction estimate from the momentum observer's residual r
+    (`rabbit_cbf.control.estimators.FrictionEstimator`, which names the steps). The friction
+    is linear in its coefficients phi (`state.FRICTION_PARAMS`): F(dq) = Y(dq) phi, Y's
+    columns dq_j and (2/pi) atan(k dq_j) of each joint kind's two joints. In units of the
+    model's values (phi = phi0 (1 + rho)) the model lacks -Y phi0 rho, which r follows through
+    its first-order lag: r = -Y_f rho. Normal equations with forgetting and a ridge prior of
+    no error give rho, kept above `lowest` - 1."""
+    n = len(st.FRICTION_PARAMS)
+    residual = ca.SX.sym("residual", st.N_Q)
+    blocks = [ca.SX.sym(name, *shape) for name, shape in st.FRICTION_ESTIMATOR_STATE]
+    Yf, Yff, A, b = blocks
+    sizes = {"nominal": n, "lowest": n}
+    constants = [ca.SX.sym(name, sizes.get(name, 1)) for name in st.FRICTION_ESTIMATOR_CONSTANTS]
+    phi0, lowest, k, gain, output_filter, dt, keep, prior, prior_floor = constants
+    coulomb = (2 / ca.pi) * ca.atan(k * dq)
+    Y = ca.SX.zeros(st.N_Q, n)
+    columns = {name: i for i, name in enumerate(st.FRICTION_PARAMS)}
+    for joint, rows in (("hip", (st.STANCE_HIP, st.SWING_HIP)),
+                        ("knee", (st.STANCE_KNEE, st.SWING_KNEE))):
+        for j in rows:
+            Y[j, columns[f"{joint}_viscous"]] = dq[j]
+            Y[j, columns[f"{joint}_coulomb"]] = coulomb[j]
+    Y = Y @ ca.diag(phi0)  # in units of the model's values
+    Yf_next = Yf + gain * dt * (Y - Yf)
+    Yff_next = Yff + output_filter * dt * (Yf_next - Yff)
+    A_next = keep * A + Yf_next.T @ Yf_next
+    b_next = keep * b - Yf_next.T @ residual  # r = -Y_f rho: the model lacks what it needs
+    weight = ca.fmax(prior * ca.trace(A_next) / n, prior_floor)
+    rho = ca.fmax(ca.solve(A_next + weight * ca.SX.eye(n), b_next), lowest - 1)
+    state_next = ca.vertcat(*(ca.vec(x) for x in (Yf_next, Yff_next, A_next, b_next)))
+    state = ca.vertcat(*(ca.vec(x) for x in blocks))
+    # Purely symbolic inputs: the state and the constants each as one vector.
+    state_in = ca.SX.sym("friction_state", state.numel())
+    constants_in = ca.SX.sym("friction_constants", sum(c.numel() for c in constants))
+    outputs = ca.substitute([state_next, rho, Yff_next @ rho],
+                            [state, ca.vertcat(*constants)], [state_in, constants_in])
+    return ca.Function("friction_estimator", [dq, residual, state_in, constants_in],
+                       [ca.densify(x) for x in outputs],
+                       ["dq", "residual", "friction_state", "friction_constants"],
+                       ["friction_state_next", "rho", "disturbance_explained"])
+
+
 def torso_regressor(q, dq, ddq, model_params) -> ca.SX:
     """Y (5, 3): d(M ddq + bias) / d theta for the torso's `TORSO_THETA`, at the links of
     `model_params`. The stance dynamics are linear in theta, so a change d theta of the
@@ -226,6 +269,8 @@ def model_functions() -> list[ca.Function]:
     residual_next = gain * (momentum - integral_next)
     filtered_next = filtered + output_filter * tick * (residual_next - filtered)
     observer_next = ca.vertcat(integral_next, momentum_rate, residual_next, filtered_next)
+
+    friction_estimator = _friction_estimator(dq)
 
     p_swing_foot = kin.points[:, 5]
     J_swing_foot = ca.jacobian(p_swing_foot, q)
@@ -298,6 +343,7 @@ def model_functions() -> list[ca.Function]:
                     [dense(observer_next)],
                     ["q", "dq", "u_applied", "model_params", "observer", "observer_gains"],
                     ["observer_next"]),
+        friction_estimator,
         ca.Function("swing_foot", [q, dq],
                     [dense(p_swing_foot), dense(v_swing_foot), dense(J_swing_foot)],
                     ["q", "dq"], ["p_swing_foot", "v_swing_foot", "J_swing_foot"]),

@@ -86,6 +86,25 @@ OBSERVER_GAINS = ("gain", "output_filter", "dt")
 the tick (s)."""
 
 
+FRICTION_PARAMS = ("hip_viscous", "hip_coulomb", "knee_viscous", "knee_coulomb")
+"""The joint friction coefficients of `MODEL_PARAM_NAMES` (N m s/rad, N m), in the column order
+of the friction estimator's regressor (generated `friction_estimator`)."""
+FRICTION_ESTIMATOR_STATE = (("regressor_filtered", (N_Q, len(FRICTION_PARAMS))),
+                            ("regressor_filtered_twice", (N_Q, len(FRICTION_PARAMS))),
+                            ("normal_matrix", (len(FRICTION_PARAMS), len(FRICTION_PARAMS))),
+                            ("normal_vector", (len(FRICTION_PARAMS), 1)))
+"""The friction estimator's state (generated `friction_estimator`), blocks of these shapes
+in this order, each column-major: the regressor through the observer's lag and through its
+output filter too, and the normal equations summed with forgetting
+(`rabbit_cbf.control.estimators.FrictionEstimator`)."""
+FRICTION_ESTIMATOR_CONSTANTS = ("nominal", "lowest", "friction_smoothing", "gain",
+                                "output_filter", "dt", "keep", "prior", "prior_floor")
+"""The generated `friction_estimator`'s constants, in this order: the model's coefficients
+(4,) and the least fraction of them an estimate may take (4,), then scalars: the smoothing
+k of atan(k dq), the observer's K and output filter (1/s), the tick (s), the forgetting
+factor per tick, the prior's relative weight and its floor ((N m)^2)."""
+
+
 THETA_COEFFS = (1.0, 0.0, 0.5, 0.0, 1.0)
 """theta(q) = THETA_COEFFS . q = q5 + q1 + q3/2, rad: the angle from the vertical of the line
 from the stance foot to the hip (forward pitch positive). It is exactly linear in q because the

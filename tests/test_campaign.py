@@ -140,7 +140,7 @@ def test_terrain_spec_fills_defaults_and_counts_steps():
 
 def test_controller_spec_defaults_and_checks():
     assert ControllerSpec().resolve("footholds") == ControllerSpec("clf-cbf-qp", "library",
-                                                                   estimator="momentum")
+                                                                   estimator="momentum-friction")
     assert ControllerSpec().resolve("nominal") == ControllerSpec("io-pd", "nominal",
                                                                  estimator="none")
     assert ControllerSpec().resolve("ceiling").estimator == "none"

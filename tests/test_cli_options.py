@@ -32,11 +32,17 @@ def option_strings(command: str) -> set[str]:
 
 
 def command_help(command: str) -> str:
-    """`rabbit-cbf <command> --help`, whitespace folded."""
+    """`rabbit-cbf <command> --help`, whitespace folded (`fold`)."""
     out = io.StringIO()
     with contextlib.redirect_stdout(out), pytest.raises(SystemExit):
         build_parser().parse_args([command, "--help"])
-    return re.sub(r"\s+", " ", out.getvalue())
+    return fold(out.getvalue())
+
+
+def fold(text: str) -> str:
+    """Whitespace as single spaces, none after a hyphen (argparse may wrap a line there,
+    inside a name such as momentum-friction)."""
+    return re.sub(r"-\s+", "-", re.sub(r"\s+", " ", text))
 
 
 def test_every_spec_field_is_an_option_or_says_why_not():
@@ -59,7 +65,7 @@ def test_the_help_is_the_spec_fields_own(command):
             cli = f.metadata["cli"]
             assert cli["flag"] in text, cli["flag"]
             if command == "walk" or f.name != "scenario":
-                assert re.sub(r"\s+", " ", help_text(f)).replace("%%", "%") in text, cli["flag"]
+                assert fold(help_text(f)).replace("%%", "%") in text, cli["flag"]
 
 
 def test_the_defaults_the_help_states_are_the_ones_the_specs_fill_in():

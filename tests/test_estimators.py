@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from rabbit_cbf.control.estimators import (FRICTION_PARAMETERS, DelayLine, Estimation,
-                                           MomentumObserver, ParameterEstimator)
+                                           FrictionEstimator, MomentumObserver,
+                                           ParameterEstimator)
 from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.sim.model_error import ModelError
@@ -146,6 +147,34 @@ def test_the_friction_estimator_identifies_the_friction_under_rate_noise(robot):
     model = walk.controller.model_params
     for name in ("torso_mass", "torso_com_offset", "torso_inertia"):
         assert model[st.MODEL_PARAM[name]] == robot.model_params[st.MODEL_PARAM[name]]
+
+
+def test_the_generated_friction_estimator_is_the_parameter_estimators_least_squares(robot):
+    """`FrictionEstimator` (generated C, the `momentum-friction` estimator) replays a walk's
+    first step as `ParameterEstimator` of the friction alone (numpy) does: the estimate, the
+    model it writes and the disturbance it leaves within 1e-9 (measured 1.4e-11) at every tick,
+    and it finds the friction x1.3 within the step (measured rho 0.288-0.305)."""
+    walk = _walk(robot, ModelError(friction_scale=1.3), steps=1, estimator="momentum-friction")
+    result = walk.result
+    end = int(np.searchsorted(result.t, result.impact_t[0]))
+    replays = []
+    for kind in (FrictionEstimator, lambda r, o: ParameterEstimator(r, o, FRICTION_PARAMETERS)):
+        observer = MomentumObserver(robot, np.zeros(st.N_Q))
+        replays.append((observer, kind(robot, observer), robot.model_params.copy(),
+                        np.zeros(st.N_Q)))
+        observer.start(result.q[0], result.dq[0])
+        replays[-1][1].start()
+    for i in range(1, end):
+        for observer, estimator, model, disturbance in replays:
+            observer.update(result.q[i], result.dq[i], result.u[i - 1])
+            estimator.update(result.q[i], result.dq[i], result.u[i - 1])
+            disturbance[:] = observer.out
+            estimator.apply(model, disturbance)
+        (_, c, c_model, c_out), (_, p, p_model, p_out) = replays
+        assert np.allclose(c.d_phi, p.d_phi, rtol=0, atol=1e-9)
+        assert np.allclose(c_model, p_model, rtol=0, atol=1e-9)
+        assert np.allclose(c_out, p_out, rtol=0, atol=1e-9)
+    assert np.allclose(c.d_phi / c.phi0, 0.3, atol=0.03)  # the friction x1.3, found
 
 
 def test_the_delay_line_applies_what_the_plant_applies():

@@ -154,16 +154,17 @@ with rate noise 20 mrad/s: without it three of eight walks slipped in their firs
 1e4 the knees' viscous friction was still 14% short of the truth after 5 steps."""
 TORSO_PARAMETERS = ("torso_mass", "torso_first_moment", "torso_hip_inertia")
 """The torso's (m, m c, I + m c^2), in which the dynamics are linear (a payload on it)."""
-FRICTION_PARAMETERS = ("hip_viscous", "hip_coulomb", "knee_viscous", "knee_coulomb")
+FRICTION_PARAMETERS = st.FRICTION_PARAMS
 """Each joint kind's viscous and Coulomb friction (`state.MODEL_PARAM_NAMES` of the same
 names)."""
 ESTIMATED = TORSO_PARAMETERS + FRICTION_PARAMETERS
 """What a `ParameterEstimator` can estimate, in the order of its vectors."""
 ESTIMATED_BY = {"momentum-friction": FRICTION_PARAMETERS, "momentum-params": ESTIMATED}
-"""What each estimator with a `ParameterEstimator` estimates. The friction alone stands rate
-noise; with the torso too, the torso's regressor (through the model's acceleration, which the
-noise moves) lets the noise into the fit: with 20 mrad/s of rate noise, 600/600 steps against
-211/240 (measured, `docs/results.md`)."""
+"""What each estimator identifies besides the observer's residual (`FrictionEstimator`, in
+generated C, and `ParameterEstimator`). The friction alone stands rate noise; with the torso
+too, the torso's regressor (through the model's acceleration, which the noise moves) lets the
+noise into the fit: with 2 mrad / 20 mrad/s of noise, 20 seeds x 30 steps, the friction alone
+lands 600/600 (docs/results.md), the friction and the torso 211/240 over 8 seeds."""
 LOWEST = {"torso_mass": 0.5, "hip_viscous": 0.1, "hip_coulomb": 0.1, "knee_viscous": 0.1,
           "knee_coulomb": 0.1}
 """The smallest fraction of the model's value an estimate may take (a mass or a friction
@@ -310,6 +311,58 @@ class ParameterEstimator:
         disturbance += self._Yff @ self._rho  # (the observer's output is filtered twice)
 
 
+class FrictionEstimator:
+    """`ParameterEstimator` of the joints' friction alone (`FRICTION_PARAMETERS`), the same
+    least squares, with each tick one call of the generated `friction_estimator` (its state
+    laid out as `state.FRICTION_ESTIMATOR_STATE`): the `momentum-friction` estimator. The
+    friction follows the joint speeds now, without the observer's lag, where it turns at a
+    joint's reversal."""
+
+    estimated = FRICTION_PARAMETERS
+
+    def __init__(self, robot: Rabbit, observer: MomentumObserver):
+        self.observer = observer
+        index = st.MODEL_PARAM
+        self.phi0 = np.array([robot.model_params[index[name]] for name in self.estimated])
+        self._tick = robot.lib.bind("friction_estimator")
+        self._dq, residual, self._state, constants = self._tick.inputs
+        self._tick.share_input(1, observer.r)  # the observer's residual, no copy
+        constants[:] = np.concatenate([
+            self.phi0, [LOWEST[name] for name in self.estimated],
+            [robot.model_params[index["friction_smoothing"]], observer.gain,
+             observer.output_filter, observer.dt, 1.0 - observer.dt / PARAMETER_MEMORY,
+             PARAMETER_PRIOR, PRIOR_FLOOR]])
+        self._state_next, self._rho, self._explained = self._tick.outputs
+        self._regressors = self._state[:2 * st.N_Q * len(self.estimated)].reshape(
+            (st.N_Q, 2 * len(self.estimated)), order="F")  # Yf | Yff, rows are coordinates
+        self._permutation = list(st.RELABEL_PERMUTATION)
+        self._index = [index[name] for name in self.estimated]
+
+    @property
+    def d_phi(self) -> np.ndarray:
+        """The estimate: the coefficients' differences from the model's (4,)."""
+        return self.phi0 * self._rho
+
+    def start(self) -> None:
+        self._state[:] = 0.0
+        self._rho[:] = 0.0
+        self._explained[:] = 0.0
+
+    def relabel(self) -> None:
+        self._regressors[:] = self._regressors[self._permutation]
+
+    def update(self, q, dq, u_applied) -> None:
+        """After the observer's update at (q, dq): the filtered regressors and the estimate
+        (q and u_applied are not needed: the friction depends on dq alone)."""
+        self._dq[:] = dq
+        self._tick.call()
+        self._state[:] = self._state_next
+
+    def apply(self, model_params: np.ndarray, disturbance: np.ndarray) -> None:
+        model_params[self._index] = self.phi0 * (1.0 + self._rho)
+        disturbance += self._explained  # (the observer's output is filtered twice)
+
+
 class DelayLine:
     """The torques a controller has sent and the plant has not applied yet, under an input
     delay of `delay_ticks` ticks: the torque computed `delay_ticks` ticks before, until there
@@ -394,8 +447,10 @@ class Estimation:
         observer writing into `disturbance`."""
         observer = (MomentumObserver(robot, disturbance, dt=self.control_dt)
                     if self.estimator != "none" else None)
-        parameters = (ParameterEstimator(robot, observer, ESTIMATED_BY[self.estimator])
-                      if self.estimator in ESTIMATED_BY else None)
+        parameters = {"momentum-friction": FrictionEstimator,
+                      "momentum-params": ParameterEstimator}.get(self.estimator)
+        if parameters is not None:
+            parameters = parameters(robot, observer)
         line = DelayLine(self.predict_delay)
         predictor = (DelayPredictor(robot, line, self.control_dt,
                                     disturbance if observer is not None else None)
