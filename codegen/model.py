@@ -198,12 +198,12 @@ def _friction_estimator(dq: ca.SX) -> ca.Function:
     # Purely symbolic inputs: the state and the constants each as one vector.
     state_in = ca.SX.sym("friction_state", state.numel())
     constants_in = ca.SX.sym("friction_constants", sum(c.numel() for c in constants))
-    outputs = ca.substitute([state_next, rho, Yff_next @ rho],
+    outputs = ca.substitute([state_next, rho, phi0 * (1 + rho), Yff_next @ rho],
                             [state, ca.vertcat(*constants)], [state_in, constants_in])
     return ca.Function("friction_estimator", [dq, residual, state_in, constants_in],
                        [ca.densify(x) for x in outputs],
                        ["dq", "residual", "friction_state", "friction_constants"],
-                       ["friction_state_next", "rho", "disturbance_explained"])
+                       ["friction_state_next", "rho", "coefficients", "disturbance_explained"])
 
 
 def torso_regressor(q, dq, ddq, model_params) -> ca.SX:

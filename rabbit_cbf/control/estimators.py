@@ -332,11 +332,13 @@ class FrictionEstimator:
             [robot.model_params[index["friction_smoothing"]], observer.gain,
              observer.output_filter, observer.dt, 1.0 - observer.dt / PARAMETER_MEMORY,
              PARAMETER_PRIOR, PRIOR_FLOOR]])
-        self._state_next, self._rho, self._explained = self._tick.outputs
+        self._state_next, self._rho, self._coefficients, self._explained = self._tick.outputs
         self._regressors = self._state[:2 * st.N_Q * len(self.estimated)].reshape(
             (st.N_Q, 2 * len(self.estimated)), order="F")  # Yf | Yff, rows are coordinates
         self._permutation = list(st.RELABEL_PERMUTATION)
-        self._index = [index[name] for name in self.estimated]
+        where = [index[name] for name in self.estimated]
+        consecutive = where == list(range(where[0], where[0] + len(where)))
+        self._in_model = slice(where[0], where[-1] + 1) if consecutive else where
 
     @property
     def d_phi(self) -> np.ndarray:
@@ -346,6 +348,7 @@ class FrictionEstimator:
     def start(self) -> None:
         self._state[:] = 0.0
         self._rho[:] = 0.0
+        self._coefficients[:] = self.phi0
         self._explained[:] = 0.0
 
     def relabel(self) -> None:
@@ -359,7 +362,7 @@ class FrictionEstimator:
         self._state[:] = self._state_next
 
     def apply(self, model_params: np.ndarray, disturbance: np.ndarray) -> None:
-        model_params[self._index] = self.phi0 * (1.0 + self._rho)
+        model_params[self._in_model] = self._coefficients  # phi0 (1 + rho)
         disturbance += self._explained  # (the observer's output is filtered twice)
 
 

@@ -40,14 +40,24 @@ def load_model(generated_dir=None):
     return model, mujoco.MjData(model)
 
 
-def leg_indices(stance: str) -> np.ndarray:
-    """(7,) -> (5,) selection: the qpos index of each hybrid coordinate q1..q5 when leg
-    `stance` ("a" or "b") is on the ground."""
-    if stance not in LEGS:
-        raise ValueError(f"stance leg must be one of {LEGS}, got {stance!r}")
+def _leg_indices(stance: str) -> np.ndarray:
     swing = LEGS[1 - LEGS.index(stance)]
     names = (f"hip_{stance}", f"hip_{swing}", f"knee_{stance}", f"knee_{swing}", "torso")
-    return np.array([QPOS.index(n) for n in names])
+    indices = np.array([QPOS.index(n) for n in names])
+    indices.flags.writeable = False
+    return indices
+
+
+_LEG_INDICES = {leg: _leg_indices(leg) for leg in LEGS}
+
+
+def leg_indices(stance: str) -> np.ndarray:
+    """(7,) -> (5,) selection (read-only): the qpos index of each hybrid coordinate q1..q5
+    when leg `stance` ("a" or "b") is on the ground."""
+    try:
+        return _LEG_INDICES[stance]
+    except (KeyError, TypeError):
+        raise ValueError(f"stance leg must be one of {LEGS}, got {stance!r}") from None
 
 
 def _stance_angles(q):
@@ -102,4 +112,4 @@ def from_mujoco(qpos, qvel, stance: str) -> tuple[np.ndarray, np.ndarray]:
     """(q (5,), dq (5,)) of the hybrid model for stance leg `stance` (the relative angles
     only: valid whether or not that foot is exactly on the ground)."""
     idx = leg_indices(stance)
-    return np.asarray(qpos, dtype=float)[idx].copy(), np.asarray(qvel, dtype=float)[idx].copy()
+    return np.asarray(qpos, dtype=float)[idx], np.asarray(qvel, dtype=float)[idx]

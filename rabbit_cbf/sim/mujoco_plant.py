@@ -6,7 +6,7 @@ here wrote (compliant contact, a real friction cone, impacts as contact events).
 
 1. (q, dq) of the hybrid model are read from MuJoCo's state for the current stance leg
    (`mujoco_model.from_mujoco`) and the controller gives u (4,);
-2. u goes to the motors of the stance and swing legs (`_ctrl_order`), the smoothed Coulomb
+2. u goes to the motors of the stance and swing legs (`CTRL_ORDER`), the smoothed Coulomb
    joint friction of the hybrid model (`parameters`) is applied as a generalised force (the
    viscous part is the joints' damping), and the tick's MuJoCo steps of
    `codegen.mjcf.TIMESTEP` run in one `mj_step(model, data, nstep)` call with both held;
@@ -95,8 +95,10 @@ class MujocoSimulator:
         self._foot_geom = {leg: model.geom(f"foot_{leg}").id for leg in mjm.LEGS}
         self._foot_site = {leg: model.site(f"foot_{leg}").id for leg in mjm.LEGS}
         # Each foot's contact with the floor as geom1 * ngeom + geom2, either way round.
-        self._contact_keys = {leg: {g * model.ngeom + self._floor, self._floor * model.ngeom + g}
-                              for leg, g in self._foot_geom.items()}
+        self._contact_leg = {key: leg for leg, g in self._foot_geom.items()
+                             for key in (g * model.ngeom + self._floor,
+                                         self._floor * model.ngeom + g)}
+        self._contacts = dict.fromkeys(mjm.LEGS)
         self._head_site = model.site("torso_top").id
         self._hinges = np.array([mjm.QPOS.index(n) for n in
                                  ("hip_a", "knee_a", "hip_b", "knee_b")])
@@ -137,28 +139,27 @@ class MujocoSimulator:
         self.stop_reason = reason
 
     # --- pieces --------------------------------------------------------------------------
-    @staticmethod
-    def _ctrl_order(u: np.ndarray, stance: str) -> np.ndarray:
-        """u (u1 stance hip, u2 swing hip, u3 stance knee, u4 swing knee) in the motors'
-        order (hip_a, knee_a, hip_b, knee_b)."""
-        if stance == "a":
-            return np.array([u[0], u[2], u[1], u[3]])
-        return np.array([u[1], u[3], u[0], u[2]])
+    CTRL_ORDER = {"a": [0, 2, 1, 3], "b": [1, 3, 0, 2]}
+    """Which entry of u (u1 stance hip, u2 swing hip, u3 stance knee, u4 swing knee) drives
+    each motor (hip_a, knee_a, hip_b, knee_b), by stance leg: ctrl = u[CTRL_ORDER[stance]]."""
 
-    def _contact_index(self, leg: str) -> int | None:
-        """The index in data.contact of foot `leg`'s contact with the floor, or None (one
-        vectorised scan of MuJoCo's contact list)."""
-        pairs = self.data.contact.geom  # (ncon, 2)
-        keys = self._contact_keys[leg]
-        for i, key in enumerate((pairs[:, 0] * self.model.ngeom + pairs[:, 1]).tolist()):
-            if key in keys:
-                return i
-        return None
+
+    def _scan_contacts(self) -> None:
+        """Find each foot's contact with the floor in MuJoCo's contact list, once per physics
+        update (one vectorised pass): `_contacts` {leg: index in data.contact, or None}."""
+        found = dict.fromkeys(mjm.LEGS)
+        if self.data.ncon:
+            pairs = self.data.contact.geom  # (ncon, 2)
+            for i, key in enumerate((pairs[:, 0] * self.model.ngeom + pairs[:, 1]).tolist()):
+                leg = self._contact_leg.get(key)
+                if leg is not None and found[leg] is None:
+                    found[leg] = i
+        self._contacts = found
 
     def _foot_contact(self, leg: str):
         """(tangential, normal) force of the floor on foot `leg` (N), or None without
         contact."""
-        i = self._contact_index(leg)
+        i = self._contacts[leg]
         if i is None:
             return None
         data = self.data
@@ -215,6 +216,7 @@ class MujocoSimulator:
         stance = "a"
         data.qpos[:], data.qvel[:] = mjm.to_mujoco(q, dq, stance, stance_x0)
         mj.mj_forward(model, data)
+        self._scan_contacts()
         cfg = self.config
         rec = Recorder()
         contact_force: list = []
@@ -258,19 +260,20 @@ class MujocoSimulator:
                 failure = monitors.slip_distance(stance_foot[0] - stance_anchor,
                                                  MAX_STANCE_SLIP)
                 break
-            data.ctrl[:] = self._ctrl_order(u, stance)
+            data.ctrl[:] = u[self.CTRL_ORDER[stance]]
             swing = mjm.LEGS[1 - mjm.LEGS.index(stance)]
             # The tick's substeps in one call, the torque and the joints' Coulomb friction
             # held over them (the friction evaluated at the tick's start, as the torque is).
             self._apply_joint_friction()
             previous = self._site_xz(self._foot_site[swing])
             mj.mj_step(model, data, self.substeps)
+            self._scan_contacts()
             t += self.substeps * model.opt.timestep
             foot = self._site_xz(self._foot_site[swing])
             if foot[1] > LIFT_HEIGHT:
                 lifted = True
             settled = False
-            if touchdown is None and lifted and self._contact_index(swing) is not None:
+            if touchdown is None and lifted and self._contacts[swing] is not None:
                 touchdown = (t, float(foot[0]))  # the impact begins
                 controller.touchdown()  # e.g. its swing-foot barriers are done
                 rec.impact_t.append(t)
