@@ -93,19 +93,22 @@ SECTIONS = (
     Section("3. Model error, with and without the estimator", "make robustness-campaigns",
             "The library with barriers over random footholds, 20 seeds x 30 steps per row, the "
             "simulated robot differing from the controller's model as the row says; each error "
-            "with the momentum observer (the footholds default) and without it "
-            "(`--estimator none`). The observer estimates the generalized force the "
+            "with the footholds default estimator (`momentum-friction`) and without it "
+            "(`--estimator none`). A momentum observer estimates the generalized force the "
             "controller's model lacks, from the measured momentum and the torque applied, and "
-            "the QP plans with it: its CLF, barrier and contact rows predict the motion and "
-            "the ground reaction of the robot that is there. It cancels what acts where the "
-            "motors act: joint friction that is not the model's, and the joint-space share of "
-            "a mass error. It stops working where the error is not such a force: a payload "
-            "high on the torso also changes the ground reaction (which no joint torque "
-            "estimate gives the contact rows) and makes the library's long-to-short step "
-            "transitions need more friction than the ground has (the controller given the "
-            "payload exactly slips there too); and it lags the friction torque by about "
-            "40 ms, which at half the model's friction lets the stance foot slip after a "
-            "joint reverses.", _with_and_without(ROBUST_ROWS)),
+            "the joints' friction coefficients are identified from its residual by least "
+            "squares; the QP plans with both: its CLF, barrier and contact rows predict the "
+            "motion and the ground reaction of the robot that is there. It cancels what acts "
+            "where the motors act: joint friction that is not the model's (the identified "
+            "coefficients follow a joint's reversal at once, where the observer alone lags by "
+            "about 40 ms), and the joint-space share of a mass error. It stops working where "
+            "the error is not such a force: a payload high on the torso also changes the "
+            "ground reaction, which no joint-torque estimate gives the contact rows, and with "
+            "the estimator the robot tracks its gaits closely and walks faster, and the ends of "
+            "long-to-short transitions then have the near-foothold barrier fight the landing "
+            "until the stance foot slips; the controller given the payload exactly slips "
+            "there too, and without the estimator the same robot lands every step.",
+            _with_and_without(ROBUST_ROWS)),
     Section("4. Beyond: larger model errors", "make robustness-campaigns",
             "As section 3, errors past the ones the estimator is held to.",
             _with_and_without(BEYOND_ROWS)),
