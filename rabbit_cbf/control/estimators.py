@@ -370,8 +370,9 @@ class DelayLine:
     """The torques a controller has sent and the plant has not applied yet, under an input
     delay of `delay_ticks` ticks: the torque computed `delay_ticks` ticks before, until there
     is one the first one. The plant's delay (`sim.loop.MeasuredController`) and a controller's
-    knowledge of it (`DelayPredictor`) are both this line. `send(u)` returns the torque the plant applies this tick; `upcoming()` the
-    torques it applies in the next `delay_ticks` ticks, before the one computed now."""
+    knowledge of it (`DelayPredictor`) are both this line. `send(u)` returns the torque the
+    plant applies this tick; `upcoming()` the torques it applies in the next `delay_ticks`
+    ticks, before the one computed now."""
 
     def __init__(self, delay_ticks: int):
         self.delay_ticks = int(delay_ticks)
