@@ -32,12 +32,13 @@ TIMESTEP = 5e-4
 """s: MuJoCo's integration step, two per 1 ms control tick: a quarter of the contact's time
 constant (`CONTACT_SOLREF`). At 1 ms MuJoCo resolved the impact less well (0.118 rad/s from
 our impact map 3-5 ms after touchdown, against 0.063 at 0.5 ms and 0.060 with RK4 at 0.25 ms,
-tests/test_mujoco.py), at no real gain in speed."""
+tests/test_mujoco.py) for a walk only 12% faster (measured, one session)."""
 INTEGRATOR = "implicitfast"
 """MuJoCo's integrator: implicit in the joints' damping (the viscous friction), the one MuJoCo
-recommends. Against RK4 at 0.25 ms (four model evaluations per step, 16 per tick) mj_step takes
-about a quarter of the time per tick (profiled in one session: 29 against 112 us); nominal 30-step walks stay within 5.0 mm (io-pd) and 3.7 mm
-(clf-qp) of the hybrid simulator's steps (RK4: 4.9 and 3.7 mm)."""
+recommends. Against RK4 at 0.25 ms (four model evaluations per step, 16 per tick) mj_step
+takes about a quarter of the time per tick (profiled in one session: 29 against 112 us);
+nominal 30-step walks stay within 5.0 mm (io-pd) and 3.7 mm (clf-qp) of the hybrid
+simulator's steps (RK4: 4.9 and 3.7 mm)."""
 CONTACT_SOLREF = (0.002, 1.0)
 """MuJoCo's contact stiffness (time constant s, damping ratio): a 2 ms, critically damped
 contact, 8 integration steps, near the hybrid model's rigid impact. With MuJoCo's default
