@@ -31,3 +31,9 @@ class MissingGaitFile(GaitFileError, FileNotFoundError):
 
 class GeneratedCallFailed(RuntimeError):
     """A generated C function returned a non-zero status."""
+
+
+class GeneratedCodeMismatch(GeneratedCodeError):
+    """A campaign's worker (a Dask worker, possibly on another machine) runs other generated
+    code than the campaign's client: its results would not be this campaign's. The message
+    names the worker and both hashes."""

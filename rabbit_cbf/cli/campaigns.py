@@ -33,6 +33,16 @@ def campaign_spec(args):
     return spec
 
 
+def executor_of(args, seeds: int):
+    """The executor of --executor, --jobs (at most one worker per seed), --scheduler and
+    --scheduler-file (`executors.make_executor`; `ExecutorError` for options that do not go
+    together). Not opened yet."""
+    from rabbit_cbf.runs.executors import make_executor
+
+    return make_executor(args.executor, min(args.jobs, max(seeds, 1)), args.scheduler,
+                         args.scheduler_file)
+
+
 def existing_campaign(args, spec) -> str:
     """`run_campaign`'s `existing` for campaign's --resume / --force, checked now, before
     any worker starts: --resume needs the same campaign in --out (more seeds allowed) and

@@ -8,6 +8,7 @@ dashes), and are checked against the campaign parser's own options."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import sys
 from pathlib import Path
@@ -16,7 +17,8 @@ from rabbit_cbf.cli import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from rabbit_cbf.cli.arguments import bad_input, out_path
 from rabbit_cbf.console import say
 
-MAP_OWN = ("x", "y", "compare", "out", "jobs", "seeds", "help")
+MAP_OWN = ("x", "y", "compare", "out", "jobs", "seeds", "help", "executor", "scheduler",
+           "scheduler_file")
 """Options of the map itself, not of its points' walks (no axis or --compare)."""
 
 
@@ -79,7 +81,7 @@ def _given(parser, args) -> set:
 
 
 def _cmd_robustness_map(args) -> int:
-    from rabbit_cbf.cli.campaigns import campaign_spec
+    from rabbit_cbf.cli.campaigns import campaign_spec, executor_of
     from rabbit_cbf.errors import GaitLibraryError
     from rabbit_cbf.runs.campaign_options import option_value
     from rabbit_cbf.runs.robustness_map import FIGURE_NAME, MAP_NAME, RobustnessMap, Variant
@@ -124,15 +126,25 @@ def _cmd_robustness_map(args) -> int:
                              f"another value")
         plan = RobustnessMap(x, y, variants, campaign_of, args.command_line)
         plan.identity()  # every variant's campaign spec built (and refused) now
+        n = len(variants) * len(x.values) * len(y.values)
+        seeds = len(campaign_of(0, x.values[0], y.values[0]).seeds)
+        executor = executor_of(args, args.jobs)  # (options that do not go together: now)
+        if args.executor == "processes":
+            executor = None  # each point's campaign starts its own pool (`run_map`)
     except (ValueError, GaitLibraryError) as exc:
         return bad_input("robustness-map", exc)
-    n = len(variants) * len(x.values) * len(y.values)
-    seeds = len(campaign_of(0, x.values[0], y.values[0]).seeds)
-    say(f"robustness-map: {len(x.values)} x {len(y.values)} points ({x.option} x {y.option})"
-        + (f", twice ({' / '.join(v.label for v in variants)})" if len(variants) > 1 else "")
-        + f": {n} campaigns of {seeds} seeds; {args.jobs} worker processes")
+
     try:
-        record = run_map(plan, args.out, jobs=args.jobs, progress=say)
+        with executor or contextlib.nullcontext():  # a scheduler reached before --out
+            where = (f"{args.jobs} worker processes" if executor is None
+                     else executor.describe())
+            say(f"robustness-map: {len(x.values)} x {len(y.values)} points ({x.option} x "
+                f"{y.option})"
+                + (f", twice ({' / '.join(v.label for v in variants)})" if len(variants) > 1
+                   else "")
+                + f": {n} campaigns of {seeds} seeds; {where}")
+            record = run_map(plan, args.out, progress=say, executor=executor,
+                             jobs=args.jobs if executor is None else None)
     except ValueError as exc:
         return bad_input("robustness-map", exc)
     except KeyboardInterrupt:

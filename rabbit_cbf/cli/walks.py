@@ -103,8 +103,9 @@ def _cmd_rerun(args) -> int:
 
 
 def _cmd_campaign(args) -> int:
-    from rabbit_cbf.cli.campaigns import campaign_spec, existing_campaign
+    from rabbit_cbf.cli.campaigns import campaign_spec, executor_of, existing_campaign
     from rabbit_cbf.runs.campaign import InputChanged, run_campaign
+    from rabbit_cbf.runs.executors import ExecutorError
     from rabbit_cbf.runs.campaign_output import CampaignExists
     from rabbit_cbf.errors import GaitLibraryError
     from rabbit_cbf.terrain import spacing_label
@@ -112,17 +113,19 @@ def _cmd_campaign(args) -> int:
     try:
         spec = campaign_spec(args)
         existing = existing_campaign(args, spec)  # refused now, not after the workers start
+        executor = executor_of(args, len(spec.seeds))
     except (ValueError, GaitLibraryError) as exc:
         return bad_input("campaign", exc)
-    jobs, terrain = min(args.jobs, len(spec.seeds)), spec.walk.terrain
+    terrain = spec.walk.terrain
     spacing = spacing_label(terrain.spacings, terrain.min_step, terrain.max_step)
-    say(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
-        f"{spec.controller.name} controller, {spec.controller.gaits} gaits, {spacing}, width "
-        f"{terrain.width} m; {jobs} {'process' if jobs == 1 else 'worker processes'}")
     try:
-        record = run_campaign(spec, args.out, jobs=jobs, keep_runs=args.keep_runs,
-                              existing=existing, command=args.command_line, progress=say)
-    except (InputChanged, CampaignExists) as exc:
+        with executor:  # a scheduler is reached (or refused) before --out is touched
+            say(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
+                f"{spec.controller.name} controller, {spec.controller.gaits} gaits, "
+                f"{spacing}, width {terrain.width} m; {executor.describe()}")
+            record = run_campaign(spec, args.out, keep_runs=args.keep_runs, existing=existing,
+                                  command=args.command_line, progress=say, executor=executor)
+    except (InputChanged, CampaignExists, ExecutorError) as exc:
         # (InputChanged: campaign.json says "error" and keeps the finished runs)
         return bad_input("campaign", exc)
     except KeyboardInterrupt:
@@ -218,7 +221,26 @@ def add_campaign_options(p) -> None:
                                   "shown": CAMPAIGN_SCENARIOS[0]})
     add_controller_options(p)
     p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
-                   help=f"worker processes (default: the CPU count, {os.cpu_count()})")
+                   help=f"worker processes (default: the CPU count, {os.cpu_count()}); with "
+                        f"--executor dask, those of its local cluster")
+    add_executor_options(p)
+
+
+def add_executor_options(p) -> None:
+    """--executor, --scheduler and --scheduler-file (`runs.executors.make_executor`)."""
+    from rabbit_cbf.runs.executors import EXECUTORS
+
+    p.add_argument("--executor", choices=EXECUTORS, default="processes",
+                   help="where the walks run: processes (default: --jobs worker processes on "
+                        "this machine) or dask (Dask distributed: a local cluster of --jobs "
+                        "worker processes, or a running cluster's workers with --scheduler "
+                        "or --scheduler-file; docs/cluster.md)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="with --executor dask: the address of a running Dask scheduler, e.g. "
+                        "tcp://host:8786 (its workers run the walks; --jobs is not used)")
+    p.add_argument("--scheduler-file", dest="scheduler_file", type=Path, metavar="PATH",
+                   help="with --executor dask: the file a running scheduler wrote (dask "
+                        "scheduler --scheduler-file PATH), instead of --scheduler")
 
 
 def add_commands(sub) -> None:

@@ -299,6 +299,20 @@ def generated_file(name: str, generated_dir: Path | str | None = None,
     return path
 
 
+def code_hash(generated_dir: Path | str | None = None,
+              codegen_root: Path | str | None = REPO_ROOT) -> str:
+    """The identity of this process's generated code: the sha256 of its shared library, after
+    the same checks as `load` (so it is the sha256 of the file on disk, not only the
+    manifest's word). Two processes with the same hash run the same compiled model; a
+    campaign's client refuses workers whose hash is not its own (`runs.executors`)."""
+    if generated_dir is None:
+        generated_dir = os.environ.get(GENERATED_DIR_ENV, DEFAULT_GENERATED_DIR)
+    generated_dir = Path(generated_dir).resolve()
+    manifest = _read_manifest(generated_dir)
+    check_manifest(generated_dir, manifest, None if codegen_root is None else Path(codegen_root))
+    return manifest["library"]["sha256"]
+
+
 _LOADED: dict[str, tuple[str, ctypes.CDLL]] = {}
 """Shared libraries opened by this process: path -> (sha256, handle). dlopen returns the first
 handle for a path, so a library rebuilt at the same path cannot be reloaded in-process."""

@@ -1,4 +1,5 @@
-"""Campaigns: one foothold walk per seed, in worker processes (`rabbit-cbf campaign`).
+"""Campaigns: one foothold walk per seed, in worker processes or on a Dask cluster
+(`rabbit-cbf campaign`; where the walks run: `executors`).
 
 Each run is exactly `rabbit-cbf walk --scenario footholds --seed S` with the campaign's terrain
 and controller options: the same `run_walk` call with the same specs, figures off. A run is a
@@ -19,9 +20,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-import multiprocessing
 import numbers
-import os
 import re
 import sys
 import time
@@ -41,7 +40,8 @@ from rabbit_cbf.runs.campaign_output import (CAMPAIGN_NAME, EXISTING, FIGURE_NAM
                                              campaign_directory, clear_previous_runs,
                                              previous_seeds, refuse_existing)
 from rabbit_cbf.runs.campaign_record import progress_line, resumed_record, run_record, totals
-from rabbit_cbf.runs.campaign_workers import exit_if_orphaned, init_worker
+from rabbit_cbf.runs.campaign_workers import exit_if_orphaned
+from rabbit_cbf.runs.executors import ProcessExecutor
 from rabbit_cbf.runs.walk import Walk, check_walk, shared_models
 
 CAMPAIGN_SCENARIOS = ("footholds",)
@@ -327,14 +327,17 @@ def _run_task(task) -> dict:
 # --- the campaign ----------------------------------------------------------------------------
 def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None,
                  keep_runs: bool = False, command: str = "", progress=print,
-                 figure: bool = True, existing: str = "refuse") -> dict:
-    """Run every seed of `spec`, `jobs` at a time (default `os.cpu_count()`), and write
-    out/campaign.json (after every finished run) and out/campaign.png. Returns the final
+                 figure: bool = True, existing: str = "refuse", executor=None) -> dict:
+    """Run every seed of `spec` on `executor` and write out/campaign.json (after every
+    finished run, in the order they finish) and out/campaign.png. Returns the final
     campaign.json record.
 
-    jobs == 1 runs the seeds in this process; more run them in that many worker processes
-    ('spawn' context: fresh interpreters, no state inherited from the caller), each building
-    the model once and dying with this process. command: the command line, recorded.
+    executor: where the walks run (`executors`): default `ProcessExecutor(jobs)`, `jobs`
+    worker processes on this machine (default `os.cpu_count()`; 1 runs the seeds in this
+    process); or a `DaskExecutor` (then `jobs` is its own: give it there, not here), opened
+    here if it is not yet (it connects to its scheduler before `out` is touched). Each
+    seed's run is recorded once, however often the executor ran it (Dask runs again the
+    walks of a worker it lost). command: the command line, recorded.
     progress: callable(line) per finished run (None: silent). On KeyboardInterrupt (or
     SIGTERM, which the CLI turns into one) the record is written with status "interrupted"
     (its finished runs kept) and the interrupt re-raised.
@@ -352,19 +355,22 @@ def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None
     time of the whole campaign over every session (a killed session's up to its last record), and
     `real_time_factor` the simulated seconds of every run over it.
     """
-    jobs = (os.cpu_count() or 1) if jobs is None else jobs
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
+    if executor is None:
+        executor = ProcessExecutor(jobs)
+    elif jobs is not None:
+        raise ValueError("jobs is the executor's: give it to the executor "
+                         "(ProcessExecutor(jobs), DaskExecutor(jobs)), not to run_campaign")
     if existing not in EXISTING:
         raise ValueError(f"existing must be one of {list(EXISTING)}, got {existing!r}")
-    with campaign_directory(out) as run_dir:
+    with executor, campaign_directory(out) as run_dir:
         if existing == "refuse":
             refuse_existing(run_dir.path)
-        return _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure,
+        return _run_campaign(spec, run_dir, executor, keep_runs, command, progress, figure,
                              existing == "resume")
 
 
-def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, resume) -> dict:
+def _run_campaign(spec, run_dir, executor, keep_runs, command, progress, figure,
+                  resume) -> dict:
     out = run_dir.path
     spec_record = spec.record()  # the gait files' sha256 as this session starts
     files = [CAMPAIGN_NAME]
@@ -382,6 +388,7 @@ def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, res
         for note in clear_previous_runs(out / RUNS_NAME, seeds_before):
             say(f"campaign: {note}", file=sys.stderr)
     done = {r["seed"] for r in runs}
+    recorded = set(done)
     keep_dir = out / RUNS_NAME if keep_runs else None
     tasks = [(spec, seed, keep_dir, spec_record["inputs"]) for seed in spec.seeds
              if seed not in done]
@@ -415,6 +422,9 @@ def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, res
             pass  # (the error being raised says why the campaign stopped)
 
     def finished(run: dict) -> None:
+        if run["seed"] in recorded:
+            return  # (a walk an executor ran twice: Dask, after losing a worker)
+        recorded.add(run["seed"])
         runs.append(run)
         write("running")
         if progress is not None:
@@ -423,17 +433,9 @@ def _run_campaign(spec, run_dir, jobs, keep_runs, command, progress, figure, res
 
     write("running")
     try:
-        workers = min(jobs, len(tasks))
-        if workers == 0:
-            pass  # every seed was resumed
-        elif workers == 1:
-            for task in tasks:
-                finished(_run_task(task))
-        else:
-            context = multiprocessing.get_context("spawn")
-            with context.Pool(workers, initializer=init_worker,
-                              initargs=(os.getpid(),)) as pool:
-                for run in pool.imap_unordered(_run_task, tasks):
+        if tasks:  # (none: every seed was resumed)
+            with executor.results(_run_task, tasks) as results:
+                for run in results:
                     finished(run)
     except KeyboardInterrupt:
         write_if_possible("interrupted")

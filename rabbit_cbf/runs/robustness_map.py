@@ -17,6 +17,7 @@ refused.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -141,13 +142,24 @@ def point_result(record: dict) -> dict:
             "wall_time_s": record["wall_time_s"]}
 
 
-def run_map(plan: RobustnessMap, out: Path | str, *, jobs: int = 1, progress=print) -> dict:
+def run_map(plan: RobustnessMap, out: Path | str, *, jobs: int | None = None, progress=print,
+            executor=None) -> dict:
     """Run every point's campaign of `plan` into `out` (module docstring) and return the
-    final map record; progress: callable(line) per point."""
+    final map record; progress: callable(line) per point. executor: where the walks run
+    (`executors`), opened once for the whole map (before `out` is touched), the points'
+    campaigns one after the other on it; default: each point's campaign in
+    `ProcessExecutor(min(jobs, its seeds))` (jobs default 1)."""
+    if executor is not None and jobs is not None:
+        raise ValueError("jobs is the executor's: give it to the executor, not to run_map")
+    with executor or contextlib.nullcontext():
+        return _run_map(plan, Path(out), jobs or 1, progress, executor)
+
+
+def _run_map(plan: RobustnessMap, out: Path, jobs: int, progress, executor) -> dict:
     from rabbit_cbf.runs.campaign import run_campaign
     from rabbit_cbf.runs.campaign_record import read_campaign
+    from rabbit_cbf.runs.executors import ProcessExecutor
 
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     identity = plan.identity()
     _check_same_map(out / MAP_NAME, identity)
@@ -168,8 +180,9 @@ def run_map(plan: RobustnessMap, out: Path | str, *, jobs: int = 1, progress=pri
                 done = earlier
         if done is None:
             t0 = time.perf_counter()
-            done = run_campaign(spec, folder, jobs=min(jobs, len(spec.seeds)),
-                                command=plan.command, progress=None, figure=False,
+            done = run_campaign(spec, folder, command=plan.command, progress=None,
+                                figure=False,
+                                executor=executor or ProcessExecutor(min(jobs, len(spec.seeds))),
                                 existing="resume" if campaign_file.exists() else "refuse")
             ran += 1
             how = f"{time.perf_counter() - t0:.0f} s"
