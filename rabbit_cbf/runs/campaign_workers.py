@@ -1,7 +1,8 @@
 """A campaign's worker processes (`campaign.run_campaign` with jobs > 1): they leave Ctrl-C to
 the campaign, and die with it: each asks the kernel for SIGKILL when its parent dies (Linux
 `prctl(PR_SET_PDEATHSIG)`), and checks before every walk that its parent is alive
-(`exit_if_orphaned`)."""
+(`exit_if_orphaned`). The worker processes of a local Dask cluster (`executors.DaskExecutor`)
+do the same from `dask_setup`, the preload Dask runs in each of them."""
 
 import os
 import signal
@@ -23,6 +24,15 @@ def init_worker(parent_pid: int) -> None:
     _PARENT["pid"] = parent_pid
     _die_with_parent()
     exit_if_orphaned()
+
+
+def dask_setup(worker=None) -> None:
+    """Dask's preload hook, run in each worker process of a campaign's local cluster (the
+    process its nanny started; again when a lost worker is restarted): Ctrl-C is the
+    campaign's (it stops the cluster; without this every worker would print its own
+    traceback), and the worker dies with the campaign's process."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
 
 
 def _die_with_parent() -> bool:

@@ -36,6 +36,8 @@ EXECUTORS = ("processes", "dask")
 CONNECT_TIMEOUT_S = 5.0
 """How long `DaskExecutor` tries to reach a scheduler before it gives up."""
 DASK_EXTRA = "pip install 'rabbit_cbf[dask]'"
+WORKER_PRELOAD = "rabbit_cbf.runs.campaign_workers"
+"""The module each local cluster's worker process preloads (its `dask_setup`)."""
 
 
 class ExecutorError(ValueError):
@@ -213,14 +215,17 @@ class DaskExecutor:
         if address is None:
             self.cluster = distributed.LocalCluster(
                 n_workers=self.jobs, threads_per_worker=1, processes=True,
-                dashboard_address=":0", silence_logs=logging.ERROR)
+                dashboard_address=":0", silence_logs=logging.ERROR,
+                preload=[WORKER_PRELOAD])
             self.client = distributed.Client(self.cluster)
         else:
             try:
                 with _quiet():
                     self.client = distributed.Client(address, timeout=self.connect_timeout)
-            except (OSError, ValueError, TypeError, asyncio.TimeoutError) as exc:
-                reason = " ".join(str(exc).split()) or type(exc).__name__
+            except Exception as exc:  # (refused, timed out, a bad address, not Dask's)
+                reason = " ".join(str(exc).split())[:200] or type(exc).__name__
+                if not isinstance(exc, (OSError, ValueError, asyncio.TimeoutError)):
+                    reason = f"{type(exc).__name__}: {reason}; is it a Dask scheduler?"
                 raise ExecutorError(f"cannot reach the Dask scheduler at {address} within "
                                     f"{self.connect_timeout:g} s ({reason}); start it (dask "
                                     f"scheduler) or check the address") from None
