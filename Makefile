@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	@# (setuptools' editable install warns, as a UserWarning, that folders named like the
 	@#  packages take precedence: they are the packages; errors still print)
-	PYTHONWARNINGS=ignore::UserWarning $(PY) -m pip install --quiet -e '.[codegen,test,mujoco]'
+	PYTHONWARNINGS=ignore::UserWarning $(PY) -m pip install --quiet -e '.[codegen,test,mujoco,dask]'
 	touch $@
 
 ## codegen: derive the model with CasADi, write C into generated/, compile, write the manifest.

@@ -429,7 +429,8 @@ def _run_campaign(spec, run_dir, executor, keep_runs, command, progress, figure,
         write("running")
         if progress is not None:
             progress(progress_line(run, len(runs) - len(done), len(tasks),
-                                   time.perf_counter() - start, spec.steps))
+                                   time.perf_counter() - start, spec.steps,
+                                   so_far=totals(runs, spec.steps)))
 
     write("running")
     try:

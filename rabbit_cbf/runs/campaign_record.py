@@ -120,15 +120,25 @@ def _eta(seconds: float) -> str:
     return f"{seconds} s"
 
 
-def progress_line(record: dict, done: int, total: int, elapsed: float, steps: int) -> str:
-    """'[ 3/50] seed 7: 12/13 steps landed (of 30), ended: missed foothold; 4.1 s; ETA ...'."""
+def progress_line(record: dict, done: int, total: int, elapsed: float, steps: int,
+                  so_far: dict | None = None) -> str:
+    """'[ 3/50] seed 7: 12/13 steps landed (of 30), ended: missed foothold; 4.1 s; ETA ...';
+    so_far (the campaign's `totals` until now) adds '; so far 70/90 steps landed, 1 failure,
+    2.5 runs/min' before the ETA."""
     status = ("completed" if record["completed"]
               else f"ended: {record['failure_reason']}")
     eta = elapsed / done * (total - done)
     width = len(str(total))
+    tally = ""
+    if so_far is not None:
+        failures = so_far["runs"] - so_far["runs_completed"]
+        tally = (f"so far {so_far['steps_landed']}/{so_far['runs'] * steps} steps landed, "
+                 f"{failures} {'failure' if failures == 1 else 'failures'}, "
+                 f"{60 * done / elapsed if elapsed > 0 else 0:.1f} runs/min; ")
     return (f"[{done:{width}d}/{total}] seed {record['seed']}: {record['steps_landed']}/"
             f"{record['steps_tried']} steps landed (of {steps}), {status}; "
-            f"{record['wall_time_s']:.1f} s; ETA {_eta(eta) if done < total else 'done'}")
+            f"{record['wall_time_s']:.1f} s; {tally}ETA "
+            f"{_eta(eta) if done < total else 'done'}")
 
 
 DAMAGED = "this record was edited or is damaged: start afresh in another --out"
