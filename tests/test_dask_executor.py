@@ -8,6 +8,7 @@ distributed is a test dependency ([test] extra): without it these tests fail, no
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -29,7 +30,7 @@ from rabbit_cbf.errors import GeneratedCodeMismatch
 from rabbit_cbf.model import generated
 from rabbit_cbf.runs.campaign import run_campaign
 from rabbit_cbf.runs.campaign_record import TIMING_FIELDS
-from rabbit_cbf.runs.executors import DaskExecutor, checked_call
+from rabbit_cbf.runs.executors import DaskExecutor, ExecutorError, checked_call
 from rabbit_cbf.runs.robustness_map import MAP_NAME
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -199,11 +200,10 @@ def hand_started_cluster(tmp_path):
                   "--name", name, "--no-dashboard")
         with distributed.Client(scheduler_file=str(file), timeout=60) as client:
             client.wait_for_workers(2, timeout=60)
-            yield file, client
+            yield file, client, children[0]
     finally:
         for child in children:
-            with_group = child.poll() is None
-            if with_group:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(child.pid, signal.SIGKILL)
             child.wait(timeout=30)
 
@@ -211,13 +211,33 @@ def hand_started_cluster(tmp_path):
 @pytest.mark.slow
 def test_a_campaign_on_a_scheduler_and_workers_started_by_the_dask_command(
         reference, hand_started_cluster, tmp_path, capsys):
-    file, client = hand_started_cluster
+    file, client, _ = hand_started_cluster
     out = tmp_path / "c"
     assert main([*CAMPAIGN, "--executor", "dask", "--scheduler-file", str(file),
                  "--out", str(out)]) == 1
     assert comparable(read(out)) == comparable(reference)
     first = capsys.readouterr().out.splitlines()[0]
     assert f"the Dask scheduler at {client.scheduler.address}, 2 workers" in first, first
+
+
+@pytest.mark.slow
+def test_a_scheduler_lost_mid_campaign_stops_it_in_one_line(hand_started_cluster, tmp_path):
+    """The scheduler's process is killed after the first run: `ExecutorError` (the CLI's exit
+    2, one line) saying the finished runs are kept and to --resume; campaign.json has them."""
+    file, client, scheduler = hand_started_cluster
+    spec = campaign_spec(build_parser().parse_args([*CAMPAIGN, "--out", str(tmp_path)]))
+
+    def kill_the_scheduler(line):
+        if scheduler.poll() is None:
+            os.killpg(scheduler.pid, signal.SIGKILL)
+            scheduler.wait()
+
+    with pytest.raises(ExecutorError, match="the Dask scheduler went away") as refused:
+        run_campaign(spec, tmp_path / "c", progress=kill_the_scheduler, figure=False,
+                     executor=DaskExecutor(scheduler_file=file))
+    assert "\n" not in str(refused.value) and "--resume" in str(refused.value)
+    record = read(tmp_path / "c")
+    assert record["status"] == "error" and 1 <= len(record["runs"]) < 6
 
 
 # --- refusals -------------------------------------------------------------------------------
@@ -315,8 +335,6 @@ class TwiceExecutor:
         return False
 
     def results(self, fn, tasks):
-        import contextlib
-
         return contextlib.nullcontext(run for task in tasks for run in (fn(task),) * 2)
 
 

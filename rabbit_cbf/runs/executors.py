@@ -172,6 +172,7 @@ class DaskExecutor:
         self.client = self.cluster = None
         self.expected: str | None = None
         self._depth = 0
+        self._quiet = None
 
     def __enter__(self):
         if self._depth == 0:
@@ -207,10 +208,19 @@ class DaskExecutor:
         return address
 
     def _open(self) -> None:
-        from rabbit_cbf.model.generated import code_hash
-
         distributed = _distributed()
         address = self.address()
+        self._quiet = _quiet()
+        self._quiet.__enter__()  # until closed (`_close`)
+        try:
+            self._start(distributed, address)
+        except BaseException:
+            self._close()
+            raise
+
+    def _start(self, distributed, address) -> None:
+        from rabbit_cbf.model.generated import code_hash
+
         self.expected = code_hash()  # this client's: missing or stale code is refused here
         if address is None:
             self.cluster = distributed.LocalCluster(
@@ -220,8 +230,7 @@ class DaskExecutor:
             self.client = distributed.Client(self.cluster)
         else:
             try:
-                with _quiet():
-                    self.client = distributed.Client(address, timeout=self.connect_timeout)
+                self.client = distributed.Client(address, timeout=self.connect_timeout)
             except Exception as exc:  # (refused, timed out, a bad address, not Dask's)
                 reason = " ".join(str(exc).split())[:200] or type(exc).__name__
                 if not isinstance(exc, (OSError, ValueError, asyncio.TimeoutError)):
@@ -229,11 +238,7 @@ class DaskExecutor:
                 raise ExecutorError(f"cannot reach the Dask scheduler at {address} within "
                                     f"{self.connect_timeout:g} s ({reason}); start it (dask "
                                     f"scheduler) or check the address") from None
-        try:
-            self.check_workers()
-        except BaseException:
-            self._close()
-            raise
+        self.check_workers()
 
     def check_workers(self) -> None:
         """Refuse (`mismatch`) a connected worker whose generated code is not this
@@ -248,14 +253,27 @@ class DaskExecutor:
             if theirs != self.expected:
                 raise mismatch(worker, theirs, self.expected)
 
+    def lost(self, exc: BaseException) -> str:
+        """What a campaign says when Dask could not finish a walk."""
+        what = ("a walk's worker died again and again (KilledWorker: out of memory, or a "
+                "crash of the process), so Dask gave it up"
+                if type(exc).__name__ == "KilledWorker" else
+                "the walks were cancelled: the Dask scheduler went away (or cancelled them)")
+        detail = " ".join(str(exc).split())[:200]
+        return (f"{what} ({type(exc).__name__}{': ' + detail if detail else ''}); the "
+                f"finished runs are kept: --resume once the cluster is healthy")
+
     def _close(self) -> None:
-        client, cluster = self.client, self.cluster
-        self.client = self.cluster = None
-        with _quiet():
+        client, cluster, quiet = self.client, self.cluster, self._quiet
+        self.client = self.cluster = self._quiet = None
+        try:
             if client is not None:
                 client.close()
             if cluster is not None:
                 cluster.close()
+        finally:
+            if quiet is not None:
+                quiet.__exit__(None, None, None)
 
     def workers(self) -> int:
         return len(self.client.scheduler_info().get("workers", {}))
@@ -270,7 +288,8 @@ class DaskExecutor:
         n = self.workers()
         where = (f"a local Dask cluster of {n} worker processes" if self.cluster is not None
                  else f"the Dask scheduler at {self.client.scheduler.address}, "
-                      + (f"{n} workers" if n else "no workers yet (the walks wait for them)"))
+                      + (f"{n} worker{'' if n == 1 else 's'}" if n
+                         else "no workers yet (the walks wait for them)"))
         dashboard = self.dashboard()
         return where + (f"; dashboard {dashboard}" if dashboard else "")
 
@@ -284,23 +303,32 @@ class DaskExecutor:
 
         def finished():
             for future in distributed.as_completed(futures):
-                yield future.result()
+                try:
+                    result = future.result()
+                except (distributed.KilledWorker, distributed.CancelledError) as exc:
+                    # (Dask's own: a walk that killed its workers, or a scheduler gone)
+                    raise ExecutorError(self.lost(exc)) from None
+                yield result
 
         try:
             yield finished()
         finally:
-            with _quiet():
-                self.client.cancel(futures)
+            self.client.cancel(futures)
 
 
 @contextlib.contextmanager
 def _quiet():
-    """Dask's own log lines (a failed connection's retries, a cluster closing) kept from the
-    console: the executor's errors say what happened in one line."""
-    logger = logging.getLogger("distributed")
-    level = logger.level
-    logger.setLevel(logging.CRITICAL)
+    """Dask's own log lines in this process (a failed connection's retries, a lost
+    scheduler's tracebacks, a cluster closing) kept from the console while the executor is
+    open: what stops a campaign is said in one line (`ExecutorError`, `lost`)."""
+    names = ["distributed", *(name for name in logging.root.manager.loggerDict
+                              if name.startswith("distributed."))]
+    loggers = [logging.getLogger(name) for name in names]  # (Dask sets some levels itself)
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL)
     try:
         yield
     finally:
-        logger.setLevel(level)
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)
