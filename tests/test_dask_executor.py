@@ -115,7 +115,7 @@ def test_a_worker_killed_mid_campaign_leaves_every_seed_once(reference, cluster,
             os.kill(pids[busy[0]], signal.SIGKILL)
 
     record = run_campaign(spec, tmp_path / "c", progress=kill_a_busy_worker, figure=False,
-                          executor=DaskExecutor(scheduler=c.scheduler_address))
+                          jobs=DaskExecutor(scheduler=c.scheduler_address))
     assert len(killed) == 1
     assert seeds_of(record) == list(range(6)) and seeds_of(read(tmp_path / "c")) == seeds_of(
         record)
@@ -234,7 +234,7 @@ def test_a_scheduler_lost_mid_campaign_stops_it_in_one_line(hand_started_cluster
 
     with pytest.raises(ExecutorError, match="the Dask scheduler went away") as refused:
         run_campaign(spec, tmp_path / "c", progress=kill_the_scheduler, figure=False,
-                     executor=DaskExecutor(scheduler_file=file))
+                     jobs=DaskExecutor(scheduler_file=file))
     assert "\n" not in str(refused.value) and "--resume" in str(refused.value)
     record = read(tmp_path / "c")
     assert record["status"] == "error" and 1 <= len(record["runs"]) < 6
@@ -343,5 +343,5 @@ def test_a_seed_an_executor_gives_twice_is_recorded_once(tmp_path):
                                       "nominal", "--estimator", "none", "--out", "x"])
     lines = []
     record = run_campaign(campaign_spec(args), tmp_path, progress=lines.append, figure=False,
-                          executor=TwiceExecutor())
+                          jobs=TwiceExecutor())
     assert seeds_of(record) == [0, 1] and record["totals"]["runs"] == 2 and len(lines) == 2

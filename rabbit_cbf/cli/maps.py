@@ -143,8 +143,7 @@ def _cmd_robustness_map(args) -> int:
                 + (f", twice ({' / '.join(v.label for v in variants)})" if len(variants) > 1
                    else "")
                 + f": {n} campaigns of {seeds} seeds; {where}")
-            record = run_map(plan, args.out, progress=say, executor=executor,
-                             jobs=args.jobs if executor is None else None)
+            record = run_map(plan, args.out, jobs=executor or args.jobs, progress=say)
     except ValueError as exc:
         return bad_input("robustness-map", exc)
     except KeyboardInterrupt:

@@ -123,8 +123,8 @@ def _cmd_campaign(args) -> int:
             say(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
                 f"{spec.controller.name} controller, {spec.controller.gaits} gaits, "
                 f"{spacing}, width {terrain.width} m; {executor.describe()}")
-            record = run_campaign(spec, args.out, keep_runs=args.keep_runs, existing=existing,
-                                  command=args.command_line, progress=say, executor=executor)
+            record = run_campaign(spec, args.out, jobs=executor, keep_runs=args.keep_runs,
+                                  existing=existing, command=args.command_line, progress=say)
     except (InputChanged, CampaignExists, ExecutorError) as exc:
         # (InputChanged: campaign.json says "error" and keeps the finished runs)
         return bad_input("campaign", exc)

@@ -325,19 +325,18 @@ def _run_task(task) -> dict:
 
 
 # --- the campaign ----------------------------------------------------------------------------
-def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None,
-                 keep_runs: bool = False, command: str = "", progress=print,
-                 figure: bool = True, existing: str = "refuse", executor=None) -> dict:
-    """Run every seed of `spec` on `executor` and write out/campaign.json (after every
-    finished run, in the order they finish) and out/campaign.png. Returns the final
-    campaign.json record.
+def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs=None, keep_runs: bool = False,
+                 command: str = "", progress=print, figure: bool = True,
+                 existing: str = "refuse") -> dict:
+    """Run every seed of `spec` and write out/campaign.json (after every finished run, in
+    the order they finish) and out/campaign.png. Returns the final campaign.json record.
 
-    executor: where the walks run (`executors`): default `ProcessExecutor(jobs)`, `jobs`
-    worker processes on this machine (default `os.cpu_count()`; 1 runs the seeds in this
-    process); or a `DaskExecutor` (then `jobs` is its own: give it there, not here), opened
-    here if it is not yet (it connects to its scheduler before `out` is touched). Each
-    seed's run is recorded once, however often the executor ran it (Dask runs again the
-    walks of a worker it lost). command: the command line, recorded.
+    jobs: where the walks run: a number of worker processes on this machine
+    (`executors.ProcessExecutor(jobs)`; default `os.cpu_count()`; 1 runs the seeds in this
+    process), or an executor (`executors`: a `ProcessExecutor`, a `DaskExecutor`), opened
+    here if it is not yet (a Dask scheduler is reached before `out` is touched). Each seed's
+    run is recorded once, however often the executor ran it (Dask runs again the walks of a
+    worker it lost). command: the command line, recorded.
     progress: callable(line) per finished run (None: silent). On KeyboardInterrupt (or
     SIGTERM, which the CLI turns into one) the record is written with status "interrupted"
     (its finished runs kept) and the interrupt re-raised.
@@ -355,11 +354,7 @@ def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs: int | None = None
     time of the whole campaign over every session (a killed session's up to its last record), and
     `real_time_factor` the simulated seconds of every run over it.
     """
-    if executor is None:
-        executor = ProcessExecutor(jobs)
-    elif jobs is not None:
-        raise ValueError("jobs is the executor's: give it to the executor "
-                         "(ProcessExecutor(jobs), DaskExecutor(jobs)), not to run_campaign")
+    executor = jobs if hasattr(jobs, "results") else ProcessExecutor(jobs)
     if existing not in EXISTING:
         raise ValueError(f"existing must be one of {list(EXISTING)}, got {existing!r}")
     with executor, campaign_directory(out) as run_dir:

@@ -1,7 +1,8 @@
-"""Where a campaign's walks run (`campaign.run_campaign(executor=...)`, `rabbit-cbf campaign
---executor`): `ProcessExecutor`, a pool of worker processes on this machine (the default), or
-`DaskExecutor`, Dask distributed: a `LocalCluster` of worker processes on this machine, or the
-workers of a running cluster (`--scheduler ADDRESS`, `--scheduler-file PATH`).
+"""Where a campaign's walks run (`campaign.run_campaign(jobs=<executor>)`, `rabbit-cbf
+campaign --executor`): `ProcessExecutor`, a pool of worker processes on this machine (the
+default), or `DaskExecutor`, Dask distributed: a `LocalCluster` of worker processes on this
+machine, or the workers of a running cluster (`--scheduler ADDRESS`, `--scheduler-file
+PATH`).
 
 An executor is a context manager, reentrant: a robustness map opens it once for all its
 points, each point's campaign opens it again (a no-op). Open, `results(fn, tasks)` is a

@@ -142,17 +142,15 @@ def point_result(record: dict) -> dict:
             "wall_time_s": record["wall_time_s"]}
 
 
-def run_map(plan: RobustnessMap, out: Path | str, *, jobs: int | None = None, progress=print,
-            executor=None) -> dict:
+def run_map(plan: RobustnessMap, out: Path | str, *, jobs=1, progress=print) -> dict:
     """Run every point's campaign of `plan` into `out` (module docstring) and return the
-    final map record; progress: callable(line) per point. executor: where the walks run
-    (`executors`), opened once for the whole map (before `out` is touched), the points'
-    campaigns one after the other on it; default: each point's campaign in
-    `ProcessExecutor(min(jobs, its seeds))` (jobs default 1)."""
-    if executor is not None and jobs is not None:
-        raise ValueError("jobs is the executor's: give it to the executor, not to run_map")
+    final map record; progress: callable(line) per point. jobs: where the walks run, as
+    `run_campaign`'s: a number (each point's campaign in `ProcessExecutor(min(jobs, its
+    seeds))`), or an executor (`executors`), opened once for the whole map (before `out` is
+    touched), the points' campaigns one after the other on it."""
+    executor = jobs if hasattr(jobs, "results") else None
     with executor or contextlib.nullcontext():
-        return _run_map(plan, Path(out), jobs or 1, progress, executor)
+        return _run_map(plan, Path(out), 1 if executor else jobs, progress, executor)
 
 
 def _run_map(plan: RobustnessMap, out: Path, jobs: int, progress, executor) -> dict:
@@ -182,7 +180,7 @@ def _run_map(plan: RobustnessMap, out: Path, jobs: int, progress, executor) -> d
             t0 = time.perf_counter()
             done = run_campaign(spec, folder, command=plan.command, progress=None,
                                 figure=False,
-                                executor=executor or ProcessExecutor(min(jobs, len(spec.seeds))),
+                                jobs=executor or ProcessExecutor(min(jobs, len(spec.seeds))),
                                 existing="resume" if campaign_file.exists() else "refuse")
             ran += 1
             how = f"{time.perf_counter() - t0:.0f} s"
