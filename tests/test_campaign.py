@@ -271,7 +271,7 @@ def test_campaign_record(campaign):
                               "reanchor": True,
                               "barrier_gains": dataclasses.asdict(NOMINAL_GAINS),
                               "foothold_barriers": True, "qp_backend": "clarabel",
-                              "estimator": "momentum", "predict_delay": False,
+                              "estimator": "momentum-friction", "predict_delay": False,
                               "simulator": "hybrid", "model_error": None,
                               "inputs": {"nominal_gait": hashlib.sha256(
                                   (GAITS_DIR / "nominal.json").read_bytes()).hexdigest(),
