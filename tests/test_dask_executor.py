@@ -100,28 +100,33 @@ def test_a_dask_campaign_is_the_processes_campaign(reference, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_a_worker_killed_mid_campaign_leaves_every_seed_once(reference, cluster, tmp_path):
+def test_a_worker_killed_mid_campaign_leaves_every_seed_once(reference, tmp_path):
     """A worker process is SIGKILLed (by PID) while it walks; its nanny starts it again,
-    the scheduler gives its walk to a worker, and the campaign finishes whole."""
-    c, client = cluster
+    the scheduler gives its walk to a worker, and the campaign finishes whole. Everything
+    goes through the campaign's own local cluster and client: a second cluster and client in
+    this process, called while the campaign waits on its futures, mixed the two clients'
+    event loops ("bound to a different event loop", seen under pytest-xdist)."""
     spec = campaign_spec(build_parser().parse_args([*CAMPAIGN, "--out", str(tmp_path)]))
-    pids = client.run(os.getpid)
-    killed = {}
+    executor = DaskExecutor(2)
+    killed, after = {}, {}
 
     def kill_a_busy_worker(line):
+        # (on_error="ignore": the killed worker's connection may not be closed yet)
+        pids = executor.client.run(os.getpid, on_error="ignore")
         if not killed:
-            busy = [w for w, keys in client.processing().items() if keys]
+            busy = [w for w, keys in executor.client.processing().items() if keys]
             killed[busy[0]] = pids[busy[0]]
             os.kill(pids[busy[0]], signal.SIGKILL)
+        else:
+            after.update(pids=set(pids.values()))
 
     record = run_campaign(spec, tmp_path / "c", progress=kill_a_busy_worker, figure=False,
-                          jobs=DaskExecutor(scheduler=c.scheduler_address))
+                          jobs=executor)
     assert len(killed) == 1
     assert seeds_of(record) == list(range(6)) and seeds_of(read(tmp_path / "c")) == seeds_of(
         record)
     assert comparable(record, "files") == comparable(reference, "files")
-    client.wait_for_workers(2, timeout=60)
-    assert list(killed.values())[0] not in client.run(os.getpid).values()  # it was killed
+    assert list(killed.values())[0] not in after["pids"]  # it was killed
 
 
 @pytest.mark.slow
