@@ -178,14 +178,13 @@ def _friction_estimator(dq: ca.SX) -> ca.Function:
     sizes = {"nominal": n, "lowest": n}
     constants = [ca.SX.sym(name, sizes.get(name, 1)) for name in st.FRICTION_ESTIMATOR_CONSTANTS]
     phi0, lowest, k, gain, output_filter, dt, keep, prior, prior_floor = constants
-    coulomb = (2 / ca.pi) * ca.atan(k * dq)
-    Y = ca.SX.zeros(st.N_Q, n)
-    columns = {name: i for i, name in enumerate(st.FRICTION_PARAMS)}
-    for joint, rows in (("hip", (st.STANCE_HIP, st.SWING_HIP)),
-                        ("knee", (st.STANCE_KNEE, st.SWING_KNEE))):
-        for j in rows:
-            Y[j, columns[f"{joint}_viscous"]] = dq[j]
-            Y[j, columns[f"{joint}_coulomb"]] = coulomb[j]
+    # The regressor is the friction law's own Jacobian in its coefficients (`friction`).
+    coefficients = ca.SX.sym("coefficients", n)
+    params = ca.SX.zeros(len(st.MODEL_PARAM_NAMES))
+    for i, name in enumerate(st.FRICTION_PARAMS):
+        params[st.MODEL_PARAM[name]] = coefficients[i]
+    params[st.MODEL_PARAM["friction_smoothing"]] = k
+    Y = ca.jacobian(friction(dq, params), coefficients)
     Y = Y @ ca.diag(phi0)  # in units of the model's values
     Yf_next = Yf + gain * dt * (Y - Yf)
     Yff_next = Yff + output_filter * dt * (Yf_next - Yff)
