@@ -28,6 +28,7 @@ from rabbit_cbf.cli import main
 from rabbit_cbf.cli.campaigns import campaign_spec
 from rabbit_cbf.errors import GeneratedCodeMismatch
 from rabbit_cbf.model import generated
+from rabbit_cbf.runs import campaign_workers
 from rabbit_cbf.runs.campaign import run_campaign
 from rabbit_cbf.runs.campaign_record import TIMING_FIELDS
 from rabbit_cbf.runs.executors import DaskExecutor, ExecutorError, checked_call
@@ -163,6 +164,20 @@ def test_an_interrupted_client_resumes_to_the_same_campaign(reference, tmp_path)
     assert resumed["runs_resumed"] == kept and [s["runs"] for s in resumed["sessions"]] == [
         kept, 6 - kept]
     assert comparable(resumed, "runs_resumed") == comparable(reference, "runs_resumed")
+
+
+def worker_log_levels() -> list[int]:
+    return [logger.getEffectiveLevel() for logger in campaign_workers.dask_loggers()]
+
+
+@pytest.mark.slow
+def test_a_local_clusters_workers_log_only_critical_lines():
+    """The race behind a CI failure: on Ctrl-C a worker's heartbeat found the scheduler gone
+    before its nanny stopped it, and printed its traceback on the campaign's console."""
+    with DaskExecutor(2) as executor:
+        levels = executor.client.run(worker_log_levels)
+    assert len(levels) == 2 and all(
+        min(worker) == logging.CRITICAL for worker in levels.values()), levels
 
 
 # --- a map ----------------------------------------------------------------------------------

@@ -4,6 +4,7 @@ the campaign, and die with it: each asks the kernel for SIGKILL when its parent 
 (`exit_if_orphaned`). The worker processes of a local Dask cluster (`executors.DaskExecutor`)
 do the same from `dask_setup`, the preload Dask runs in each of them."""
 
+import logging
 import os
 import signal
 import sys
@@ -30,9 +31,22 @@ def dask_setup(worker=None) -> None:
     """Dask's preload hook, run in each worker process of a campaign's local cluster (the
     process its nanny started; again when a lost worker is restarted): Ctrl-C is the
     campaign's (it stops the cluster; without this every worker would print its own
-    traceback), and the worker dies with the campaign's process."""
+    traceback), and the worker dies with the campaign's process. Its Dask log lines are
+    silenced below CRITICAL: on Ctrl-C a worker's heartbeat may find the scheduler gone
+    before its nanny stops it, and log a traceback (seen in CI). What a walk raises comes
+    back through its future, and what stops the campaign is said there, in one line."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for logger in dask_loggers():
+        logger.setLevel(logging.CRITICAL)
     _die_with_parent()
+
+
+def dask_loggers() -> list[logging.Logger]:
+    """Dask distributed's loggers in this process, each by name: Dask sets some of their
+    levels itself, so silencing "distributed" alone is not enough."""
+    names = ["distributed", *(name for name in logging.root.manager.loggerDict
+                              if name.startswith("distributed."))]
+    return [logging.getLogger(name) for name in names]
 
 
 def _die_with_parent() -> bool:

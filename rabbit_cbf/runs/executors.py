@@ -30,7 +30,7 @@ import os
 from pathlib import Path
 
 from rabbit_cbf.errors import GeneratedCodeMismatch
-from rabbit_cbf.runs.campaign_workers import init_worker
+from rabbit_cbf.runs.campaign_workers import dask_loggers, init_worker
 
 EXECUTORS = ("processes", "dask")
 """--executor's choices: "processes" (`ProcessExecutor`), "dask" (`DaskExecutor`)."""
@@ -322,9 +322,7 @@ def _quiet():
     """Dask's own log lines in this process (a failed connection's retries, a lost
     scheduler's tracebacks, a cluster closing) kept from the console while the executor is
     open: what stops a campaign is said in one line (`ExecutorError`, `lost`)."""
-    names = ["distributed", *(name for name in logging.root.manager.loggerDict
-                              if name.startswith("distributed."))]
-    loggers = [logging.getLogger(name) for name in names]  # (Dask sets some levels itself)
+    loggers = dask_loggers()
     levels = [logger.level for logger in loggers]
     for logger in loggers:
         logger.setLevel(logging.CRITICAL)
