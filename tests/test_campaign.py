@@ -377,7 +377,8 @@ def test_interrupted_campaign_keeps_its_finished_runs(tmp_path):
     assert [r["seed"] for r in record["runs"]] == [0] and record["totals"]["runs"] == 1
     # --resume runs only seeds 1 and 2 and gives the campaign a fresh one would give.
     lines = []
-    resumed = run_campaign(spec, tmp_path, jobs=1, progress=lines.append, existing="resume")
+    resumed = run_campaign(spec, tmp_path, jobs=1, existing="resume",
+                           progress=lambda update: lines.append(str(update)))
     assert resumed["runs_resumed"] == 1 and len(lines) == 2
     assert [line.split(":")[0].split()[-1] for line in lines] == ["1", "2"]
     fresh = run_campaign(spec, tmp_path / "fresh", jobs=1, progress=None)

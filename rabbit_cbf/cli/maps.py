@@ -15,7 +15,7 @@ from pathlib import Path
 
 from rabbit_cbf.cli import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from rabbit_cbf.cli.arguments import bad_input, out_path
-from rabbit_cbf.console import say
+from rabbit_cbf.console import progress_bar, say
 
 MAP_OWN = ("x", "y", "compare", "out", "jobs", "seeds", "help", "executor", "scheduler",
            "scheduler_file")
@@ -143,7 +143,8 @@ def _cmd_robustness_map(args) -> int:
                 + (f", twice ({' / '.join(v.label for v in variants)})" if len(variants) > 1
                    else "")
                 + f": {n} campaigns of {seeds} seeds; {where}")
-            record = run_map(plan, args.out, jobs=executor or args.jobs, progress=say)
+            with progress_bar("point", total=n) as progress:
+                record = run_map(plan, args.out, jobs=executor or args.jobs, progress=progress)
     except ValueError as exc:
         return bad_input("robustness-map", exc)
     except KeyboardInterrupt:

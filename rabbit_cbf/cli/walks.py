@@ -12,7 +12,7 @@ from rabbit_cbf.cli.arguments import JoinSeeds, bad_input, out_path, positive_in
 from rabbit_cbf.cli.specs import (add_controller_options, add_simulator_options,
                                   add_terrain_options, controller_spec, simulator_spec,
                                   terrain_spec)
-from rabbit_cbf.console import say, step_label
+from rabbit_cbf.console import progress_bar, say, step_label
 from rabbit_cbf.options import non_negative_int
 
 
@@ -123,8 +123,11 @@ def _cmd_campaign(args) -> int:
             say(f"campaign: {len(spec.seeds)} foothold walks of {spec.steps} steps, "
                 f"{spec.controller.name} controller, {spec.controller.gaits} gaits, "
                 f"{spacing}, width {terrain.width} m; {executor.describe()}")
-            record = run_campaign(spec, args.out, jobs=executor, keep_runs=args.keep_runs,
-                                  existing=existing, command=args.command_line, progress=say)
+            this_session = None if existing == "resume" else len(spec.seeds)  # (else: told)
+            with progress_bar("run", this_session) as progress:
+                record = run_campaign(spec, args.out, jobs=executor, keep_runs=args.keep_runs,
+                                      existing=existing, command=args.command_line,
+                                      progress=progress)
     except (InputChanged, CampaignExists, ExecutorError) as exc:
         # (InputChanged: campaign.json says "error" and keeps the finished runs)
         return bad_input("campaign", exc)

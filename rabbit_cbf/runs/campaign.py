@@ -39,7 +39,7 @@ from rabbit_cbf.runs.spec import MAX_STEPS
 from rabbit_cbf.runs.campaign_output import (CAMPAIGN_NAME, EXISTING, FIGURE_NAME, RUNS_NAME,
                                              campaign_directory, clear_previous_runs,
                                              previous_seeds, refuse_existing)
-from rabbit_cbf.runs.campaign_record import progress_line, resumed_record, run_record, totals
+from rabbit_cbf.runs.campaign_record import RunProgress, resumed_record, run_record, totals
 from rabbit_cbf.runs.campaign_workers import exit_if_orphaned
 from rabbit_cbf.runs.executors import ProcessExecutor
 from rabbit_cbf.runs.walk import Walk, check_walk, shared_models
@@ -337,7 +337,8 @@ def run_campaign(spec: CampaignSpec, out: Path | str, *, jobs=None, keep_runs: b
     here if it is not yet (a Dask scheduler is reached before `out` is touched). Each seed's
     run is recorded once, however often the executor ran it (Dask runs again the walks of a
     worker it lost). command: the command line, recorded.
-    progress: callable(line) per finished run (None: silent). On KeyboardInterrupt (or
+    progress: callable(`RunProgress`) per finished run (str() of it is the console's line;
+    None: silent). On KeyboardInterrupt (or
     SIGTERM, which the CLI turns into one) the record is written with status "interrupted"
     (its finished runs kept) and the interrupt re-raised.
 
@@ -423,9 +424,9 @@ def _run_campaign(spec, run_dir, executor, keep_runs, command, progress, figure,
         runs.append(run)
         write("running")
         if progress is not None:
-            progress(progress_line(run, len(runs) - len(done), len(tasks),
-                                   time.perf_counter() - start, spec.steps,
-                                   so_far=totals(runs, spec.steps)))
+            progress(RunProgress(run, len(runs) - len(done), len(tasks),
+                                 time.perf_counter() - start, spec.steps,
+                                 so_far=totals(runs, spec.steps)))
 
     write("running")
     try:

@@ -1,6 +1,6 @@
 """campaign.json, a campaign's record (`campaign.run_campaign` writes it): one record per run
 (`run_record`, from the walk's summary.json), the totals over them (`totals`), the line said
-per finished run (`progress_line`), the record's check (`check_campaign_record`), reading it
+per finished run (`RunProgress`), the record's check (`check_campaign_record`), reading it
 back (`read_campaign` for `campaign-table`, `resumed_record` and `added_seeds` for
 `--resume`) and the campaign table of `campaign-table` and docs/results.md (`TABLE_HEADER`,
 `table_row`, `landing_error_cell`).
@@ -13,6 +13,7 @@ the run and the field.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -120,25 +121,49 @@ def _eta(seconds: float) -> str:
     return f"{seconds} s"
 
 
-def progress_line(record: dict, done: int, total: int, elapsed: float, steps: int,
-                  so_far: dict | None = None) -> str:
-    """'[ 3/50] seed 7: 12/13 steps landed (of 30), ended: missed foothold; 4.1 s; ETA ...';
-    so_far (the campaign's `totals` until now) adds '; so far 70/90 steps landed, 1 failure,
-    2.5 runs/min' before the ETA."""
-    status = ("completed" if record["completed"]
-              else f"ended: {record['failure_reason']}")
-    eta = elapsed / done * (total - done)
-    width = len(str(total))
-    tally = ""
-    if so_far is not None:
+@dataclass(frozen=True)
+class RunProgress:
+    """What a campaign says as a run finishes (`run_campaign`'s progress callback gets one):
+    `run` its record (`run_record`), the `done`-th of the `total` runs this session walks,
+    `elapsed` s after the session started, of walks of `steps` steps; `so_far` the campaign's
+    `totals` until now. str() is the console's line ('[ 3/50] seed 7: 12/13 steps landed (of
+    30), ended: missed foothold; 4.1 s; so far 70/90 steps landed, 1 failure, 2.5 runs/min;
+    ETA 3 min 10 s'); a progress bar (`console.progress_bar`) shows `outcome` and `tally`
+    instead, and draws its own count, rate and ETA."""
+
+    run: dict
+    done: int
+    total: int
+    elapsed: float
+    steps: int
+    so_far: dict
+
+    @property
+    def failed(self) -> bool:
+        return not self.run["completed"]
+
+    @property
+    def outcome(self) -> str:
+        """'seed 7: 12/13 steps landed (of 30), ended: missed foothold; 4.1 s'."""
+        run = self.run
+        status = "completed" if run["completed"] else f"ended: {run['failure_reason']}"
+        return (f"seed {run['seed']}: {run['steps_landed']}/{run['steps_tried']} steps landed "
+                f"(of {self.steps}), {status}; {run['wall_time_s']:.1f} s")
+
+    @property
+    def tally(self) -> str:
+        """'so far 70/90 steps landed, 1 failure'."""
+        so_far = self.so_far
         failures = so_far["runs"] - so_far["runs_completed"]
-        tally = (f"so far {so_far['steps_landed']}/{so_far['runs'] * steps} steps landed, "
-                 f"{failures} {'failure' if failures == 1 else 'failures'}, "
-                 f"{60 * done / elapsed if elapsed > 0 else 0:.1f} runs/min; ")
-    return (f"[{done:{width}d}/{total}] seed {record['seed']}: {record['steps_landed']}/"
-            f"{record['steps_tried']} steps landed (of {steps}), {status}; "
-            f"{record['wall_time_s']:.1f} s; {tally}ETA "
-            f"{_eta(eta) if done < total else 'done'}")
+        return (f"so far {so_far['steps_landed']}/{so_far['runs'] * self.steps} steps landed, "
+                f"{failures} {'failure' if failures == 1 else 'failures'}")
+
+    def __str__(self) -> str:
+        rate = 60 * self.done / self.elapsed if self.elapsed > 0 else 0.0
+        eta = self.elapsed / self.done * (self.total - self.done)
+        return (f"[{self.done:{len(str(self.total))}d}/{self.total}] {self.outcome}; "
+                f"{self.tally}, {rate:.1f} runs/min; ETA "
+                f"{_eta(eta) if self.done < self.total else 'done'}")
 
 
 DAMAGED = "this record was edited or is damaged: start afresh in another --out"
