@@ -98,16 +98,22 @@ class MujocoSimulator:
         self._contact_leg = {key: leg for leg, g in self._foot_geom.items()
                              for key in (g * model.ngeom + self._floor,
                                          self._floor * model.ngeom + g)}
-        self._contacts = dict.fromkeys(mjm.LEGS)
+        self._contacts = dict.fromkeys(mjm.LEGS)  # (`_sense`)
+        self._sites: list = []
         self._head_site = model.site("torso_top").id
         self._hinges = np.array([mjm.QPOS.index(n) for n in
                                  ("hip_a", "knee_a", "hip_b", "knee_b")])
         p = self.plant_params
         index = st.MODEL_PARAM
         fs = {joint: p[index[f"{joint}_coulomb"]] for joint in st.JOINTS}
-        self._coulomb = np.array([fs["hip"], fs["knee"], fs["hip"], fs["knee"]])
-        self._smoothing = p[index["friction_smoothing"]]
+        coulomb = np.array([fs["hip"], fs["knee"], fs["hip"], fs["knee"]])
+        self._friction_terms = list(zip((-coulomb * (2 / math.pi)).tolist(),
+                                        self._hinges.tolist()))
+        """(gain N m, qvel index) per hinge: its smoothed Coulomb friction is
+        gain * arctan(smoothing * qvel)."""
+        self._smoothing = float(p[index["friction_smoothing"]])
         self._force6 = np.zeros(6)
+        self._ctrl_order = {leg: np.array(order) for leg, order in self.CTRL_ORDER.items()}
 
     LINK_BODIES = {"torso": ("torso",), "femur": ("femur_a", "femur_b"),
                    "tibia": ("tibia_a", "tibia_b")}
@@ -139,38 +145,45 @@ class MujocoSimulator:
         self.stop_reason = reason
 
     # --- pieces --------------------------------------------------------------------------
+    SWING = {"a": "b", "b": "a"}
+    """The swing leg, by stance leg."""
     CTRL_ORDER = {"a": [0, 2, 1, 3], "b": [1, 3, 0, 2]}
     """Which entry of u (u1 stance hip, u2 swing hip, u3 stance knee, u4 swing knee) drives
     each motor (hip_a, knee_a, hip_b, knee_b), by stance leg: ctrl = u[CTRL_ORDER[stance]]."""
 
 
-    def _scan_contacts(self) -> None:
-        """Find each foot's contact with the floor in MuJoCo's contact list, once per physics
-        update (one vectorised pass): `_contacts` {leg: index in data.contact, or None}."""
+    def _sense(self) -> None:
+        """What the loop reads of MuJoCo's state, once per physics update (after mj_forward
+        and each tick's mj_step), each array read once: the sites' world positions
+        (`_sites`, [x, y, z] m per site) and each foot's contact with the floor (`_contacts`
+        {leg: (index in data.contact, its frame's 9 numbers, whether the foot is geom1) or
+        None})."""
+        data = self.data
+        self._sites = data.site_xpos.tolist()
         found = dict.fromkeys(mjm.LEGS)
-        if self.data.ncon:
-            pairs = self.data.contact.geom  # (ncon, 2)
-            for i, key in enumerate((pairs[:, 0] * self.model.ngeom + pairs[:, 1]).tolist()):
-                leg = self._contact_leg.get(key)
+        if data.ncon:
+            ngeom, contact_leg = self.model.ngeom, self._contact_leg
+            contact = data.contact
+            for i, (g1, g2) in enumerate(contact.geom.tolist()):  # (ncon, 2)
+                leg = contact_leg.get(g1 * ngeom + g2)
                 if leg is not None and found[leg] is None:
-                    found[leg] = i
+                    found[leg] = (i, contact.frame[i].tolist(), g1 == self._foot_geom[leg])
         self._contacts = found
 
     def _foot_contact(self, leg: str):
         """(tangential, normal) force of the floor on foot `leg` (N), or None without
         contact."""
-        i = self._contacts[leg]
-        if i is None:
+        found = self._contacts[leg]
+        if found is None:
             return None
-        data = self.data
-        c = data.contact[i]
-        self._mj.mj_contactForce(self.model, data, i, self._force6)
-        # mj_contactForce gives the force in the contact frame (rows of c.frame: normal,
-        # tangent, tangent), exerted on geom2 by geom1.
-        world = c.frame.reshape(3, 3).T @ self._force6[:3]
-        if c.geom1 == self._foot_geom[leg]:
-            world = -world
-        return float(world[0]), float(world[2])
+        i, frame, foot_is_geom1 = found
+        self._mj.mj_contactForce(self.model, self.data, i, self._force6)
+        # mj_contactForce gives the force in the contact frame (frame's rows: normal,
+        # tangent, tangent), exerted on geom2 by geom1; its world x and z:
+        f0, f1, f2 = self._force6[:3].tolist()
+        x = frame[0] * f0 + frame[3] * f1 + frame[6] * f2
+        z = frame[2] * f0 + frame[5] * f1 + frame[8] * f2
+        return (-x, -z) if foot_is_geom1 else (x, z)
 
     @staticmethod
     def _record_step(steps, k, t_step, touchdown, stance_x, limits, progress) -> str | None:
@@ -187,13 +200,18 @@ class MujocoSimulator:
             progress(steps[-1])
         return failure
 
-    def _site_xz(self, site: int) -> np.ndarray:
-        return self.data.site_xpos[site][[0, 2]].copy()
+    def _site_xz(self, site: int) -> tuple[float, float]:
+        """(x, z) of site `site` in the world (m), as last sensed (`_sense`)."""
+        x, _, z = self._sites[site]
+        return x, z
 
     def _apply_joint_friction(self) -> None:
-        qvel = self.data.qvel[self._hinges]
-        self.data.qfrc_applied[self._hinges] = (
-            -self._coulomb * (2 / math.pi) * np.arctan(self._smoothing * qvel))
+        """The hinges' smoothed Coulomb friction (N m) into qfrc_applied, from their qvel now
+        (in floats: four numbers, every tick; math.atan is the C library's, as numpy's
+        arctan is here: the reference walks are bit-identical)."""
+        qvel, s = self.data.qvel.tolist(), self._smoothing
+        self.data.qfrc_applied[self._hinges] = [
+            gain * math.atan(s * qvel[i]) for gain, i in self._friction_terms]
 
     # --- the run ---------------------------------------------------------------------------
     def run(self, controller, q0, dq0, n_steps: int, *, footholds=None, progress=None,
@@ -216,13 +234,14 @@ class MujocoSimulator:
         stance = "a"
         data.qpos[:], data.qvel[:] = mjm.to_mujoco(q, dq, stance, stance_x0)
         mj.mj_forward(model, data)
-        self._scan_contacts()
+        self._sense()
         cfg = self.config
+        tick_dt = self.substeps * model.opt.timestep  # s (control_dt, as MuJoCo steps it)
         rec = Recorder()
         contact_force: list = []
         steps: list[StepRecord] = []
         t, t_step, k = t0, t0, 0
-        stance_x = float(self._site_xz(self._foot_site[stance])[0])
+        stance_x = self._site_xz(self._foot_site[stance])[0]
         stance_anchor = stance_x
         failure = None
         act = measured_controller(controller, self.model_error)  # noise and delay, if any
@@ -237,16 +256,16 @@ class MujocoSimulator:
                 failure = monitors.interrupted(k, t, self.stop_reason)
                 break
             q, dq = mjm.from_mujoco(data.qpos, data.qvel, stance)
-            if not math.isfinite(float(q.sum() + dq.sum())):
+            if not math.isfinite(sum(q.tolist()) + sum(dq.tolist())):
                 failure = monitors.non_finite()
                 break
             u = np.array(act(q, dq), dtype=float)
-            if u.shape != (st.N_U,) or not math.isfinite(float(u.sum())):
+            if u.shape != (st.N_U,) or not math.isfinite(sum(u.tolist())):
                 failure = monitors.bad_torque(u)
                 break
             hip_z = float(data.qpos[1])
-            head_z = float(self._site_xz(self._head_site)[1])
-            stance_foot = self._site_xz(self._foot_site[stance])
+            head_z = self._site_xz(self._head_site)[1]
+            stance_foot_x = self._site_xz(self._foot_site[stance])[0]
             force = self._foot_contact(stance)
             rec.tick(t, q, dq, u, stance_x)
             contact_force.append(force if force is not None else (0.0, 0.0))
@@ -256,31 +275,32 @@ class MujocoSimulator:
             if head_z < 0:
                 failure = monitors.below_ground("torso_top", head_z)
                 break
-            if abs(stance_foot[0] - stance_anchor) > MAX_STANCE_SLIP:
-                failure = monitors.slip_distance(stance_foot[0] - stance_anchor,
+            if abs(stance_foot_x - stance_anchor) > MAX_STANCE_SLIP:
+                failure = monitors.slip_distance(stance_foot_x - stance_anchor,
                                                  MAX_STANCE_SLIP)
                 break
-            data.ctrl[:] = u[self.CTRL_ORDER[stance]]
-            swing = mjm.LEGS[1 - mjm.LEGS.index(stance)]
+            data.ctrl[:] = u[self._ctrl_order[stance]]
+            swing = self.SWING[stance]
             # The tick's substeps in one call, the torque and the joints' Coulomb friction
             # held over them (the friction evaluated at the tick's start, as the torque is).
             self._apply_joint_friction()
             previous = self._site_xz(self._foot_site[swing])
             mj.mj_step(model, data, self.substeps)
-            self._scan_contacts()
-            t += self.substeps * model.opt.timestep
+            self._sense()
+            t += tick_dt
             foot = self._site_xz(self._foot_site[swing])
             if foot[1] > LIFT_HEIGHT:
                 lifted = True
             settled = False
             if touchdown is None and lifted and self._contacts[swing] is not None:
-                touchdown = (t, float(foot[0]))  # the impact begins
+                touchdown = (t, foot[0])  # the impact begins
                 controller.touchdown()  # e.g. its swing-foot barriers are done
                 rec.impact_t.append(t)
                 rec.impact_q.append(q)  # the tick's start: the last state before contact
                 rec.impact_dq.append(dq)
             elif touchdown is not None:
-                speed = float(np.hypot(*(foot - previous))) / cfg.control_dt
+                speed = float(np.hypot(foot[0] - previous[0], foot[1] - previous[1])
+                              ) / cfg.control_dt
                 settled = speed < SETTLE_SPEED or t - touchdown[0] >= SETTLE_TIME
             if touchdown is None or (not settled and failure is None):
                 if touchdown is None and t - t_step > cfg.max_step_duration:
@@ -301,7 +321,7 @@ class MujocoSimulator:
             stance, stance_x = swing, touchdown[1]
             if relabel is not None:
                 relabel()  # the torques in flight swap with the legs
-            stance_anchor = float(self._site_xz(self._foot_site[stance])[0])
+            stance_anchor = self._site_xz(self._foot_site[stance])[0]
             x_sw = steps[-1].step_length
             lifted, steps_recorded = False, False
             t_step = touchdown[0]
