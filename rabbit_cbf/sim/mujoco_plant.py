@@ -237,6 +237,8 @@ class MujocoSimulator:
         self._sense()
         cfg = self.config
         tick_dt = self.substeps * model.opt.timestep  # s (control_dt, as MuJoCo steps it)
+        qpos, qvel = data.qpos, data.qvel  # (views of MuJoCo's state, read every tick)
+        hybrid_coordinates = mjm.leg_indices(stance)
         rec = Recorder()
         contact_force: list = []
         steps: list[StepRecord] = []
@@ -255,7 +257,7 @@ class MujocoSimulator:
             if self.stop_reason is not None:
                 failure = monitors.interrupted(k, t, self.stop_reason)
                 break
-            q, dq = mjm.from_mujoco(data.qpos, data.qvel, stance)
+            q, dq = qpos[hybrid_coordinates], qvel[hybrid_coordinates]  # (`from_mujoco`)
             if not math.isfinite(sum(q.tolist()) + sum(dq.tolist())):
                 failure = monitors.non_finite()
                 break
@@ -319,6 +321,7 @@ class MujocoSimulator:
                     break
             # The impact has settled: the legs swap roles and the next step starts here.
             stance, stance_x = swing, touchdown[1]
+            hybrid_coordinates = mjm.leg_indices(stance)
             if relabel is not None:
                 relabel()  # the torques in flight swap with the legs
             stance_anchor = self._site_xz(self._foot_site[stance])[0]
