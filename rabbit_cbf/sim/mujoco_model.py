@@ -21,6 +21,8 @@ from rabbit_model import parameters as par
 from rabbit_model import state as st
 
 LEGS = ("a", "b")
+SWING_LEG = {"a": "b", "b": "a"}
+"""The swing leg, by stance leg."""
 QPOS = ("x_hip", "z_hip", "torso", "hip_a", "knee_a", "hip_b", "knee_b")
 """MuJoCo's qpos order (the same tuple as `codegen.mjcf.MJ_QPOS`; a test checks it)."""
 MJCF_NAME = "rabbit.xml"
@@ -41,7 +43,7 @@ def load_model(generated_dir=None):
 
 
 def _leg_indices(stance: str) -> np.ndarray:
-    swing = LEGS[1 - LEGS.index(stance)]
+    swing = SWING_LEG[stance]
     names = (f"hip_{stance}", f"hip_{swing}", f"knee_{stance}", f"knee_{swing}", "torso")
     indices = np.array([QPOS.index(n) for n in names])
     indices.flags.writeable = False

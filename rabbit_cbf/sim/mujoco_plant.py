@@ -113,7 +113,6 @@ class MujocoSimulator:
         gain * arctan(smoothing * qvel)."""
         self._smoothing = float(p[index["friction_smoothing"]])
         self._force6 = np.zeros(6)
-        self._ctrl_order = {leg: np.array(order) for leg, order in self.CTRL_ORDER.items()}
 
     LINK_BODIES = {"torso": ("torso",), "femur": ("femur_a", "femur_b"),
                    "tibia": ("tibia_a", "tibia_b")}
@@ -145,9 +144,7 @@ class MujocoSimulator:
         self.stop_reason = reason
 
     # --- pieces --------------------------------------------------------------------------
-    SWING = {"a": "b", "b": "a"}
-    """The swing leg, by stance leg."""
-    CTRL_ORDER = {"a": [0, 2, 1, 3], "b": [1, 3, 0, 2]}
+    CTRL_ORDER = {"a": np.array([0, 2, 1, 3]), "b": np.array([1, 3, 0, 2])}
     """Which entry of u (u1 stance hip, u2 swing hip, u3 stance knee, u4 swing knee) drives
     each motor (hip_a, knee_a, hip_b, knee_b), by stance leg: ctrl = u[CTRL_ORDER[stance]]."""
 
@@ -265,7 +262,7 @@ class MujocoSimulator:
             if u.shape != (st.N_U,) or not math.isfinite(sum(u.tolist())):
                 failure = monitors.bad_torque(u)
                 break
-            hip_z = float(data.qpos[1])
+            hip_z = float(qpos[1])
             head_z = self._site_xz(self._head_site)[1]
             stance_foot_x = self._site_xz(self._foot_site[stance])[0]
             force = self._foot_contact(stance)
@@ -281,8 +278,8 @@ class MujocoSimulator:
                 failure = monitors.slip_distance(stance_foot_x - stance_anchor,
                                                  MAX_STANCE_SLIP)
                 break
-            data.ctrl[:] = u[self._ctrl_order[stance]]
-            swing = self.SWING[stance]
+            data.ctrl[:] = u[self.CTRL_ORDER[stance]]
+            swing = mjm.SWING_LEG[stance]
             # The tick's substeps in one call, the torque and the joints' Coulomb friction
             # held over them (the friction evaluated at the tick's start, as the torque is).
             self._apply_joint_friction()
