@@ -127,8 +127,8 @@ class ClfQp:
         self.disturbance = self.vc.inputs["disturbance"]
         """The estimated generalized force the model lacks (5,), N m, in the QP data's
         stance dynamics (zeros without an estimator)."""
-        self.observer, self.parameters, self._line, self.predictor = self.estimation.build(
-            robot, self.disturbance)
+        (self.observer, self.parameters, self._line, self.predictor,
+         self.torso_estimator) = self.estimation.build(robot, self.disturbance)
         self.model_params = self.vc.inputs["model_params"]
         """The controller's model (`state.MODEL_PARAM_NAMES`), as its QP data function reads
         it: the robot's, or with the parameter estimator's friction and torso."""
@@ -171,14 +171,24 @@ class ClfQp:
         if self.observer is not None and q is not None:
             if self._applied is None:
                 self.observer.start(q, dq)
-                if self.parameters is not None:
-                    self.parameters.start()
+                for estimator in (self.parameters, self.torso_estimator):
+                    if estimator is not None:
+                        estimator.start()
             else:  # after an impact
                 self.observer.relabel(q, dq)
-                if self.parameters is not None:
-                    self.parameters.relabel()
+                for estimator in (self.parameters, self.torso_estimator):
+                    if estimator is not None:
+                        estimator.relabel()
         if self.reanchor and q is not None:
             self.reanchor_outputs(q, dq)
+
+    def torso_inertia_ratio(self) -> float:
+        """The estimated hip inertia of the robot's torso relative to its model's, per the
+        links' overall scale (`estimators.TorsoInertiaEstimator`), for the step planner; 1.0
+        without that estimator."""
+        if self.torso_estimator is None:
+            return 1.0
+        return self.torso_estimator.inertia_ratio()
 
     def touchdown(self) -> None:
         """The swing foot has touched down and the impact takes time (see
@@ -248,6 +258,8 @@ class ClfQp:
                 if self.parameters is not None and not self.observer.held:
                     self.parameters.update(q, dq, self._applied)
                     self.parameters.apply(self.model_params, self.disturbance)
+                if self.torso_estimator is not None and not self.observer.held:
+                    self.torso_estimator.update(q, dq, self._applied)
             self._estimates.append(self.disturbance.copy())
         if self.predictor is not None:
             return self.predictor.predict(q, dq)

@@ -27,6 +27,7 @@ start.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,10 +35,12 @@ import numpy as np
 from rabbit_cbf.model.robot import Rabbit, finite_number
 from rabbit_model import state as st
 
-ESTIMATORS = ("none", "momentum", "momentum-friction", "momentum-params")
+ESTIMATORS = ("none", "momentum", "momentum-friction", "momentum-friction-torso",
+              "momentum-params")
 """The estimators a controller can run (`--estimator`): none, `MomentumObserver`, or the
 observer and a `ParameterEstimator` on its residual (of the joints' friction, or of the
-friction and the torso: `ESTIMATED_BY`)."""
+friction and the torso: `ESTIMATED_BY`); momentum-friction-torso is momentum-friction and a
+`TorsoInertiaEstimator` for the step planner."""
 OUTPUT_FILTER = 50.0
 """1/s: what the controller's model takes is r through one more first-order filter of this
 bandwidth. r = K (p - I) carries the measured momentum's noise times K (20 mrad/s of rate
@@ -365,6 +368,139 @@ class FrictionEstimator:
         model_params[self._in_model] = self._coefficients  # phi0 (1 + rho)
         disturbance += self._explained  # (the observer's output is filtered twice)
 
+TORSO_SAMPLE_TICKS = 5
+"""The `TorsoInertiaEstimator` takes every this many control ticks (5 ms: its estimate is
+read once a step, and the observer's residual it fits moves with a 20 ms time constant)."""
+TORSO_RATIO_RANGE = (0.5, 2.0)
+"""The hip-inertia ratios a `TorsoInertiaEstimator` reports, at most (beyond them the fit is
+not a payload a walking robot carries)."""
+
+
+class TorsoInertiaEstimator:
+    """The torso's inertia about the hip, relative to the rest of the robot, as the plant has
+    it against the controller's model: the step planner's estimate
+    (`inertia_ratio`, read at each step's start; `momentum-friction-torso`).
+
+    Why: a gait swings the torso through its pitch, and the hip torque that swings it pushes
+    the legs back the other way. A torso heavier about the hip than the gait's design (a
+    payload above its COM) pushes them harder: the legs vault over the stance foot faster
+    and the torques and the friction the short steps need grow past the limits (measured:
+    +3 kg 0.2 m above the torso's COM ran each step 20-45% faster than designed, also with
+    the payload known exactly to the controller). `LibraryPlanner` scales the torso's swing
+    by 1 / ratio (`gait.torso_swing_scaled`).
+
+    The fit: the momentum observer's residual r against the regressor of four unknowns in
+    units of the model's values: the torso's (m, m c, I + m c^2) changes rho_t beyond a
+    scale of every link's mass and inertia (1 + rho_s), and the joints' viscous and Coulomb
+    friction (so that neither is taken for the other). Its columns are the generated
+    `torso_regressor` times the model's torso, d(M ddq + bias)/d(scale) = M_links ddq + bias
+    (the stance dynamics are homogeneous of degree one in the links' inertial parameters) and
+    the friction's columns as `ParameterEstimator`'s, through the observer's lag; the
+    acceleration is the model's with r (none is measured). The normal equations are summed
+    every `TORSO_SAMPLE_TICKS` ticks with forgetting (`PARAMETER_MEMORY`) and the ridge prior
+    of no error (`PARAMETER_PRIOR`, `PRIOR_FLOOR`). The ratio is the torso's hip inertia over
+    the links' scale, over the model's: (1 + rho_s + rho_I) / (1 + rho_s), 1 for a robot
+    uniformly heavier or lighter than the model. The controller's QP never sees it.
+    """
+
+    def __init__(self, robot: Rabbit, observer: MomentumObserver,
+                 sample_ticks: int = TORSO_SAMPLE_TICKS):
+        self.observer = observer
+        self.sample_ticks = int(sample_ticks)
+        nominal = robot.model_params.copy()
+        index = st.MODEL_PARAM
+        self._torso0 = torso_theta(nominal)  # (m, m c, I_hip) of the model
+        self._friction0 = np.array([nominal[index[name]] for name in FRICTION_PARAMETERS])
+        links = nominal.copy()
+        links[index["reflected_rotor_inertia"]] = 0.0  # the links' own mass matrix
+        self._Y_torso = robot.lib.bind("torso_regressor")
+        self._Y_torso.inputs[3][:] = nominal
+        self._ddq = robot.lib.bind("stance_dynamics")
+        self._ddq.inputs[3][:] = nominal
+        self._M = robot.lib.bind("mass_matrix")
+        self._M.inputs[1][:] = nominal
+        self._M_links = robot.lib.bind("mass_matrix")
+        self._M_links.inputs[1][:] = links
+        self._bias = robot.lib.bind("bias")
+        self._bias.inputs[2][:] = nominal
+        self._smoothing = nominal[index["friction_smoothing"]]
+        n = 3 + 1 + len(FRICTION_PARAMETERS)
+        self._Yf = np.zeros((st.N_Q, n))
+        self._A = np.zeros((n, n))
+        self._b = np.zeros(n)
+        self.rho = np.zeros(n)
+        """The last fit (n,): the torso's (m, m c, I_hip) beyond the links' scale, the scale,
+        then the friction coefficients, each in units of the model's value."""
+        dt = observer.dt * self.sample_ticks
+        self._lag = 1.0 - math.exp(-observer.gain * dt)  # r's first-order lag over a sample
+        self._keep = 1.0 - dt / PARAMETER_MEMORY
+        self._ticks = 0
+        self._permutation = list(st.RELABEL_PERMUTATION)
+
+    def start(self) -> None:
+        for array in (self._Yf, self._A, self._b, self.rho):
+            array[...] = 0.0
+        self._ticks = 0
+
+    def relabel(self) -> None:
+        self._Yf[:] = self._Yf[self._permutation]
+
+    def _regressor(self, q, dq, u_applied) -> np.ndarray:
+        """(5, n) at the measured state, in units of the model's values."""
+        ddq_fn, M, M_links, bias, Y_torso = (self._ddq, self._M, self._M_links, self._bias,
+                                             self._Y_torso)
+        ddq_fn.inputs[0][:] = q
+        ddq_fn.inputs[1][:] = dq
+        ddq_fn.inputs[2][:] = u_applied
+        ddq_fn.call()
+        M.inputs[0][:] = q
+        M.call()
+        ddq = ddq_fn.outputs[0] + np.linalg.solve(M.outputs[0], self.observer.r)
+        Y = np.zeros((st.N_Q, len(self.rho)))
+        Y_torso.inputs[0][:] = q
+        Y_torso.inputs[1][:] = dq
+        Y_torso.inputs[2][:] = ddq
+        Y_torso.call()
+        Y[:, :3] = Y_torso.outputs[0] * self._torso0
+        M_links.inputs[0][:] = q
+        M_links.call()
+        bias.inputs[0][:] = q
+        bias.inputs[1][:] = dq
+        bias.call()
+        Y[:, 3] = M_links.outputs[0] @ ddq + bias.outputs[0]
+        coulomb = (2 / np.pi) * np.arctan(self._smoothing * dq)
+        for col, joints in ((4, (st.STANCE_HIP, st.SWING_HIP)),
+                            (6, (st.STANCE_KNEE, st.SWING_KNEE))):
+            for j in joints:
+                Y[j, col] = dq[j]
+                Y[j, col + 1] = coulomb[j]
+        Y[:, 4:] *= self._friction0
+        return Y
+
+    def update(self, q, dq, u_applied) -> None:
+        """After the observer's update at (q, dq), with the torque applied over the last tick:
+        every `sample_ticks`-th call adds to the fit."""
+        self._ticks += 1
+        if self._ticks % self.sample_ticks:
+            return
+        Y = self._regressor(q, dq, u_applied)
+        self._Yf += self._lag * (Y - self._Yf)
+        Yf = self._Yf
+        self._A *= self._keep
+        self._A += Yf.T @ Yf
+        self._b *= self._keep
+        self._b -= Yf.T @ self.observer.r  # r = -Y_f rho: what the model lacks
+
+    def inertia_ratio(self) -> float:
+        """The plant's torso hip inertia over its links' scale, over the model's (1: as the
+        model; 1.29 for +3 kg 0.2 m above the torso's COM), clipped to `TORSO_RATIO_RANGE`."""
+        n = len(self.rho)
+        prior = max(PARAMETER_PRIOR * np.trace(self._A) / n, PRIOR_FLOOR)
+        self.rho[:] = np.linalg.solve(self._A + prior * np.eye(n), self._b)
+        scale = max(1.0 + self.rho[3], 0.1)
+        ratio = (scale + self.rho[2]) / scale
+        return float(min(max(ratio, TORSO_RATIO_RANGE[0]), TORSO_RATIO_RANGE[1]))
+
 
 class DelayLine:
     """The torques a controller has sent and the plant has not applied yet, under an input
@@ -447,16 +583,19 @@ class Estimation:
                              f"{list(ESTIMATORS)}")
 
     def build(self, robot: Rabbit, disturbance: np.ndarray):
-        """(observer or None, parameter estimator or None, delay line, predictor or None), the
-        observer writing into `disturbance`."""
+        """(observer or None, parameter estimator or None, delay line, predictor or None,
+        torso inertia estimator or None), the observer writing into `disturbance`."""
         observer = (MomentumObserver(robot, disturbance, dt=self.control_dt)
                     if self.estimator != "none" else None)
         parameters = {"momentum-friction": FrictionEstimator,
+                      "momentum-friction-torso": FrictionEstimator,
                       "momentum-params": ParameterEstimator}.get(self.estimator)
         if parameters is not None:
             parameters = parameters(robot, observer)
+        torso = (TorsoInertiaEstimator(robot, observer)
+                 if self.estimator == "momentum-friction-torso" else None)
         line = DelayLine(self.predict_delay)
         predictor = (DelayPredictor(robot, line, self.control_dt,
                                     disturbance if observer is not None else None)
                      if self.predict_delay else None)
-        return observer, parameters, line, predictor
+        return observer, parameters, line, predictor, torso

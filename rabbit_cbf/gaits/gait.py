@@ -179,6 +179,24 @@ def reanchored(alpha: np.ndarray, theta_bounds, q: np.ndarray, dq: np.ndarray):
     return alpha, np.array([theta, theta_end])
 
 
+def torso_swing_scaled(alpha: np.ndarray, theta_bounds, scale: float) -> np.ndarray:
+    """The gait alpha (4, 6) with the torso's pitch about its value at the step's start times
+    `scale` (< 1: a smaller swing), the legs' absolute angles kept: the torso angle is
+    q5 = theta - q1 - q3/2 on the gait, so each Bezier column j >= 2 adds
+    (1 - scale) (q5_j - q5_0) to both hips (q1, q2 are relative to the torso). Columns 0 and
+    1 (the step's initial pose and rate, as re-anchored) stay. Returns a copy."""
+    alpha = np.array(alpha, dtype=float)
+    degree = st.BEZIER_DEGREE
+    theta = theta_bounds[0] + (theta_bounds[1] - theta_bounds[0]) * np.arange(degree + 1) / degree
+    coeffs = np.asarray(st.THETA_COEFFS)
+    act = list(st.ACTUATED)
+    torso = (theta - coeffs[act] @ alpha) / coeffs[st.TORSO]  # q5's Bezier coefficients
+    shift = (1.0 - scale) * (torso[2:] - torso[0])
+    alpha[st.STANCE_HIP, 2:] += shift
+    alpha[st.SWING_HIP, 2:] += shift
+    return alpha
+
+
 def poses_on_gait(alpha: np.ndarray, theta_bounds, n: int = 31) -> np.ndarray:
     """(n, 5) configurations q (rad) on the gait's zero-dynamics surface at n evenly spaced
     theta from theta_bounds[0] to theta_bounds[1]: q_act = y_d(s) (the Bezier outputs, alpha

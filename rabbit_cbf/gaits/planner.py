@@ -22,7 +22,7 @@ import numpy as np
 
 from rabbit_model import state as st
 from rabbit_cbf.gaits.crouch import CrouchLibrary
-from rabbit_cbf.gaits.gait import Gait, reanchored
+from rabbit_cbf.gaits.gait import Gait, reanchored, torso_swing_scaled
 from rabbit_cbf.gaits.library import (DEFAULT_START_STEP, LIBRARY_FILES, GaitLibrary,
                                       bracket)
 
@@ -31,6 +31,10 @@ GAIT_CHOICES = ("library", "nominal", "library-periodic")
 one gait; library-periodic: an ablation, the library's periodic gait P(L_next) alone."""
 LIBRARY_GAITS = ("library", "library-periodic")
 """The choices planned from the gait library."""
+TORSO_RATIO_DEADBAND = 0.05
+"""A torso inertia ratio (`StepContext.torso_inertia_ratio`) within this of 1 plans the gaits
+as designed: the estimate's own scatter on the nominal robot, so that its walks stay the
+library's."""
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,9 @@ class StepContext:
     stance_x: world x of the stance foot, m.
     previous_step_length: m, the measured length of the step just taken (None for step 0).
     target: (l_min, l_max) m, this step's foothold relative to the stance foot, or None.
+    torso_inertia_ratio: the controller's estimate of the robot's torso inertia about the hip
+        relative to the model's, per the links' overall scale (1: as designed;
+        `control.estimators.TorsoInertiaEstimator`).
     """
 
     index: int
@@ -49,6 +56,7 @@ class StepContext:
     stance_x: float
     previous_step_length: float | None
     target: tuple[float, float] | None
+    torso_inertia_ratio: float = 1.0
 
 
 class NominalPlanner:
@@ -184,6 +192,12 @@ class LibraryPlanner:
             if anchored is not None:
                 alpha, tb = anchored
                 plan["reanchored"] = True
+        ratio = context.torso_inertia_ratio
+        if abs(ratio - 1.0) > TORSO_RATIO_DEADBAND:
+            # A torso heavier about the hip than designed swings the legs harder: scale its
+            # swing by the inverse ratio (`TorsoInertiaEstimator` says why).
+            alpha = torso_swing_scaled(alpha, tb, 1.0 / ratio)
+            plan["torso_swing_scale"] = round(1.0 / ratio, 6)
         self.plans.append(plan)
         if plan["clamped"] and self.on_clamp is not None:
             self.on_clamp(clamp_warning(plan, lib, self.library))

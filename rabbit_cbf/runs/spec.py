@@ -43,11 +43,12 @@ DEFAULT_GAITS = {"nominal": "nominal", "footholds": "library", "ceiling": "libra
 for a different step length every step, and a ceiling or an obstacle for crouched steps under
 it, which the gait library (and its crouched families) plan for; the nominal scenario walks
 the nominal gait's 0.45 m steps."""
-DEFAULT_ESTIMATOR = {"nominal": "none", "footholds": "momentum-friction", "ceiling": "none",
-                     "obstacle": "none"}
+DEFAULT_ESTIMATOR = {"nominal": "none", "footholds": "momentum-friction-torso",
+                     "ceiling": "none", "obstacle": "none"}
 """The estimator of each scenario's QP controllers when none is given (io-pd has none): the
-momentum observer and the friction's identification over footholds, where it was measured to
-help without hurting (docs/results.md, the robustness table); none elsewhere."""
+momentum observer, the friction's identification and the torso's inertia for the planner
+over footholds, where it was measured to help without hurting (docs/results.md, the
+robustness table); none elsewhere."""
 
 def _checked_gains(gains) -> tuple:
     """barrier_gains as ((name, float), ...), or a ValueError naming the gain that is not a
@@ -127,9 +128,11 @@ class ControllerSpec:
         "--estimator", "clf-qp, clf-cbf-qp: what the controller estimates of the robot its "
         "model lacks: none, momentum (a generalized-momentum observer of the unmodelled "
         "joint torques, added to the QP's model), momentum-friction (also the joints' "
-        "friction coefficients, identified from the observer's residual into the model) or "
-        "momentum-params (experimental: the friction and the torso's mass, COM and inertia); "
-        "default: momentum-friction for footholds, none for the other scenarios",
+        "friction coefficients, identified from the observer's residual into the model), "
+        "momentum-friction-torso (also the torso's inertia about the hip, for the library "
+        "planner, which scales the torso's swing by it) or momentum-params (experimental: the "
+        "friction and the torso's mass, COM and inertia in the QP's model); default: "
+        "momentum-friction-torso for footholds, none for the other scenarios",
         choices=ESTIMATORS))
     """clf-qp, clf-cbf-qp: one of `rabbit_cbf.control.estimators.ESTIMATORS`; None: the
     scenario's `DEFAULT_ESTIMATOR` (`resolve`)."""

@@ -27,9 +27,10 @@ def start_step(controller, planner, k, stance_x, q, dq, previous_length, limits)
         from rabbit_cbf.gaits.planner import StepContext
 
         target = None if limits[0] is None else (float(limits[0]), float(limits[1]))
+        ratio = getattr(controller, "torso_inertia_ratio", None)
         context = StepContext(k, q.copy(), dq.copy(), float(stance_x),
                               None if previous_length is None else float(previous_length),
-                              target)
+                              target, 1.0 if ratio is None else ratio())
         controller.set_gait(planner.plan(context))
     controller.begin_step(k, stance_x, q, dq)
 
