@@ -182,13 +182,13 @@ class ClfQp:
         if self.reanchor and q is not None:
             self.reanchor_outputs(q, dq)
 
-    def torso_inertia_ratio(self) -> float:
-        """The estimated hip inertia of the robot's torso relative to its model's, per the
-        links' overall scale (`estimators.TorsoInertiaEstimator`), for the step planner; 1.0
-        without that estimator."""
+    def torso_inertia_estimate(self) -> tuple[float, float] | None:
+        """(ratio, standard error): the estimated hip inertia of the robot's torso relative to
+        its model's, per the links' overall scale (`estimators.TorsoInertiaEstimator`), for
+        the step planner; None without that estimator."""
         if self.torso_estimator is None:
-            return 1.0
-        return self.torso_estimator.inertia_ratio()
+            return None
+        return self.torso_estimator.estimate()
 
     def touchdown(self) -> None:
         """The swing foot has touched down and the impact takes time (see

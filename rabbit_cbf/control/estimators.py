@@ -378,8 +378,8 @@ not a payload a walking robot carries)."""
 
 class TorsoInertiaEstimator:
     """The torso's inertia about the hip, relative to the rest of the robot, as the plant has
-    it against the controller's model: the step planner's estimate
-    (`inertia_ratio`, read at each step's start; `momentum-friction-torso`).
+    it against the controller's model, and its standard error: the step planner's estimate
+    (`estimate`, read at each step's start; `momentum-friction-torso`).
 
     Why: a gait swings the torso through its pitch, and the hip torque that swings it pushes
     the legs back the other way. A torso heavier about the hip than the gait's design (a
@@ -387,7 +387,7 @@ class TorsoInertiaEstimator:
     and the torques and the friction the short steps need grow past the limits (measured:
     +3 kg 0.2 m above the torso's COM ran each step 20-45% faster than designed, also with
     the payload known exactly to the controller). `LibraryPlanner` scales the torso's swing
-    by 1 / ratio (`gait.torso_swing_scaled`).
+    by 1 / ratio (`gait.torso_swing_scaled`) where the ratio is known well enough.
 
     The fit: the momentum observer's residual r against the regressor of four unknowns in
     units of the model's values: the torso's (m, m c, I + m c^2) changes rho_t beyond a
@@ -435,12 +435,15 @@ class TorsoInertiaEstimator:
         self._lag = 1.0 - math.exp(-observer.gain * dt)  # r's first-order lag over a sample
         self._keep = 1.0 - dt / PARAMETER_MEMORY
         self._ticks = 0
+        self._rr = 0.0  # sum of r^T r, with the same forgetting
+        self._samples = 0.0
         self._permutation = list(st.RELABEL_PERMUTATION)
 
     def start(self) -> None:
         for array in (self._Yf, self._A, self._b, self.rho):
             array[...] = 0.0
         self._ticks = 0
+        self._rr = self._samples = 0.0
 
     def relabel(self) -> None:
         self._Yf[:] = self._Yf[self._permutation]
@@ -453,9 +456,7 @@ class TorsoInertiaEstimator:
         ddq_fn.inputs[1][:] = dq
         ddq_fn.inputs[2][:] = u_applied
         ddq_fn.call()
-        M.inputs[0][:] = q
-        M.call()
-        ddq = ddq_fn.outputs[0] + np.linalg.solve(M.outputs[0], self.observer.r)
+        ddq = ddq_fn.outputs[0]
         Y = np.zeros((st.N_Q, len(self.rho)))
         Y_torso.inputs[0][:] = q
         Y_torso.inputs[1][:] = dq
@@ -490,16 +491,33 @@ class TorsoInertiaEstimator:
         self._A += Yf.T @ Yf
         self._b *= self._keep
         self._b -= Yf.T @ self.observer.r  # r = -Y_f rho: what the model lacks
+        self._rr = self._keep * self._rr + float(self.observer.r @ self.observer.r)
+        self._samples = self._keep * self._samples + 1.0
 
-    def inertia_ratio(self) -> float:
-        """The plant's torso hip inertia over its links' scale, over the model's (1: as the
-        model; 1.29 for +3 kg 0.2 m above the torso's COM), clipped to `TORSO_RATIO_RANGE`."""
+    def estimate(self) -> tuple[float, float]:
+        """(ratio, standard error): the plant's torso hip inertia over its links' scale, over
+        the model's (1: as the model; 1.29 for +3 kg 0.2 m above the torso's COM), clipped to
+        `TORSO_RATIO_RANGE`, and the ratio's standard error from the fit's residual (inf
+        before the fit has data). Measured on seed 0's walk: 0.002-0.009 under a payload or a
+        mass or friction error, 0.08-0.45 under measurement noise of 1-2 mrad / 10-20 mrad/s
+        (whose residual the torso's columns take in part: the ratio read 0.88-1.43 there)."""
         n = len(self.rho)
         prior = max(PARAMETER_PRIOR * np.trace(self._A) / n, PRIOR_FLOOR)
-        self.rho[:] = np.linalg.solve(self._A + prior * np.eye(n), self._b)
+        normal = self._A + prior * np.eye(n)
+        self.rho[:] = np.linalg.solve(normal, self._b)
         scale = max(1.0 + self.rho[3], 0.1)
         ratio = (scale + self.rho[2]) / scale
-        return float(min(max(ratio, TORSO_RATIO_RANGE[0]), TORSO_RATIO_RANGE[1]))
+        error = float("inf")
+        dof = self._samples * st.N_Q - n
+        if dof > 0:  # the residual r^T r - b^T rho per sample and coordinate, through the
+            # ratio's gradient in (rho_I, rho_s)
+            variance = max(self._rr - float(self._b @ self.rho), 0.0) / dof
+            gradient = np.zeros(n)
+            gradient[2] = 1.0 / scale
+            gradient[3] = -self.rho[2] / scale**2
+            error = float(np.sqrt(variance * gradient @ np.linalg.solve(normal, gradient)))
+        low, high = TORSO_RATIO_RANGE
+        return float(min(max(ratio, low), high)), error
 
 
 class DelayLine:

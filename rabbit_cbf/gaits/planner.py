@@ -35,6 +35,10 @@ TORSO_RATIO_DEADBAND = 0.05
 """A torso inertia ratio (`StepContext.torso_inertia_ratio`) within this of 1 plans the gaits
 as designed: the estimate's own scatter on the nominal robot, so that its walks stay the
 library's."""
+TORSO_RATIO_SIGNIFICANCE = 3.0
+"""... and one within this many standard errors of 1 too (`torso_inertia_error`): under
+measurement noise the estimate wanders (0.88-1.43 on the nominal robot with 2 mrad / 20
+mrad/s) with a standard error of 0.08-0.45, against 0.002-0.009 under a payload."""
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,8 @@ class StepContext:
     target: (l_min, l_max) m, this step's foothold relative to the stance foot, or None.
     torso_inertia_ratio: the controller's estimate of the robot's torso inertia about the hip
         relative to the model's, per the links' overall scale (1: as designed;
-        `control.estimators.TorsoInertiaEstimator`).
+        `control.estimators.TorsoInertiaEstimator`), or None: no estimate.
+    torso_inertia_error: its standard error (inf: nothing measured yet; None: exact).
     """
 
     index: int
@@ -56,7 +61,8 @@ class StepContext:
     stance_x: float
     previous_step_length: float | None
     target: tuple[float, float] | None
-    torso_inertia_ratio: float = 1.0
+    torso_inertia_ratio: float | None = None
+    torso_inertia_error: float | None = None
 
 
 class NominalPlanner:
@@ -192,12 +198,17 @@ class LibraryPlanner:
             if anchored is not None:
                 alpha, tb = anchored
                 plan["reanchored"] = True
-        ratio = context.torso_inertia_ratio
-        if abs(ratio - 1.0) > TORSO_RATIO_DEADBAND:
-            # A torso heavier about the hip than designed swings the legs harder: scale its
-            # swing by the inverse ratio (`TorsoInertiaEstimator` says why).
-            alpha = torso_swing_scaled(alpha, tb, 1.0 / ratio)
-            plan["torso_swing_scale"] = round(1.0 / ratio, 6)
+        ratio, error = context.torso_inertia_ratio, context.torso_inertia_error
+        if ratio is not None:
+            error = 0.0 if error is None else float(error)
+            plan["torso_inertia_ratio"] = round(float(ratio), 6)
+            plan["torso_inertia_error"] = round(float(error), 6) if np.isfinite(error) else None
+            plan["torso_swing_scale"] = 1.0
+            if abs(ratio - 1.0) > max(TORSO_RATIO_DEADBAND, TORSO_RATIO_SIGNIFICANCE * error):
+                # A torso heavier about the hip than designed swings the legs harder: its
+                # swing scaled by the inverse ratio (`TorsoInertiaEstimator` says why).
+                alpha = torso_swing_scaled(alpha, tb, 1.0 / ratio)
+                plan["torso_swing_scale"] = round(1.0 / ratio, 6)
         self.plans.append(plan)
         if plan["clamped"] and self.on_clamp is not None:
             self.on_clamp(clamp_warning(plan, lib, self.library))
@@ -207,7 +218,9 @@ class LibraryPlanner:
                     step_length=L_next, period=float("nan"), speed=float("nan"), record=plan)
 
     def record(self) -> list[dict]:
-        """Per step: the plan (indices, interpolation corners and weights, c_out planned)."""
+        """Per step: the plan (indices, interpolation corners and weights, c_out planned; with
+        a torso estimate, `torso_inertia_ratio`, `torso_inertia_error` and the
+        `torso_swing_scale` planned)."""
         return list(self.plans)
 
     def drain_record(self) -> list[dict]:

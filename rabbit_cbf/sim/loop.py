@@ -27,10 +27,11 @@ def start_step(controller, planner, k, stance_x, q, dq, previous_length, limits)
         from rabbit_cbf.gaits.planner import StepContext
 
         target = None if limits[0] is None else (float(limits[0]), float(limits[1]))
-        ratio = getattr(controller, "torso_inertia_ratio", None)
+        torso = getattr(controller, "torso_inertia_estimate", None)  # (a QP controller's)
+        torso = None if torso is None else torso()
         context = StepContext(k, q.copy(), dq.copy(), float(stance_x),
                               None if previous_length is None else float(previous_length),
-                              target, 1.0 if ratio is None else ratio())
+                              target, *((None, None) if torso is None else torso))
         controller.set_gait(planner.plan(context))
     controller.begin_step(k, stance_x, q, dq)
 
