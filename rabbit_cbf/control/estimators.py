@@ -395,8 +395,10 @@ class TorsoInertiaEstimator:
     friction (so that neither is taken for the other). Its columns are the generated
     `torso_regressor` times the model's torso, d(M ddq + bias)/d(scale) = M_links ddq + bias
     (the stance dynamics are homogeneous of degree one in the links' inertial parameters) and
-    the friction's columns as `ParameterEstimator`'s, through the observer's lag; the
-    acceleration is the model's with r (none is measured). The normal equations are summed
+    the friction's columns as `ParameterEstimator`'s, through the observer's lag. The
+    acceleration is the model's under the applied torque (none is measured; with r added, as
+    `ParameterEstimator` does, the measurement's noise in r would be in its own regressor:
+    the ratio read 1.4 on the nominal robot under 20 mrad/s of rate noise). The normal equations are summed
     every `TORSO_SAMPLE_TICKS` ticks with forgetting (`PARAMETER_MEMORY`) and the ridge prior
     of no error (`PARAMETER_PRIOR`, `PRIOR_FLOOR`). The ratio is the torso's hip inertia over
     the links' scale, over the model's: (1 + rho_s + rho_I) / (1 + rho_s), 1 for a robot
@@ -417,8 +419,6 @@ class TorsoInertiaEstimator:
         self._Y_torso.inputs[3][:] = nominal
         self._ddq = robot.lib.bind("stance_dynamics")
         self._ddq.inputs[3][:] = nominal
-        self._M = robot.lib.bind("mass_matrix")
-        self._M.inputs[1][:] = nominal
         self._M_links = robot.lib.bind("mass_matrix")
         self._M_links.inputs[1][:] = links
         self._bias = robot.lib.bind("bias")
@@ -450,8 +450,7 @@ class TorsoInertiaEstimator:
 
     def _regressor(self, q, dq, u_applied) -> np.ndarray:
         """(5, n) at the measured state, in units of the model's values."""
-        ddq_fn, M, M_links, bias, Y_torso = (self._ddq, self._M, self._M_links, self._bias,
-                                             self._Y_torso)
+        ddq_fn, M_links, bias, Y_torso = self._ddq, self._M_links, self._bias, self._Y_torso
         ddq_fn.inputs[0][:] = q
         ddq_fn.inputs[1][:] = dq
         ddq_fn.inputs[2][:] = u_applied
