@@ -90,7 +90,7 @@ ceiling-campaigns: codegen
 	$(MAKE) results
 
 ## robustness-campaigns: the model-error tables: 20 seeds x 30 library steps over footholds
-##       per row, each row with the estimator (the footholds default, momentum-friction) and without
+##       per row, each row with the estimator (the footholds default, momentum-friction-torso) and without
 ##       it (--estimator none), and the MuJoCo rows (about 35 min in all).
 ROBUST_CAMPAIGN := $(RUN_CAMPAIGN) --seeds 0-19 --steps 30
 robust = $(ROBUST_CAMPAIGN) $(2) --out $(RESULTS)/robust-$(1); \

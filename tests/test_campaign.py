@@ -140,7 +140,7 @@ def test_terrain_spec_fills_defaults_and_counts_steps():
 
 def test_controller_spec_defaults_and_checks():
     assert ControllerSpec().resolve("footholds") == ControllerSpec("clf-cbf-qp", "library",
-                                                                   estimator="momentum-friction")
+                                                                   estimator="momentum-friction-torso")
     assert ControllerSpec().resolve("nominal") == ControllerSpec("io-pd", "nominal",
                                                                  estimator="none")
     assert ControllerSpec().resolve("ceiling").estimator == "none"
@@ -271,7 +271,7 @@ def test_campaign_record(campaign):
                               "reanchor": True,
                               "barrier_gains": dataclasses.asdict(NOMINAL_GAINS),
                               "foothold_barriers": True, "qp_backend": "clarabel",
-                              "estimator": "momentum-friction", "predict_delay": False,
+                              "estimator": "momentum-friction-torso", "predict_delay": False,
                               "simulator": "hybrid", "model_error": None,
                               "inputs": {"nominal_gait": hashlib.sha256(
                                   (GAITS_DIR / "nominal.json").read_bytes()).hexdigest(),

@@ -399,9 +399,8 @@ class TorsoInertiaEstimator:
     acceleration is the model's under the applied torque (none is measured; with r added, as
     `ParameterEstimator` does, the measurement's noise in r would be in its own regressor:
     the ratio read 1.4 on the nominal robot under 20 mrad/s of rate noise). The normal
-    equations are summed
-    every `TORSO_SAMPLE_TICKS` ticks with forgetting (`PARAMETER_MEMORY`) and the ridge prior
-    of no error (`PARAMETER_PRIOR`, `PRIOR_FLOOR`). The ratio is the torso's hip inertia over
+    equations are summed every `TORSO_SAMPLE_TICKS` ticks with forgetting
+    (`PARAMETER_MEMORY`) and the ridge prior of no error (`PARAMETER_PRIOR`, `PRIOR_FLOOR`). The ratio is the torso's hip inertia over
     the links' scale, over the model's: (1 + rho_s + rho_I) / (1 + rho_s), 1 for a robot
     uniformly heavier or lighter than the model. The controller's QP never sees it.
     """

@@ -93,7 +93,7 @@ SECTIONS = (
     Section("3. Model error, with and without the estimator", "make robustness-campaigns",
             "The library with barriers over random footholds, 20 seeds x 30 steps per row, the "
             "simulated robot differing from the controller's model as the row says; each error "
-            "with the footholds default estimator (`momentum-friction`) and without it "
+            "with the footholds default estimator (`momentum-friction-torso`) and without it "
             "(`--estimator none`). A momentum observer estimates the generalized force the "
             "controller's model lacks, from the measured momentum and the torque applied, and "
             "the joints' friction coefficients are identified from its residual by least "
@@ -101,13 +101,18 @@ SECTIONS = (
             "motion and the ground reaction of the robot that is there. It cancels what acts "
             "where the motors act: joint friction that is not the model's (the identified "
             "coefficients follow a joint's reversal at once, where the observer alone lags by "
-            "about 40 ms), and the joint-space share of a mass error. It stops working where "
-            "the error is not such a force: a payload high on the torso also changes the "
-            "ground reaction, which no joint-torque estimate gives the contact rows, and with "
-            "the estimator the robot tracks its gaits closely and walks faster, and the ends of "
-            "long-to-short transitions then have the near-foothold barrier fight the landing "
-            "until the stance foot slips; the controller given the payload exactly slips "
-            "there too, and without the estimator the same robot lands every step.",
+            "about 40 ms), and the joint-space share of a mass error. What no generalized "
+            "force cancels is a torso heavier about the hip than the gaits were designed "
+            "for (a payload on it): swinging it through its pitch pushes the legs harder, "
+            "they vault over the stance foot 20-45% faster than designed, and the short "
+            "steps after long ones run out of torque and slip, with the payload known "
+            "exactly to the QP too. So the same residual also gives the torso's inertia "
+            "about the hip relative to the rest of the robot, once a step, and the planner "
+            "scales the torso's swing by its inverse where it is known (more than 5% and "
+            "three standard errors from 1). It stops working where the measurement's noise "
+            "hides the torso's share (2 mrad / 20 mrad/s: the planner then keeps the "
+            "library's gaits) and where the error is in the legs alone, which the gaits "
+            "do not adapt to.",
             _with_and_without(ROBUST_ROWS)),
     Section("4. Beyond: larger model errors", "make robustness-campaigns",
             "As section 3, errors past the ones the estimator is held to.",
