@@ -226,6 +226,52 @@ def torso_regressor(q, dq, ddq, model_params) -> ca.SX:
     return ca.substitute(Y, theta, at)
 
 
+def _torso_estimator(q, dq, u, ddq, model_params, M_links, bias) -> ca.Function:
+    """One sample of the torso estimator's least squares
+    (`rabbit_cbf.control.estimators.TorsoInertiaEstimator`, which says why and names the
+    steps). ddq: the model's acceleration under u (the expression of `stance_dynamics`);
+    M_links, bias: the links' own mass matrix (no rotor inertia) and C dq + G, as expressions
+    of (q, dq, model_params). The regressor (5, 8) in units of the model's values
+    (`state.TORSO_FIT_COLUMNS`): `torso_regressor` times the model's torso, M_links ddq + bias
+    (the stance dynamics are homogeneous of degree one in the links' inertial parameters, so
+    this is their derivative in a scale of every link) and the friction law's Jacobian in its
+    coefficients times them. It goes through r's first-order lag; the normal equations,
+    r^T r and the sample count are summed with forgetting."""
+    n = len(st.TORSO_FIT_COLUMNS)
+    residual = ca.SX.sym("residual", st.N_Q)
+    blocks = [ca.SX.sym(name, *shape) for name, shape in st.TORSO_ESTIMATOR_STATE]
+    Yf, A, b, rr, samples = blocks
+    lag, keep = (ca.SX.sym(name) for name in st.TORSO_ESTIMATOR_CONSTANTS)
+    p = lambda name: model_params[st.MODEL_PARAM[name]]  # noqa: E731
+    torso0 = ca.vertcat(p("torso_mass"), p("torso_mass") * p("torso_com_offset"),
+                        p("torso_inertia") + p("torso_mass") * p("torso_com_offset") ** 2)
+    coefficients = ca.SX.sym("coefficients", len(st.FRICTION_PARAMS))
+    params = ca.SX(model_params)
+    for i, name in enumerate(st.FRICTION_PARAMS):
+        params[st.MODEL_PARAM[name]] = coefficients[i]
+    friction0 = ca.vertcat(*(p(name) for name in st.FRICTION_PARAMS))
+    Y_friction = ca.substitute(ca.jacobian(friction(dq, params), coefficients), coefficients,
+                               friction0)
+    Y = ca.horzcat(torso_regressor(q, dq, ddq, model_params) @ ca.diag(torso0),
+                   M_links @ ddq + bias, Y_friction @ ca.diag(friction0))
+    Yf_next = Yf + lag * (Y - Yf)
+    state_next = ca.vertcat(*(ca.vec(x) for x in (
+        Yf_next, keep * A + Yf_next.T @ Yf_next,
+        keep * b - Yf_next.T @ residual,  # r = -Y_f rho: the model lacks what it needs
+        keep * rr + ca.dot(residual, residual), keep * samples + 1)))
+    state = ca.vertcat(*(ca.vec(x) for x in blocks))
+    state_in = ca.SX.sym("torso_state", state.numel())
+    constants_in = ca.SX.sym("torso_constants", 2)
+    out = ca.substitute(state_next, ca.vertcat(state, lag, keep), ca.vertcat(state_in,
+                                                                             constants_in))
+    assert n == Y.shape[1]
+    return ca.Function("torso_estimator",
+                       [q, dq, u, residual, model_params, state_in, constants_in],
+                       [ca.densify(out)],
+                       ["q", "dq", "u_applied", "residual", "model_params", "torso_state",
+                        "torso_constants"], ["torso_state_next"])
+
+
 def model_functions() -> list[ca.Function]:
     """All model functions to emit, as SX `casadi.Function`s with dense outputs.
 
@@ -343,6 +389,8 @@ def model_functions() -> list[ca.Function]:
                     ["q", "dq", "u_applied", "model_params", "observer", "observer_gains"],
                     ["observer_next"]),
         friction_estimator,
+        _torso_estimator(q, dq, u, ddq, model_params,
+                         _inertia_matrix(q, kin.com, kin.link_angles, kin.links, 0), bias),
         ca.Function("swing_foot", [q, dq],
                     [dense(p_swing_foot), dense(v_swing_foot), dense(J_swing_foot)],
                     ["q", "dq"], ["p_swing_foot", "v_swing_foot", "J_swing_foot"]),

@@ -97,6 +97,22 @@ FRICTION_ESTIMATOR_STATE = (("regressor_filtered", (N_Q, len(FRICTION_PARAMS))),
 in this order, each column-major: the regressor through the observer's lag and through its
 output filter too, and the normal equations summed with forgetting
 (`rabbit_cbf.control.estimators.FrictionEstimator`)."""
+TORSO_FIT_COLUMNS = ("torso_mass", "torso_first_moment", "torso_hip_inertia", "link_scale"
+                     ) + FRICTION_PARAMS
+"""The unknowns of the torso estimator's fit (generated `torso_estimator`), in units of the
+model's values: the torso's (m, m c, I + m c^2) beyond a scale of every link's mass and
+inertia, that scale, and the joints' friction coefficients
+(`rabbit_cbf.control.estimators.TorsoInertiaEstimator`)."""
+TORSO_ESTIMATOR_STATE = (("regressor_filtered", (N_Q, len(TORSO_FIT_COLUMNS))),
+                         ("normal_matrix", (len(TORSO_FIT_COLUMNS), len(TORSO_FIT_COLUMNS))),
+                         ("normal_vector", (len(TORSO_FIT_COLUMNS), 1)),
+                         ("residual_squares", (1, 1)), ("samples", (1, 1)))
+"""The torso estimator's state (generated `torso_estimator`), blocks of these shapes in this
+order, each column-major: the regressor through the observer's lag, the normal equations, the
+residual's sum of squares and the number of samples, all summed with forgetting."""
+TORSO_ESTIMATOR_CONSTANTS = ("lag", "keep")
+"""The generated `torso_estimator`'s constants: the regressor's first-order lag over one
+sample (r's, 1 - exp(-K dt)) and the forgetting factor per sample."""
 FRICTION_ESTIMATOR_CONSTANTS = ("nominal", "lowest", "friction_smoothing", "gain",
                                 "output_filter", "dt", "keep", "prior", "prior_floor")
 """The generated `friction_estimator`'s constants, in this order: the model's coefficients

@@ -134,3 +134,54 @@ def test_a_uniformly_heavier_robot_other_friction_or_noise_is_no_torso_error(rob
         other = _walk(robot, error, "momentum-friction", 6)
         assert np.array_equal(record.result.impact_dq, other.result.impact_dq)
         assert np.array_equal(record.result.u, other.result.u)
+
+
+def _regressor_by_hand(robot, q, dq, u) -> np.ndarray:
+    """The fit's regressor (5, 8) from the generated model's pieces, in units of the model's
+    values: the torso's columns, the links' scale column M_links ddq + bias, the friction's."""
+    p = robot.model_params
+    index = st.MODEL_PARAM
+    m, c, inertia = (p[index[f"torso_{name}"]] for name in st.LINK_PARAM_FIELDS)
+    ddq = robot.stance_dynamics(q, dq, u)
+    links = p.copy()
+    links[index["reflected_rotor_inertia"]] = 0.0
+    Y = np.zeros((st.N_Q, len(st.TORSO_FIT_COLUMNS)))
+    Y[:, :3] = robot.lib.torso_regressor(q, dq, ddq, p) * [m, m * c, inertia + m * c * c]
+    Y[:, 3] = robot.lib.mass_matrix(q, links) @ ddq + robot.bias(q, dq)
+    atan = (2 / np.pi) * np.arctan(p[index["friction_smoothing"]] * dq)
+    for col, joints in ((4, (st.STANCE_HIP, st.SWING_HIP)), (6, (st.STANCE_KNEE, st.SWING_KNEE))):
+        for j in joints:
+            Y[j, col] = dq[j] * p[index[st.FRICTION_PARAMS[col - 4]]]
+            Y[j, col + 1] = atan[j] * p[index[st.FRICTION_PARAMS[col - 3]]]
+    return Y
+
+
+def test_the_generated_torso_estimator_is_its_least_squares(robot):
+    """Three samples of the generated `torso_estimator` against the fit written out here:
+    the regressor through r's lag, the normal equations, r^T r and the samples, with
+    forgetting (to 1e-9 relative)."""
+    from rabbit_cbf.control.estimators import MomentumObserver, TorsoInertiaEstimator
+
+    observer = MomentumObserver(robot, np.zeros(st.N_Q))
+    estimator = TorsoInertiaEstimator(robot, observer, sample_ticks=1)
+    estimator.start()
+    library = GaitLibrary.load()
+    q, dq = library.periodic_state(0.45)
+    rng = np.random.default_rng(3)
+    lag, keep = estimator.lag, estimator.keep
+    n = len(st.TORSO_FIT_COLUMNS)
+    Yf, A, b, rr = np.zeros((st.N_Q, n)), np.zeros((n, n)), np.zeros(n), 0.0
+    for k in range(3):
+        qk, dqk = q + 0.02 * k, dq * (1 + 0.1 * k)
+        u = rng.normal(0, 20, st.N_U)
+        observer.r[:] = rng.normal(0, 3, st.N_Q)
+        estimator.update(qk, dqk, u)
+        Yf = Yf + lag * (_regressor_by_hand(robot, qk, dqk, u) - Yf)
+        A, b = keep * A + Yf.T @ Yf, keep * b - Yf.T @ observer.r
+        rr = keep * rr + observer.r @ observer.r
+    assert np.abs(Yf).max() > 1.0  # N m: the test means something
+    fit = estimator.fit_state()
+    for name, want in (("regressor_filtered", Yf), ("normal_matrix", A), ("normal_vector", b),
+                       ("residual_squares", rr)):
+        assert np.allclose(fit[name], want, rtol=1e-9, atol=1e-9 * np.abs(want).max()), name
+    assert fit["samples"] == pytest.approx(1 + keep + keep**2)

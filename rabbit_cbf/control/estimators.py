@@ -400,98 +400,70 @@ class TorsoInertiaEstimator:
     `ParameterEstimator` does, the measurement's noise in r would be in its own regressor:
     the ratio read 1.4 on the nominal robot under 20 mrad/s of rate noise). The normal
     equations are summed every `TORSO_SAMPLE_TICKS` ticks with forgetting
-    (`PARAMETER_MEMORY`) and the ridge prior of no error (`PARAMETER_PRIOR`, `PRIOR_FLOOR`). The ratio is the torso's hip inertia over
-    the links' scale, over the model's: (1 + rho_s + rho_I) / (1 + rho_s), 1 for a robot
-    uniformly heavier or lighter than the model. The controller's QP never sees it.
+    (`PARAMETER_MEMORY`), one call of the generated `torso_estimator` a sample, and solved
+    with the ridge prior of no error (`PARAMETER_PRIOR`, `PRIOR_FLOOR`) when the planner asks.
+    The ratio is the torso's hip inertia over the links' scale, over the model's:
+    (1 + rho_s + rho_I) / (1 + rho_s), 1 for a robot uniformly heavier or lighter than the
+    model. The controller's QP never sees it.
     """
 
     def __init__(self, robot: Rabbit, observer: MomentumObserver,
                  sample_ticks: int = TORSO_SAMPLE_TICKS):
         self.observer = observer
         self.sample_ticks = int(sample_ticks)
-        nominal = robot.model_params.copy()
-        index = st.MODEL_PARAM
-        self._torso0 = torso_theta(nominal)  # (m, m c, I_hip) of the model
-        self._friction0 = np.array([nominal[index[name]] for name in FRICTION_PARAMETERS])
-        links = nominal.copy()
-        links[index["reflected_rotor_inertia"]] = 0.0  # the links' own mass matrix
-        self._Y_torso = robot.lib.bind("torso_regressor")
-        self._Y_torso.inputs[3][:] = nominal
-        self._ddq = robot.lib.bind("stance_dynamics")
-        self._ddq.inputs[3][:] = nominal
-        self._M_links = robot.lib.bind("mass_matrix")
-        self._M_links.inputs[1][:] = links
-        self._bias = robot.lib.bind("bias")
-        self._bias.inputs[2][:] = nominal
-        self._smoothing = nominal[index["friction_smoothing"]]
-        n = 3 + 1 + len(FRICTION_PARAMETERS)
-        self._Yf = np.zeros((st.N_Q, n))
-        self._A = np.zeros((n, n))
-        self._b = np.zeros(n)
-        self.rho = np.zeros(n)
-        """The last fit (n,): the torso's (m, m c, I_hip) beyond the links' scale, the scale,
-        then the friction coefficients, each in units of the model's value."""
+        # One sample is one call of the generated `torso_estimator`, its state
+        # (`state.TORSO_ESTIMATOR_STATE`) carried in its input.
+        self._tick = robot.lib.bind("torso_estimator")
+        self._q, self._dq, self._u, residual, params, self._state, constants = self._tick.inputs
+        self._tick.share_input(3, observer.r)  # the observer's residual, no copy
+        params[:] = robot.model_params
         dt = observer.dt * self.sample_ticks
-        self._lag = 1.0 - math.exp(-observer.gain * dt)  # r's first-order lag over a sample
-        self._keep = 1.0 - dt / PARAMETER_MEMORY
+        self.lag = 1.0 - math.exp(-observer.gain * dt)
+        """r's first-order lag over one sample, which the regressor goes through."""
+        self.keep = 1.0 - dt / PARAMETER_MEMORY
+        """The forgetting factor per sample."""
+        constants[:] = (self.lag, self.keep)
+        self._state_next = self._tick.outputs[0]
+        n = len(st.TORSO_FIT_COLUMNS)
+        sizes = [int(np.prod(shape)) for _, shape in st.TORSO_ESTIMATOR_STATE]
+        blocks = np.split(self._state, np.cumsum(sizes)[:-1])
+        self._Yf = blocks[0].reshape((st.N_Q, n), order="F")  # rows are coordinates
+        self._A = blocks[1].reshape((n, n), order="F")
+        self._b, self._rr, self._samples = blocks[2], blocks[3], blocks[4]
+        self.rho = np.zeros(n)
+        """The last fit (n,), `state.TORSO_FIT_COLUMNS`: the torso's (m, m c, I_hip) beyond
+        the links' scale, the scale, then the friction coefficients, each in units of the
+        model's value."""
         self._ticks = 0
-        self._rr = 0.0  # sum of r^T r, with the same forgetting
-        self._samples = 0.0
         self._permutation = list(st.RELABEL_PERMUTATION)
 
+    def fit_state(self) -> dict:
+        """The fit's sums so far, copies by `state.TORSO_ESTIMATOR_STATE`'s names: the
+        filtered regressor (5, 8), the normal matrix (8, 8) and vector (8,), r^T r and the
+        samples (floats), all with forgetting."""
+        blocks = (self._Yf, self._A, self._b, float(self._rr[0]), float(self._samples[0]))
+        return {name: np.array(block) if isinstance(block, np.ndarray) else block
+                for (name, _), block in zip(st.TORSO_ESTIMATOR_STATE, blocks)}
+
     def start(self) -> None:
-        for array in (self._Yf, self._A, self._b, self.rho):
-            array[...] = 0.0
+        self._state[:] = 0.0
+        self.rho[:] = 0.0
         self._ticks = 0
-        self._rr = self._samples = 0.0
 
     def relabel(self) -> None:
         self._Yf[:] = self._Yf[self._permutation]
 
-    def _regressor(self, q, dq, u_applied) -> np.ndarray:
-        """(5, n) at the measured state, in units of the model's values."""
-        ddq_fn, M_links, bias, Y_torso = self._ddq, self._M_links, self._bias, self._Y_torso
-        ddq_fn.inputs[0][:] = q
-        ddq_fn.inputs[1][:] = dq
-        ddq_fn.inputs[2][:] = u_applied
-        ddq_fn.call()
-        ddq = ddq_fn.outputs[0]
-        Y = np.zeros((st.N_Q, len(self.rho)))
-        Y_torso.inputs[0][:] = q
-        Y_torso.inputs[1][:] = dq
-        Y_torso.inputs[2][:] = ddq
-        Y_torso.call()
-        Y[:, :3] = Y_torso.outputs[0] * self._torso0
-        M_links.inputs[0][:] = q
-        M_links.call()
-        bias.inputs[0][:] = q
-        bias.inputs[1][:] = dq
-        bias.call()
-        Y[:, 3] = M_links.outputs[0] @ ddq + bias.outputs[0]
-        coulomb = (2 / np.pi) * np.arctan(self._smoothing * dq)
-        for col, joints in ((4, (st.STANCE_HIP, st.SWING_HIP)),
-                            (6, (st.STANCE_KNEE, st.SWING_KNEE))):
-            for j in joints:
-                Y[j, col] = dq[j]
-                Y[j, col + 1] = coulomb[j]
-        Y[:, 4:] *= self._friction0
-        return Y
-
     def update(self, q, dq, u_applied) -> None:
         """After the observer's update at (q, dq), with the torque applied over the last tick:
-        every `sample_ticks`-th call adds to the fit."""
+        every `sample_ticks`-th call adds to the fit (one generated call)."""
         self._ticks += 1
         if self._ticks % self.sample_ticks:
             return
-        Y = self._regressor(q, dq, u_applied)
-        self._Yf += self._lag * (Y - self._Yf)
-        Yf = self._Yf
-        self._A *= self._keep
-        self._A += Yf.T @ Yf
-        self._b *= self._keep
-        self._b -= Yf.T @ self.observer.r  # r = -Y_f rho: what the model lacks
-        self._rr = self._keep * self._rr + float(self.observer.r @ self.observer.r)
-        self._samples = self._keep * self._samples + 1.0
+        self._q[:] = q
+        self._dq[:] = dq
+        self._u[:] = u_applied
+        self._tick.call()
+        self._state[:] = self._state_next
 
     def estimate(self) -> tuple[float, float]:
         """(ratio, standard error): the plant's torso hip inertia over its links' scale, over
@@ -501,16 +473,17 @@ class TorsoInertiaEstimator:
         mass or friction error, 0.08-0.45 under measurement noise of 1-2 mrad / 10-20 mrad/s
         (whose residual the torso's columns take in part: the ratio read 0.88-1.43 there)."""
         n = len(self.rho)
+        samples, rr = float(self._samples[0]), float(self._rr[0])
         prior = max(PARAMETER_PRIOR * np.trace(self._A) / n, PRIOR_FLOOR)
         normal = self._A + prior * np.eye(n)
         self.rho[:] = np.linalg.solve(normal, self._b)
         scale = max(1.0 + self.rho[3], 0.1)
         ratio = (scale + self.rho[2]) / scale
         error = float("inf")
-        dof = self._samples * st.N_Q - n
+        dof = samples * st.N_Q - n
         if dof > 0:  # the residual r^T r - b^T rho per sample and coordinate, through the
             # ratio's gradient in (rho_I, rho_s)
-            variance = max(self._rr - float(self._b @ self.rho), 0.0) / dof
+            variance = max(rr - float(self._b @ self.rho), 0.0) / dof
             gradient = np.zeros(n)
             gradient[2] = 1.0 / scale
             gradient[3] = -self.rho[2] / scale**2
