@@ -165,7 +165,7 @@ mass m (kg), first moment m c about the hip (kg m) and inertia about the hip I +
 
 def _friction_estimator(dq: ca.SX) -> ca.Function:
     """One tick of the joints' friction estimate from the momentum observer's residual r
-    (`rabbit_cbf.control.estimators.FrictionEstimator`, which names the steps). The friction
+    (`rabbit_cbf.control.identification.FrictionEstimator`, which names the steps). The friction
     is linear in its coefficients phi (`state.FRICTION_PARAMS`): F(dq) = Y(dq) phi, Y's
     columns dq_j and (2/pi) atan(k dq_j) of each joint kind's two joints. In units of the
     model's values (phi = phi0 (1 + rho)) the model lacks -Y phi0 rho, which r follows through
@@ -228,7 +228,7 @@ def torso_regressor(q, dq, ddq, model_params) -> ca.SX:
 
 def _torso_estimator(q, dq, u, ddq, model_params, M_links, bias) -> ca.Function:
     """One sample of the torso estimator's least squares
-    (`rabbit_cbf.control.estimators.TorsoInertiaEstimator`, which says why and names the
+    (`rabbit_cbf.control.identification.TorsoInertiaEstimator`, which says why and names the
     steps). ddq: the model's acceleration under u (the expression of `stance_dynamics`);
     M_links, bias: the links' own mass matrix (no rotor inertia) and C dq + G, as expressions
     of (q, dq, model_params). The regressor (5, 8) in units of the model's values

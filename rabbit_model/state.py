@@ -96,13 +96,13 @@ FRICTION_ESTIMATOR_STATE = (("regressor_filtered", (N_Q, len(FRICTION_PARAMS))),
 """The friction estimator's state (generated `friction_estimator`), blocks of these shapes
 in this order, each column-major: the regressor through the observer's lag and through its
 output filter too, and the normal equations summed with forgetting
-(`rabbit_cbf.control.estimators.FrictionEstimator`)."""
+(`rabbit_cbf.control.identification.FrictionEstimator`)."""
 TORSO_FIT_COLUMNS = ("torso_mass", "torso_first_moment", "torso_hip_inertia", "link_scale"
                      ) + FRICTION_PARAMS
 """The unknowns of the torso estimator's fit (generated `torso_estimator`), in units of the
 model's values: the torso's (m, m c, I + m c^2) beyond a scale of every link's mass and
 inertia, that scale, and the joints' friction coefficients
-(`rabbit_cbf.control.estimators.TorsoInertiaEstimator`)."""
+(`rabbit_cbf.control.identification.TorsoInertiaEstimator`)."""
 TORSO_ESTIMATOR_STATE = (("regressor_filtered", (N_Q, len(TORSO_FIT_COLUMNS))),
                          ("normal_matrix", (len(TORSO_FIT_COLUMNS), len(TORSO_FIT_COLUMNS))),
                          ("normal_vector", (len(TORSO_FIT_COLUMNS), 1)),

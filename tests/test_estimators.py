@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rabbit_cbf.control.estimators import (FRICTION_PARAMETERS, DelayLine, Estimation,
-                                           FrictionEstimator, MomentumObserver,
-                                           ParameterEstimator)
+from rabbit_cbf.control.estimators import DelayLine, Estimation, MomentumObserver
+from rabbit_cbf.control.identification import (FRICTION_PARAMETERS, FrictionEstimator,
+                                               ParameterEstimator)
 from rabbit_cbf.gaits.gait import Gait
 from rabbit_cbf.runs import ControllerSpec, SimulatorSpec, TerrainSpec, Walk, WalkSpec
 from rabbit_cbf.sim.model_error import ModelError
@@ -202,7 +202,7 @@ def test_the_parameter_estimator_identifies_the_joint_friction(robot):
     """Friction x0.5: `momentum-params` finds each joint kind's viscous and Coulomb friction
     at half the model's (within 5%; measured 0.3-2.5%), leaves the torso's parameters near
     the model's, and the controller's model carries the estimate."""
-    from rabbit_cbf.control.estimators import ESTIMATED
+    from rabbit_cbf.control.identification import ESTIMATED
 
     walk = Walk(WalkSpec(TerrainSpec("footholds", seed=0),
                          ControllerSpec(estimator="momentum-params"),

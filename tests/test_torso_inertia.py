@@ -160,7 +160,8 @@ def test_the_generated_torso_estimator_is_its_least_squares(robot):
     """Three samples of the generated `torso_estimator` against the fit written out here:
     the regressor through r's lag, the normal equations, r^T r and the samples, with
     forgetting (to 1e-9 relative)."""
-    from rabbit_cbf.control.estimators import MomentumObserver, TorsoInertiaEstimator
+    from rabbit_cbf.control.estimators import MomentumObserver
+    from rabbit_cbf.control.identification import TorsoInertiaEstimator
 
     observer = MomentumObserver(robot, np.zeros(st.N_Q))
     estimator = TorsoInertiaEstimator(robot, observer, sample_ticks=1)

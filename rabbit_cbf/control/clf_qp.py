@@ -184,7 +184,7 @@ class ClfQp:
 
     def torso_inertia_estimate(self) -> tuple[float, float] | None:
         """(ratio, standard error): the estimated hip inertia of the robot's torso relative to
-        its model's, per the links' overall scale (`estimators.TorsoInertiaEstimator`), for
+        its model's, per the links' overall scale (`identification.TorsoInertiaEstimator`), for
         the step planner; None without that estimator."""
         if self.torso_estimator is None:
             return None

@@ -51,7 +51,7 @@ class StepContext:
     target: (l_min, l_max) m, this step's foothold relative to the stance foot, or None.
     torso_inertia_ratio: the controller's estimate of the robot's torso inertia about the hip
         relative to the model's, per the links' overall scale (1: as designed;
-        `control.estimators.TorsoInertiaEstimator`), or None: no estimate.
+        `control.identification.TorsoInertiaEstimator`), or None: no estimate.
     torso_inertia_error: its standard error (inf: nothing measured yet; None: exact).
     """
 
