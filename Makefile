@@ -115,6 +115,7 @@ robustness-campaigns: codegen
 	-$(call robust,payload-10,--torso-payload 10)
 	-$(call robust,friction-2.0,--friction-scale 2.0)
 	-$(call robust,delay-3,--delay-ticks 3)
+	-$(call robust,payload-3-high-noise-1,--torso-payload 3 --payload-offset 0.44 --noise 0.001 0.01)
 	$(MAKE) mujoco-campaigns
 
 ## mujoco-campaigns: the MuJoCo rows of the model-error tables (20 seeds x 30 steps each,

@@ -57,7 +57,9 @@ ROBUST_ROWS = (("nominal", "none"), ("mass-0.8", "masses and inertias -20%"),
 """The model-error rows (`make robustness-campaigns`: robust-<name> with the estimator,
 robust-<name>-no-estimator without)."""
 BEYOND_ROWS = (("mass-1.5", "masses and inertias +50%"), ("payload-10", "+10 kg on the torso"),
-               ("friction-2.0", "joint friction x2"), ("delay-3", "3 ticks of input delay"))
+               ("friction-2.0", "joint friction x2"), ("delay-3", "3 ticks of input delay"),
+               ("payload-3-high-noise-1", "+3 kg 0.2 m above the torso's COM, noise 1 mrad / "
+                                          "10 mrad/s"))
 MUJOCO_ROWS = (("mujoco-nominal", "none"), ("mujoco-friction-0.7", "joint friction -30%"),
                ("mujoco-friction-1.3", "joint friction +30%"),
                ("mujoco-mass-1.1", "masses and inertias +10%"),
@@ -115,7 +117,10 @@ SECTIONS = (
             "do not adapt to.",
             _with_and_without(ROBUST_ROWS)),
     Section("4. Beyond: larger model errors", "make robustness-campaigns",
-            "As section 3, errors past the ones the estimator is held to.",
+            "As section 3, errors past the ones the estimator is held to. The last pair is "
+            "where the torso estimate stops working: under measurement noise its fit is "
+            "not significant, the planner keeps the library's gaits, and a payload high on "
+            "the torso slips as it did before the estimate.",
             _with_and_without(BEYOND_ROWS)),
     Section("5. MuJoCo under model error", "make mujoco-campaigns",
             "As section 3, in MuJoCo (compliant contact, a real friction cone, impacts as "
