@@ -350,9 +350,9 @@ class TorsoInertiaEstimator:
         """(ratio, standard error): the plant's torso hip inertia over its links' scale, over
         the model's (1: as the model; 1.29 for +3 kg 0.2 m above the torso's COM), clipped to
         `TORSO_RATIO_RANGE`, and the ratio's standard error from the fit's residual (inf
-        before the fit has data). Measured on seed 0's walk: 0.002-0.009 under a payload or a
-        mass or friction error, 0.08-0.45 under measurement noise of 1-2 mrad / 10-20 mrad/s
-        (whose residual the torso's columns take in part: the ratio read 0.88-1.43 there)."""
+        before the fit has data). Measured on seed 0's walk: 0.001-0.02 under a payload or a
+        mass or friction error, 0.09-0.45 under measurement noise of 1-2 mrad / 10-20 mrad/s
+        (whose residual the torso's columns take in part: the ratio read 0.75-1.42 there)."""
         n = len(self.rho)
         samples, rr = float(self._samples[0]), float(self._rr[0])
         prior = max(PARAMETER_PRIOR * np.trace(self._A) / n, PRIOR_FLOOR)

@@ -37,8 +37,8 @@ as designed: the estimate's own scatter on the nominal robot, so that its walks 
 library's."""
 TORSO_RATIO_SIGNIFICANCE = 3.0
 """... and one within this many standard errors of 1 too (`torso_inertia_error`): under
-measurement noise the estimate wanders (0.88-1.43 on the nominal robot with 2 mrad / 20
-mrad/s) with a standard error of 0.08-0.45, against 0.002-0.009 under a payload."""
+measurement noise the estimate wanders (0.75-1.42 on the nominal robot with 2 mrad / 20
+mrad/s) with a standard error of 0.09-0.45, against 0.004-0.009 under a payload."""
 
 
 @dataclass(frozen=True)
