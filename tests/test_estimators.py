@@ -128,8 +128,8 @@ def test_the_generated_observer_tick_is_the_update_law(robot):
 
 
 def test_the_friction_estimator_identifies_the_friction_under_rate_noise(robot):
-    """Friction x0.5 with 2 mrad / 20 mrad/s of noise: `momentum-friction`, the footholds
-    default, finds each joint kind's viscous and Coulomb friction at half the model's (rho =
+    """Friction x0.5 with 2 mrad / 20 mrad/s of noise: `momentum-friction` (the friction
+    part of the footholds default) finds each joint kind's viscous and Coulomb friction at half the model's (rho =
     -0.5 within 0.05, i.e. each coefficient within 10% of the truth; measured after these 5
     steps: rho -0.472 to -0.525, the worst the hips' Coulomb friction), and the torso keeps
     the model's parameters."""

@@ -15,7 +15,7 @@ from rabbit_model import parameters as par
 from rabbit_model import state as st
 
 HIGH_PAYLOAD = ModelError(torso_payload=3.0, payload_offset=0.44)
-"""+3 kg 0.2 m above the torso's COM (0.24 m from the hip)."""
+"""+3 kg 0.2 m above the torso's COM: 0.44 m from the hip (the COM is 0.24 m from it)."""
 
 
 def _hip_inertia(mass: float, com: float, inertia: float) -> float:
@@ -92,9 +92,10 @@ def _ratios(record) -> list:
 def test_the_estimate_finds_a_high_payload_and_the_walk_lands_where_it_slipped(robot):
     """+3 kg 0.2 m above the torso's COM: the torso's hip inertia is 1.29 times the model's.
     From step 1 on the estimate is within 8% of it (measured 1.19-1.23: the fit's
-    acceleration is the model's), clearly significant, and the planner scales the torso's
-    swing by its inverse. So it walks seed 0's 13 steps; momentum-friction, on the same robot
-    and terrain, slips in step 11 (the short step after a long one)."""
+    acceleration is the model's, and the prior's floor weighs), clearly significant, and the
+    planner scales the torso's swing by its inverse. So it walks seed 0's 13 steps;
+    momentum-friction, on the same robot and terrain, slips in step 11 (the short step after
+    a long one)."""
     truth = _true_ratio(3.0, 0.44)
     assert truth == pytest.approx(1.287, abs=1e-3)
     record = _walk(robot, HIGH_PAYLOAD, "momentum-friction-torso", 13)
@@ -160,7 +161,7 @@ def test_the_generated_torso_estimator_is_its_least_squares(robot):
     """Three samples of the generated `torso_estimator` against the fit written out here:
     the regressor through r's lag, the normal equations, r^T r and the samples, with
     forgetting (to 1e-9 relative)."""
-    from rabbit_cbf.control.estimators import MomentumObserver
+    from rabbit_cbf.control.estimators import OBSERVER_GAIN, MomentumObserver
     from rabbit_cbf.control.identification import TorsoInertiaEstimator
 
     observer = MomentumObserver(robot, np.zeros(st.N_Q))
@@ -170,6 +171,7 @@ def test_the_generated_torso_estimator_is_its_least_squares(robot):
     q, dq = library.periodic_state(0.45)
     rng = np.random.default_rng(3)
     lag, keep = estimator.lag, estimator.keep
+    assert lag == pytest.approx(OBSERVER_GAIN * 1e-3)  # one tick of r's discrete lag
     n = len(st.TORSO_FIT_COLUMNS)
     Yf, A, b, rr = np.zeros((st.N_Q, n)), np.zeros((n, n)), np.zeros(n), 0.0
     for k in range(3):
@@ -186,3 +188,46 @@ def test_the_generated_torso_estimator_is_its_least_squares(robot):
                        ("residual_squares", rr)):
         assert np.allclose(fit[name], want, rtol=1e-9, atol=1e-9 * np.abs(want).max()), name
     assert fit["samples"] == pytest.approx(1 + keep + keep**2)
+
+
+def test_the_estimate_of_an_exact_residual_is_its_ratio_with_no_error(robot):
+    """A residual made exactly of the fit's regressor through its lag, r = -Y_f rho, for a
+    torso 30% heavier about the hip beyond a robot 10% heavier throughout: the estimate is
+    (1.1 + 0.3) / 1.1 = 1.273 to the ridge prior's pull (measured 1.1% over these 400
+    samples; the unregularized solve is exact), its standard error small. The samples are
+    taken every 5th update (4 of 5 are skipped), and a relabel swaps the filtered
+    regressor's rows with the legs."""
+    from rabbit_cbf.control.estimators import MomentumObserver
+    from rabbit_cbf.control.identification import TorsoInertiaEstimator
+
+    observer = MomentumObserver(robot, np.zeros(st.N_Q))
+    estimator = TorsoInertiaEstimator(robot, observer)
+    estimator.start()
+    assert estimator.estimate() == (1.0, float("inf"))  # no data: the model's, unknown
+    rho = np.zeros(len(st.TORSO_FIT_COLUMNS))
+    rho[st.TORSO_FIT_COLUMNS.index("torso_hip_inertia")] = 0.3
+    rho[st.TORSO_FIT_COLUMNS.index("link_scale")] = 0.1
+    library = GaitLibrary.load()
+    alpha, tb, _ = library.interpolate(0.45, 1.0, 0.45)
+    poses = poses_on_gait(alpha, tb, n=400)
+    rng = np.random.default_rng(5)
+    Yf = np.zeros((st.N_Q, len(rho)))
+    for q in poses:
+        dq = rng.normal(0, 1.0, st.N_Q)
+        u = rng.normal(0, 30, st.N_U)
+        Yf_next = Yf + estimator.lag * (_regressor_by_hand(robot, q, dq, u) - Yf)
+        observer.r[:] = -Yf_next @ rho
+        for _ in range(estimator.sample_ticks):  # only the last one samples
+            estimator.update(q, dq, u)
+        Yf = Yf_next
+    assert np.allclose(estimator.fit_state()["regressor_filtered"], Yf, rtol=1e-9, atol=1e-9)
+    ratio, error = estimator.estimate()
+    fit = estimator.fit_state()
+    exact = np.linalg.solve(fit["normal_matrix"], fit["normal_vector"])
+    assert np.allclose(exact, rho, atol=1e-6)
+    assert ratio == pytest.approx(1.4 / 1.1, rel=0.02)
+    assert error < 0.005
+    before = estimator.fit_state()["regressor_filtered"]
+    estimator.relabel()
+    assert np.array_equal(estimator.fit_state()["regressor_filtered"],
+                          before[list(st.RELABEL_PERMUTATION)])

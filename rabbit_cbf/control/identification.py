@@ -12,7 +12,6 @@ the parameters fitted.
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -299,8 +298,9 @@ class TorsoInertiaEstimator:
         self._tick.share_input(3, observer.r)  # the observer's residual, no copy
         params[:] = robot.model_params
         dt = observer.dt * self.sample_ticks
-        self.lag = 1.0 - math.exp(-observer.gain * dt)
-        """r's first-order lag over one sample, which the regressor goes through."""
+        self.lag = 1.0 - (1.0 - observer.gain * observer.dt) ** self.sample_ticks
+        """r's first-order lag over one sample, which the regressor goes through: the
+        observer's own discrete law, r += K dt (tau - r) a tick."""
         self.keep = 1.0 - dt / PARAMETER_MEMORY
         """The forgetting factor per sample."""
         constants[:] = (self.lag, self.keep)
@@ -350,7 +350,10 @@ class TorsoInertiaEstimator:
         """(ratio, standard error): the plant's torso hip inertia over its links' scale, over
         the model's (1: as the model; 1.29 for +3 kg 0.2 m above the torso's COM), clipped to
         `TORSO_RATIO_RANGE`, and the ratio's standard error from the fit's residual (inf
-        before the fit has data). Measured on seed 0's walk: 0.001-0.02 under a payload or a
+        before the fit has data). The ratio reads low under a payload (1.19-1.23 for 1.29):
+        the fit's acceleration is the model's, and the prior's floor (`PRIOR_FLOOR`, set for
+        the friction's 1 ms samples) weighs more against 5 ms ones (1.24 without it, seed 0
+        after 3 steps). Measured on seed 0's walk: 0.001-0.02 under a payload or a
         mass or friction error, 0.09-0.45 under measurement noise of 1-2 mrad / 10-20 mrad/s
         (whose residual the torso's columns take in part: the ratio read 0.75-1.42 there)."""
         n = len(self.rho)

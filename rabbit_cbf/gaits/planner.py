@@ -130,6 +130,12 @@ class LibraryPlanner:
         before any simulation.
     on_clamp: callable(str) or None (the default): given `clamp_warning`'s line for every
         step planned with an index clamped to the grid (`Walk.run(notes=...)` sets it).
+
+    With the controller's torso estimate in the context (`StepContext.torso_inertia_ratio`),
+    the step's torso swing is scaled by its inverse (`gait.torso_swing_scaled`) where it is
+    more than `TORSO_RATIO_DEADBAND` and `TORSO_RATIO_SIGNIFICANCE` standard errors from 1;
+    never on a crouched step, whose head height under a ceiling or an obstacle is designed
+    with its torso's pitch.
     """
 
     name = "library"
@@ -204,7 +210,9 @@ class LibraryPlanner:
             plan["torso_inertia_ratio"] = round(float(ratio), 6)
             plan["torso_inertia_error"] = round(float(error), 6) if np.isfinite(error) else None
             plan["torso_swing_scale"] = 1.0
-            if abs(ratio - 1.0) > max(TORSO_RATIO_DEADBAND, TORSO_RATIO_SIGNIFICANCE * error):
+            crouched = "crouch" in plan and plan["crouch"] != [None, None]
+            if (abs(ratio - 1.0) > max(TORSO_RATIO_DEADBAND, TORSO_RATIO_SIGNIFICANCE * error)
+                    and not crouched):  # (a crouched gait's head height is its torso's)
                 # A torso heavier about the hip than designed swings the legs harder: its
                 # swing scaled by the inverse ratio (`TorsoInertiaEstimator` says why).
                 alpha = torso_swing_scaled(alpha, tb, 1.0 / ratio)

@@ -118,9 +118,10 @@ SECTIONS = (
             _with_and_without(ROBUST_ROWS)),
     Section("4. Beyond: larger model errors", "make robustness-campaigns",
             "As section 3, errors past the ones the estimator is held to. The last pair is "
-            "where the torso estimate stops working: under measurement noise its fit is "
-            "not significant, the planner keeps the library's gaits, and a payload high on "
-            "the torso slips as it did before the estimate.",
+            "where the torso estimate stops working: under measurement noise its fit wanders "
+            "and is significant on some steps only, so the torso's swing is scaled on and "
+            "off, and a payload high on the torso slips on the short steps after long ones "
+            "as it did before the estimate.",
             _with_and_without(BEYOND_ROWS)),
     Section("5. MuJoCo under model error", "make mujoco-campaigns",
             "As section 3, in MuJoCo (compliant contact, a real friction cone, impacts as "
