@@ -60,8 +60,8 @@ def _plan(ratio, error=None):
 
 
 def test_the_planner_scales_the_torso_swing_by_the_inverse_ratio_outside_the_deadband():
-    """Outside the deadband and three standard errors away from 1: scaled. Inside either:
-    the library's gait."""
+    """Outside the deadband and three standard errors above 1: scaled. Inside either, or
+    below 1: the library's gait."""
     unscaled = _plan(None)
     assert "torso_inertia_ratio" not in unscaled.record
     near = _plan(1.0 + 0.9 * TORSO_RATIO_DEADBAND)
@@ -76,6 +76,9 @@ def test_the_planner_scales_the_torso_swing_by_the_inverse_ratio_outside_the_dea
     assert np.array_equal(_plan(1.25, 0.1).alpha, unscaled.alpha)  # 2.5 standard errors
     assert np.array_equal(_plan(1.25, 0.08).alpha, heavy.alpha)  # 3.1
     assert _plan(1.25, float("inf")).record["torso_inertia_error"] is None
+    light = _plan(0.8)  # a lighter torso: the swing is never grown
+    assert light.record["torso_swing_scale"] == 1.0
+    assert np.array_equal(light.alpha, unscaled.alpha)
 
 
 def _walk(robot, error, estimator, steps):

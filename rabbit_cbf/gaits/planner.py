@@ -133,9 +133,12 @@ class LibraryPlanner:
 
     With the controller's torso estimate in the context (`StepContext.torso_inertia_ratio`),
     the step's torso swing is scaled by its inverse (`gait.torso_swing_scaled`) where it is
-    more than `TORSO_RATIO_DEADBAND` and `TORSO_RATIO_SIGNIFICANCE` standard errors from 1;
-    never on a crouched step, whose head height under a ceiling or an obstacle is designed
-    with its torso's pitch.
+    more than `TORSO_RATIO_DEADBAND` and `TORSO_RATIO_SIGNIFICANCE` standard errors above 1:
+    the swing only ever shrinks. A swing larger than designed was never checked against the
+    torque and friction limits the library's gaits were optimised within, and a lighter
+    torso's reading came with losses (mass x0.7 with the swing grown: 251/300 steps at
+    friction x0.5, against 284/300 as designed). Never on a crouched step either, whose head
+    height under a ceiling or an obstacle is designed with its torso's pitch.
     """
 
     name = "library"
@@ -211,7 +214,7 @@ class LibraryPlanner:
             plan["torso_inertia_error"] = round(float(error), 6) if np.isfinite(error) else None
             plan["torso_swing_scale"] = 1.0
             crouched = "crouch" in plan and plan["crouch"] != [None, None]
-            if (abs(ratio - 1.0) > max(TORSO_RATIO_DEADBAND, TORSO_RATIO_SIGNIFICANCE * error)
+            if (ratio - 1.0 > max(TORSO_RATIO_DEADBAND, TORSO_RATIO_SIGNIFICANCE * error)
                     and not crouched):  # (a crouched gait's head height is its torso's)
                 # A torso heavier about the hip than designed swings the legs harder: its
                 # swing scaled by the inverse ratio (`TorsoInertiaEstimator` says why).

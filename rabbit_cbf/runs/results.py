@@ -111,10 +111,10 @@ SECTIONS = (
             "exactly to the QP too. So the same residual also gives the torso's inertia "
             "about the hip relative to the rest of the robot, once a step, and the planner "
             "scales the torso's swing by its inverse where it is known (more than 5% and "
-            "three standard errors from 1). It stops working where the measurement's noise "
-            "hides the torso's share (2 mrad / 20 mrad/s: the planner then keeps the "
-            "library's gaits) and where the error is in the legs alone, which the gaits "
-            "do not adapt to.",
+            "three standard errors above 1; the swing only shrinks). It stops working where "
+            "the measurement's noise hides the torso's share (its fit is then significant on "
+            "some steps only: section 4's last pair) and where the error is in the legs "
+            "alone, which the gaits do not adapt to.",
             _with_and_without(ROBUST_ROWS)),
     Section("4. Beyond: larger model errors", "make robustness-campaigns",
             "As section 3, errors past the ones the estimator is held to. The last pair is "
