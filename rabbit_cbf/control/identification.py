@@ -54,6 +54,13 @@ LOWEST = {"torso_mass": 0.5, "hip_viscous": 0.1, "hip_coulomb": 0.1, "knee_visco
 coefficient stays positive)."""
 
 
+def with_prior(A: np.ndarray) -> np.ndarray:
+    """The normal matrix A (n, n), in units of the model's values, plus the ridge prior of
+    no error: `PARAMETER_PRIOR` of its mean diagonal, at least `PRIOR_FLOOR`."""
+    n = A.shape[0]
+    return A + max(PARAMETER_PRIOR * np.trace(A) / n, PRIOR_FLOOR) * np.eye(n)
+
+
 def torso_theta(model_params) -> np.ndarray:
     """(m, m c, I + m c^2) of the torso in `model_params` (kg, kg m, kg m^2)."""
     index = st.MODEL_PARAM
@@ -160,7 +167,6 @@ class ParameterEstimator:
         """After the observer's update at (q, dq), with the torque applied over the last
         tick: the filtered regressors and the estimate."""
         dt, observer = self.observer.dt, self.observer
-        n = len(self.estimated)
         Y = self._regressor(q, dq, u_applied) * self.phi0  # in units of the model's values
         self._Yf += observer.gain * dt * (Y - self._Yf)
         self._Yff += observer.output_filter * dt * (self._Yf - self._Yff)
@@ -169,8 +175,7 @@ class ParameterEstimator:
         self._A += Yf.T @ Yf
         self._b *= self._keep
         self._b -= Yf.T @ observer.r  # r = -Y_f d_phi: the model lacks what the robot needs
-        prior = max(PARAMETER_PRIOR * np.trace(self._A) / n, PRIOR_FLOOR)
-        rho = np.linalg.solve(self._A + prior * np.eye(n), self._b)
+        rho = np.linalg.solve(with_prior(self._A), self._b)
         rho = np.maximum(rho, self._lowest - 1.0)
         if self._torso:
             m, first = self.phi0[:2] * (1 + rho[:2])
@@ -358,8 +363,7 @@ class TorsoInertiaEstimator:
         (whose residual the torso's columns take in part: the ratio read 0.75-1.42 there)."""
         n = len(self.rho)
         samples, rr = float(self._samples[0]), float(self._rr[0])
-        prior = max(PARAMETER_PRIOR * np.trace(self._A) / n, PRIOR_FLOOR)
-        normal = self._A + prior * np.eye(n)
+        normal = with_prior(self._A)
         self.rho[:] = np.linalg.solve(normal, self._b)
         scale = max(1.0 + self.rho[3], 0.1)
         ratio = (scale + self.rho[2]) / scale
